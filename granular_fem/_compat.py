@@ -1,0 +1,226 @@
+"""The one module that knows which dolfinx version is installed.
+
+granular_fem runs on Debian 12's dolfinx 0.5.2, Debian 13's 0.9.0 and the
+0.10/0.11 API (the PyPI wheel ``dolfinx-solver-real``). Every difference
+between them that the package meets is wrapped here; no other module tests
+versions. The differences, by topic:
+
+* spaces: 0.5 builds UFL elements (``ufl.VectorElement``, ``ufl.MixedElement``)
+  and ``fem.FunctionSpace``; 0.7+ builds basix.ufl elements and
+  ``fem.functionspace``;
+* a Function's PETSc vector: ``u.vector`` (0.5) or ``u.x.petsc_vec`` (0.8+);
+* ``fem.Expression.eval(cells)`` (0.5) or ``eval(mesh, cells)`` (0.8+);
+  ``element.interpolation_points()`` is a method up to 0.9, a property after;
+* lifting and boundary values: keyword ``scale`` (0.5) or ``alpha`` (0.7+);
+* ``fem.form``: ``jit_params`` (0.5) or ``jit_options`` (0.6+);
+* gmsh I/O: ``dolfinx.io.gmshio`` returning a tuple (0.5-0.9) or
+  ``dolfinx.io.gmsh`` returning ``MeshData`` (0.10+);
+* quadrature elements: 0.5 has no interpolation points for them, so
+  pointwise data is evaluated at basix quadrature points with
+  ``Expression.eval`` (see :func:`quadrature_points`).
+
+Importing this module imports dolfinx (it sits on the finite-element floor).
+"""
+
+from __future__ import annotations
+
+import mpi4py  # noqa: F401  (the PyPI lane needs mpi4py imported before dolfinx)
+
+import basix
+import dolfinx
+import dolfinx.fem.petsc
+import numpy as np
+import ufl
+from dolfinx import fem
+from petsc4py import PETSc
+
+__all__ = [
+    "DOLFINX_VERSION",
+    "ScalarType",
+    "element",
+    "mixed_element",
+    "functionspace",
+    "petsc_vec",
+    "interpolation_points",
+    "quadrature_points",
+    "expression",
+    "eval_expression",
+    "form",
+    "apply_lifting",
+    "set_bc",
+    "create_matrix",
+    "assemble_matrix",
+    "assemble_vector",
+    "gmsh_model_to_mesh",
+    "basix_cell",
+    "versions",
+]
+
+DOLFINX_VERSION: tuple[int, int] = tuple(int(x) for x in dolfinx.__version__.split(".")[:2])
+_V = DOLFINX_VERSION
+_OLD = _V < (0, 7)  # the UFL-element API of Debian 12's 0.5.2
+
+ScalarType = PETSc.ScalarType
+
+
+def versions() -> dict[str, str]:
+    """Versions of dolfinx, PETSc, petsc4py, basix, UFL and Python, for logs."""
+    import platform
+
+    import petsc4py
+
+    return {
+        "dolfinx": dolfinx.__version__,
+        "petsc": ".".join(str(v) for v in PETSc.Sys.getVersion()),
+        "petsc4py": petsc4py.__version__,
+        "basix": basix.__version__,
+        "ufl": ufl.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def basix_cell(mesh) -> basix.CellType:
+    """The basix cell type of a mesh's cells."""
+    name = dolfinx.mesh.to_string(mesh.topology.cell_type)
+    return basix.cell.string_to_type(name)
+
+
+def _cellname(mesh) -> str:
+    return dolfinx.mesh.to_string(mesh.topology.cell_type)
+
+
+def element(family: str, mesh, degree: int, shape: tuple[int, ...] = ()):
+    """A finite element of ``family`` ("Lagrange", "DG") on the mesh's cell.
+
+    Args:
+        family: "Lagrange" (continuous) or "DG" (discontinuous Lagrange).
+        mesh: the dolfinx mesh.
+        degree: polynomial degree.
+        shape: value shape: () scalar, (d,) vector, (d, d) tensor.
+    """
+    if _OLD:
+        fam = {"Lagrange": "Lagrange", "DG": "DG"}[family]
+        cell = mesh.ufl_cell()
+        if shape == ():
+            return ufl.FiniteElement(fam, cell, degree)
+        if len(shape) == 1:
+            return ufl.VectorElement(fam, cell, degree, dim=shape[0])
+        return ufl.TensorElement(fam, cell, degree, shape=shape)
+    import basix.ufl
+
+    discontinuous = family == "DG"
+    return basix.ufl.element(
+        "Lagrange", _cellname(mesh), degree, shape=shape, discontinuous=discontinuous
+    )
+
+
+def mixed_element(elements: list):
+    """A mixed element (e.g. Taylor-Hood [P2 vector, P1])."""
+    if _OLD:
+        return ufl.MixedElement(elements)
+    import basix.ufl
+
+    return basix.ufl.mixed_element(elements)
+
+
+def functionspace(mesh, el) -> fem.FunctionSpace:
+    """The function space of element ``el`` (from :func:`element`) on ``mesh``."""
+    if _OLD:
+        return fem.FunctionSpace(mesh, el)
+    return fem.functionspace(mesh, el)
+
+
+def petsc_vec(u: fem.Function) -> PETSc.Vec:
+    """The PETSc vector that wraps a Function's degrees of freedom."""
+    if _V < (0, 8):
+        return u.vector
+    return u.x.petsc_vec
+
+
+def interpolation_points(V: fem.FunctionSpace) -> np.ndarray:
+    """Reference interpolation points of V's element (method up to 0.9, property after)."""
+    X = V.element.interpolation_points
+    return X() if callable(X) else X
+
+
+def quadrature_points(mesh, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Reference points and weights of basix's default quadrature of ``degree``.
+
+    On 0.5.2 a quadrature element has no interpolation points, so pointwise
+    fields are evaluated at these points with :func:`eval_expression`.
+    """
+    pts, wts = basix.make_quadrature(basix_cell(mesh), degree)
+    return np.asarray(pts), np.asarray(wts)
+
+
+def expression(expr, X: np.ndarray, mesh=None) -> fem.Expression:
+    """A compiled ``fem.Expression`` of ``expr`` at reference points ``X``."""
+    if mesh is not None and _V >= (0, 8):
+        return fem.Expression(expr, X, comm=mesh.comm)
+    return fem.Expression(expr, X)
+
+
+def eval_expression(e: fem.Expression, mesh, cells: np.ndarray) -> np.ndarray:
+    """Values of a compiled expression on ``cells``: shape (ncells, npoints * value_size)."""
+    cells = np.asarray(cells, dtype=np.int32)
+    if _V < (0, 8):
+        return e.eval(cells)
+    return e.eval(mesh, cells)
+
+
+def form(a, jit_options: dict | None = None):
+    """Compile a UFL form (``jit_params`` on 0.5, ``jit_options`` after)."""
+    if jit_options is None:
+        return fem.form(a)
+    if _V < (0, 6):
+        return fem.form(a, jit_params=jit_options)
+    return fem.form(a, jit_options=jit_options)
+
+
+def apply_lifting(b: PETSc.Vec, a: list, bcs: list, x0: list | None = None, alpha: float = 1.0) -> None:
+    """b -= alpha * A (g - x0) for the Dirichlet conditions (``scale`` on 0.5)."""
+    x0 = [] if x0 is None else x0
+    if _OLD:
+        dolfinx.fem.petsc.apply_lifting(b, a, bcs=bcs, x0=x0, scale=alpha)
+    else:
+        dolfinx.fem.petsc.apply_lifting(b, a, bcs=bcs, x0=x0 or None, alpha=alpha)
+
+
+def set_bc(b: PETSc.Vec, bcs: list, x0: PETSc.Vec | None = None, alpha: float = 1.0) -> None:
+    """Set b = alpha * (g - x0) at constrained dofs (``scale`` on 0.5)."""
+    if _OLD:
+        dolfinx.fem.petsc.set_bc(b, bcs, x0, alpha)
+    else:
+        dolfinx.fem.petsc.set_bc(b, bcs, x0, alpha)
+
+
+def create_matrix(a) -> PETSc.Mat:
+    """A PETSc matrix with the sparsity of compiled bilinear form ``a``."""
+    return dolfinx.fem.petsc.create_matrix(a)
+
+
+def assemble_matrix(A: PETSc.Mat, a, bcs: list) -> None:
+    """Assemble ``a`` into ``A`` (zeroed first), with ones on constrained diagonals."""
+    A.zeroEntries()
+    dolfinx.fem.petsc.assemble_matrix(A, a, bcs)
+    A.assemble()
+
+
+def assemble_vector(b: PETSc.Vec, L) -> None:
+    """Assemble ``L`` into ``b`` after zeroing it (owned and ghost entries)."""
+    with b.localForm() as bl:
+        bl.set(0.0)
+    dolfinx.fem.petsc.assemble_vector(b, L)
+
+
+def gmsh_model_to_mesh(model, comm, rank: int, gdim: int):
+    """Mesh, cell tags and facet tags from a gmsh model (built on ``rank``)."""
+    if _V < (0, 10):
+        from dolfinx.io import gmshio
+
+        m, ct, ft = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+        return m, ct, ft
+    from dolfinx.io import gmsh as gmshio
+
+    data = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    return data.mesh, data.cell_tags, data.facet_tags

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Run the test suite with one interpreter: serially, then the MPI-marked tests
+# on 2 ranks. Usage: scripts/run_tests.sh PYTHON MPIEXEC [pytest args...]
+# pytest's exit code 5 (no test collected) counts as a failure.
+set -u
+cd "$(dirname "$0")/.."
+PY=$1; MPIEXEC=$2; shift 2
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+export OMPI_MCA_rmaps_base_oversubscribe=1 PRTE_MCA_rmaps_default_mapping_policy=:oversubscribe
+export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+echo "== lane: $("$PY" -c 'import mpi4py, dolfinx; from granular_fem import _compat as C; v = C.versions(); print(", ".join(f"{k} {x}" for k, x in v.items()))')"
+echo "== lane: MPI $("$PY" -c 'from mpi4py import MPI; print(MPI.Get_library_version().replace(chr(0), "").splitlines()[0])')"
+
+check() {  # name rc
+  case "$2" in
+    0) echo "== $1: passed" ;;
+    5) echo "== $1: FAILED: pytest collected no test (exit 5)"; return 1 ;;
+    *) echo "== $1: FAILED (exit $2)"; return 1 ;;
+  esac
+}
+
+"$PY" -m pytest -q "$@" tests
+rc=$?
+check "serial tests" $rc || exit 1
+
+# -m mpi4py aborts every rank when one raises, so a fault cannot hang the run.
+timeout 1800 "$MPIEXEC" -n 2 "$PY" -m mpi4py -m pytest -q --color=no -m mpi "$@" tests
+rc=$?
+check "MPI tests (2 ranks)" $rc || exit 1
