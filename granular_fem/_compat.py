@@ -24,11 +24,10 @@ Importing this module imports dolfinx (it sits on the finite-element floor).
 
 from __future__ import annotations
 
-import mpi4py  # noqa: F401  (the PyPI lane needs mpi4py imported before dolfinx)
-
 import basix
 import dolfinx
 import dolfinx.fem.petsc
+import mpi4py  # noqa: F401  (the PyPI lane needs mpi4py imported before dolfinx)
 import numpy as np
 import ufl
 from dolfinx import fem
@@ -109,9 +108,7 @@ def element(family: str, mesh, degree: int, shape: tuple[int, ...] = ()):
     import basix.ufl
 
     discontinuous = family == "DG"
-    return basix.ufl.element(
-        "Lagrange", _cellname(mesh), degree, shape=shape, discontinuous=discontinuous
-    )
+    return basix.ufl.element("Lagrange", _cellname(mesh), degree, shape=shape, discontinuous=discontinuous)
 
 
 def mixed_element(elements: list):
@@ -178,7 +175,7 @@ def form(a, jit_options: dict | None = None):
 
 
 def apply_lifting(b: PETSc.Vec, a: list, bcs: list, x0: list | None = None, alpha: float = 1.0) -> None:
-    """b -= alpha * A (g - x0) for the Dirichlet conditions (``scale`` on 0.5)."""
+    """B -= alpha * A (g - x0) for the Dirichlet conditions (``scale`` on 0.5)."""
     x0 = [] if x0 is None else x0
     if _OLD:
         dolfinx.fem.petsc.apply_lifting(b, a, bcs=bcs, x0=x0, scale=alpha)

@@ -1,0 +1,218 @@
+"""Meshes with named boundaries: the built-in rectangle and box, and gmsh files.
+
+A :class:`Domain` holds a dolfinx mesh, its facet tags and the mapping
+boundary name -> tag, made once. Everything downstream (boundary conditions,
+traction integrals, wall diagnostics) refers to boundaries by these names.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import ufl
+from dolfinx import mesh as dmesh
+from mpi4py import MPI
+
+from .. import _compat as C
+
+__all__ = ["Domain", "rectangle", "box", "from_gmsh_model", "load_gmsh"]
+
+
+@dataclass(frozen=True)
+class Domain:
+    """A mesh whose boundary facets carry names.
+
+    Attributes:
+        mesh: the dolfinx mesh.
+        facet_tags: dolfinx MeshTags of the boundary facets.
+        boundaries: boundary name -> tag value in ``facet_tags``.
+    """
+
+    mesh: object
+    facet_tags: object
+    boundaries: Mapping[str, int]
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension of the mesh (2 or 3)."""
+        return self.mesh.geometry.dim
+
+    @property
+    def comm(self) -> MPI.Comm:
+        """The mesh's MPI communicator."""
+        return self.mesh.comm
+
+    def tag(self, name: str) -> int:
+        """The facet tag of boundary ``name``; a clear error if the mesh lacks it."""
+        try:
+            return self.boundaries[name]
+        except KeyError:
+            raise KeyError(
+                f"the mesh has no boundary named {name!r}; its boundaries are "
+                f"{sorted(self.boundaries)} (name them when building the mesh, or give the "
+                "gmsh physical group that name)"
+            ) from None
+
+    def facets(self, name: str) -> np.ndarray:
+        """Local indices of the facets of boundary ``name``."""
+        return self.facet_tags.find(self.tag(name))
+
+    def require(self, names) -> None:
+        """Raise before any work if a boundary a scene needs is missing."""
+        missing = [n for n in names if n not in self.boundaries]
+        if missing:
+            raise KeyError(
+                f"the mesh lacks the boundaries {missing} that this problem needs; it has "
+                f"{sorted(self.boundaries)}"
+            )
+
+    def ds(self, name: str | None = None):
+        """The exterior-facet measure, restricted to boundary ``name`` if given."""
+        measure = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags)
+        return measure if name is None else measure(self.tag(name))
+
+
+def _tag_planes(msh, planes: dict[str, tuple[int, float]]) -> Domain:
+    """Tag the boundary facets that lie on the planes x[axis] = value."""
+    fdim = msh.topology.dim - 1
+    names, indices, values = {}, [], []
+    for tag, (name, (axis, value)) in enumerate(planes.items(), start=1):
+        facets = dmesh.locate_entities_boundary(msh, fdim, lambda x, a=axis, v=value: np.isclose(x[a], v))
+        names[name] = tag
+        indices.append(facets)
+        values.append(np.full(len(facets), tag, dtype=np.int32))
+    indices = np.concatenate(indices).astype(np.int32)
+    values = np.concatenate(values)
+    # a facet on two planes (none for boxes: facets are not edges) keeps its first tag
+    indices, first = np.unique(indices, return_index=True)
+    tags = dmesh.meshtags(msh, fdim, indices, values[first])
+    return Domain(msh, tags, names)
+
+
+def rectangle(
+    comm: MPI.Comm,
+    length: float,
+    height: float,
+    nx: int,
+    ny: int,
+    cell: str = "triangle",
+    origin: tuple[float, float] = (0.0, 0.0),
+    diagonal: str = "crossed",
+) -> Domain:
+    """The rectangle [x0, x0 + length] x [y0, y0 + height], boundaries named.
+
+    The boundaries are "left", "right", "bottom" and "top".
+
+    Args:
+        comm: MPI communicator.
+        length: extent in x (m).
+        height: extent in y (m).
+        nx: cells along x.
+        ny: cells along y.
+        cell: "triangle" or "quadrilateral".
+        origin: lower-left corner.
+        diagonal: triangle diagonal ("crossed" is symmetric, "right", "left").
+    """
+    for name, value in (("length", length), ("height", height)):
+        if not np.isfinite(value) or value <= 0:
+            raise ValueError(f"rectangle: {name} = {value!r} must be positive")
+    for name, value in (("nx", nx), ("ny", ny)):
+        if int(value) != value or value < 1:
+            raise ValueError(f"rectangle: {name} = {value!r} must be a positive integer")
+    x0, y0 = origin
+    cell_type = {"triangle": dmesh.CellType.triangle, "quadrilateral": dmesh.CellType.quadrilateral}[cell]
+    kwargs = {}
+    if cell == "triangle":
+        kwargs["diagonal"] = getattr(dmesh.DiagonalType, diagonal)
+    msh = dmesh.create_rectangle(
+        comm, [np.array([x0, y0]), np.array([x0 + length, y0 + height])], [nx, ny], cell_type, **kwargs
+    )
+    return _tag_planes(
+        msh,
+        {
+            "left": (0, x0),
+            "right": (0, x0 + length),
+            "bottom": (1, y0),
+            "top": (1, y0 + height),
+        },
+    )
+
+
+def box(
+    comm: MPI.Comm,
+    extent: tuple[float, float, float],
+    n: tuple[int, int, int],
+    cell: str = "tetrahedron",
+) -> Domain:
+    """The box [0, Lx] x [0, Ly] x [0, Lz], boundaries named.
+
+    The boundaries are "left"/"right" (x), "bottom"/"top" (y, the
+    shear-gradient direction) and "back"/"front" (z).
+    """
+    if any((not np.isfinite(v)) or v <= 0 for v in extent):
+        raise ValueError(f"box: extent = {extent!r} must be three positive lengths")
+    cell_type = {"tetrahedron": dmesh.CellType.tetrahedron, "hexahedron": dmesh.CellType.hexahedron}[cell]
+    msh = dmesh.create_box(comm, [np.zeros(3), np.array(extent, dtype=float)], list(n), cell_type)
+    Lx, Ly, Lz = extent
+    return _tag_planes(
+        msh,
+        {
+            "left": (0, 0.0),
+            "right": (0, Lx),
+            "bottom": (1, 0.0),
+            "top": (1, Ly),
+            "back": (2, 0.0),
+            "front": (2, Lz),
+        },
+    )
+
+
+def from_gmsh_model(model, comm: MPI.Comm, gdim: int, rank: int = 0) -> Domain:
+    """A Domain from a gmsh model whose boundary physical groups have names.
+
+    The physical groups of dimension gdim - 1 become the boundaries, named by
+    their physical names (unnamed groups are called "tag<N>").
+    """
+    names = None
+    if comm.rank == rank:
+        names = {}
+        for dim, tag in model.getPhysicalGroups(dim=gdim - 1):
+            names[model.getPhysicalName(dim, tag) or f"tag{tag}"] = int(tag)
+    names = comm.bcast(names, root=rank)
+    msh, _, facet_tags = C.gmsh_model_to_mesh(model, comm, rank, gdim)
+    return Domain(msh, facet_tags, names)
+
+
+def load_gmsh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD, gdim: int | None = None) -> Domain:
+    """Load a gmsh ``.msh`` or ``.geo`` file; physical-group names name the boundaries."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"load_gmsh: no mesh file at {str(path)!r}")
+    import gmsh
+
+    initialised = gmsh.isInitialized()
+    if not initialised:
+        gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        found, error = None, None
+        if comm.rank == 0:
+            try:
+                gmsh.open(str(path))
+                if path.suffix == ".geo":
+                    gmsh.model.mesh.generate(gdim or 3)
+                found = gdim or max(d for d, _ in gmsh.model.getEntities())
+            except Exception as exc:  # gmsh raises a bare Exception
+                error = f"load_gmsh: gmsh cannot read {str(path)!r}: {exc}"
+        # every rank learns of a failure on rank 0, so none waits forever
+        found, error = comm.bcast((found, error), root=0)
+        if error:
+            raise ValueError(error)
+        gdim = found
+        return from_gmsh_model(gmsh.model, comm, gdim)
+    finally:
+        if not initialised:
+            gmsh.finalize()

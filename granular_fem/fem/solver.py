@@ -1,0 +1,213 @@
+"""PETSc SNES for every nonlinear solve: residual and Jacobian assembled by dolfinx.
+
+One options prefix per problem; a default options dict merged with the
+user's; the converged reason checked after every solve. A failed solve raises
+:class:`SolveError` (with the reason, the iteration count and the residual);
+the callers decide on a documented recovery (continuation in δ, smaller
+steps), never a silent pass.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from petsc4py import PETSc
+
+from .. import _compat as C
+
+__all__ = ["SolveError", "NonlinearSolver", "DIRECT_OPTIONS", "ITERATIVE_OPTIONS", "reason_name"]
+
+#: Newton with backtracking line search, MUMPS LU: the default for small problems.
+DIRECT_OPTIONS: dict[str, object] = {
+    "snes_type": "newtonls",
+    "snes_linesearch_type": "bt",
+    "snes_rtol": 1e-9,
+    "snes_atol": 1e-10,
+    "snes_stol": 0.0,
+    "snes_max_it": 40,
+    "ksp_type": "preonly",
+    "pc_type": "lu",
+    "pc_factor_mat_solver_type": "mumps",
+    "mat_mumps_icntl_14": 100,
+}
+
+#: Krylov with a Schur-complement block preconditioner: AMG on velocity, the
+#: viscosity-scaled pressure mass matrix for the Schur complement (the
+#: preconditioning matrix's pressure block; see forms.schur_preconditioner).
+ITERATIVE_OPTIONS: dict[str, object] = {
+    "snes_type": "newtonls",
+    "snes_linesearch_type": "bt",
+    "snes_rtol": 1e-9,
+    "snes_atol": 1e-10,
+    "snes_stol": 0.0,
+    "snes_max_it": 40,
+    "ksp_type": "fgmres",
+    "ksp_rtol": 1e-8,
+    "ksp_atol": 1e-14,
+    "ksp_max_it": 500,
+    "ksp_gmres_restart": 200,
+    "pc_type": "fieldsplit",
+    "pc_fieldsplit_type": "schur",
+    "pc_fieldsplit_schur_fact_type": "upper",
+    "pc_fieldsplit_schur_precondition": "a11",
+    "fieldsplit_u_ksp_type": "preonly",
+    "fieldsplit_u_pc_type": "gamg",
+    "fieldsplit_u_pc_gamg_esteig_ksp_type": "cg",
+    "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
+    "fieldsplit_u_mg_levels_pc_type": "jacobi",
+    "fieldsplit_p_ksp_type": "preonly",
+    "fieldsplit_p_pc_type": "jacobi",
+}
+
+_REASONS = {
+    getattr(PETSc.SNES.ConvergedReason, k): k
+    for k in dir(PETSc.SNES.ConvergedReason)
+    if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)
+}
+_counter = itertools.count()
+
+
+def reason_name(reason: int) -> str:
+    """PETSc's name for a SNES converged reason (e.g. DIVERGED_LINE_SEARCH)."""
+    return _REASONS.get(reason, str(reason))
+
+
+class SolveError(RuntimeError):
+    """A nonlinear solve that did not converge (or produced NaN).
+
+    Attributes:
+        reason: PETSc's converged reason (negative).
+        iterations: Newton iterations taken.
+        residual: the last residual norm.
+    """
+
+    def __init__(self, message: str, reason: int = 0, iterations: int = 0, residual: float = float("nan")):
+        super().__init__(message)
+        self.reason = reason
+        self.iterations = iterations
+        self.residual = residual
+
+
+class NonlinearSolver:
+    """Newton (PETSc SNES) for F(u; v) = 0 with Dirichlet conditions.
+
+    The Jacobian is ``ufl.derivative(F, u)`` unless given. A preconditioning
+    form ``P`` (e.g. the Schur-complement preconditioner) may be supplied; it
+    is assembled beside the Jacobian.
+
+    Args:
+        F: residual form (UFL), linear in the test function.
+        u: the unknown Function, updated in place by :meth:`solve`.
+        bcs: Dirichlet boundary conditions.
+        J: Jacobian form; default ``ufl.derivative(F, u)``.
+        P: optional preconditioning bilinear form.
+        prefix: PETSc options prefix (unique per problem).
+        options: PETSc options merged over ``DIRECT_OPTIONS``.
+        fieldsplit: optional {name: dof indices (local, owned)} for
+            PC fieldsplit (names "u" and "p" for the Stokes split).
+    """
+
+    def __init__(
+        self,
+        F: ufl.Form,
+        u: fem.Function,
+        bcs: list,
+        J: ufl.Form | None = None,
+        P: ufl.Form | None = None,
+        prefix: str | None = None,
+        options: Mapping[str, object] | None = None,
+        fieldsplit: Mapping[str, np.ndarray] | None = None,
+    ):
+        self.u = u
+        self.bcs = list(bcs)
+        self._F = C.form(F)
+        self._J = C.form(ufl.derivative(F, u) if J is None else J)
+        self._P = C.form(P) if P is not None else None
+        comm = u.function_space.mesh.comm
+        self.prefix = prefix or f"granular_fem_{next(_counter)}_"
+        self.options = dict(DIRECT_OPTIONS)
+        self.options.update(options or {})
+
+        self.b = C.petsc_vec(u).duplicate()
+        self.A = C.create_matrix(self._J)
+        self.Pmat = C.create_matrix(self._P) if self._P is not None else None
+        self.x = C.petsc_vec(u).duplicate()
+
+        snes = PETSc.SNES().create(comm)
+        snes.setOptionsPrefix(self.prefix)
+        opts = PETSc.Options()
+        for key, value in self.options.items():
+            opts[self.prefix + key] = value
+        snes.setFunction(self._residual, self.b)
+        snes.setJacobian(self._jacobian, self.A, self.Pmat if self.Pmat is not None else self.A)
+        if fieldsplit:
+            pc = snes.getKSP().getPC()
+            pc.setType("fieldsplit")
+            pc.setFieldSplitIS(
+                *[(name, PETSc.IS().createGeneral(idx, comm=comm)) for name, idx in fieldsplit.items()]
+            )
+        snes.setFromOptions()
+        self.snes = snes
+        self.history: list[float] = []
+        snes.setMonitor(lambda s, it, norm: self.history.append(float(norm)))
+
+    def _update_u(self, x: PETSc.Vec) -> None:
+        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        x.copy(C.petsc_vec(self.u))
+        self.u.x.scatter_forward()
+
+    def _residual(self, snes, x, b) -> None:
+        self._update_u(x)
+        C.assemble_vector(b, self._F)
+        C.apply_lifting(b, [self._J], [self.bcs], x0=[x], alpha=-1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        C.set_bc(b, self.bcs, x, -1.0)
+
+    def _jacobian(self, snes, x, A, P) -> None:
+        C.assemble_matrix(A, self._J, self.bcs)
+        if self.Pmat is not None:
+            C.assemble_matrix(self.Pmat, self._P, self.bcs)
+
+    @property
+    def iterations(self) -> int:
+        """Newton iterations of the last solve."""
+        return self.snes.getIterationNumber()
+
+    @property
+    def linear_iterations(self) -> int:
+        """Krylov iterations summed over the last solve."""
+        return self.snes.getLinearSolveIterations()
+
+    def solve(self) -> int:
+        """Solve from the current ``u``; return Newton iterations or raise SolveError."""
+        self.history.clear()
+        C.petsc_vec(self.u).copy(self.x)
+        self.snes.solve(None, self.x)
+        reason = self.snes.getConvergedReason()
+        its = self.snes.getIterationNumber()
+        norm = self.history[-1] if self.history else float("nan")
+        if reason <= 0 or not np.isfinite(norm):
+            raise SolveError(
+                f"Newton did not converge ({reason_name(reason)}) after {its} iterations, "
+                f"residual {norm:.3e} (options prefix {self.prefix!r})",
+                reason,
+                its,
+                norm,
+            )
+        self._update_u(self.x)
+        if not np.all(np.isfinite(self.u.x.array)):
+            raise SolveError("Newton converged to a non-finite solution", reason, its, norm)
+        return its
+
+    def destroy(self) -> None:
+        """Free the PETSc objects and this problem's options."""
+        opts = PETSc.Options()
+        for key in self.options:
+            opts.delValue(self.prefix + key)
+        for obj in (self.snes, self.A, self.Pmat, self.b, self.x):
+            if obj is not None:
+                obj.destroy()

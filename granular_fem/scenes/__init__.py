@@ -1,0 +1,1 @@
+"""Scene builders: the reference problems, used by the demos and the tests."""

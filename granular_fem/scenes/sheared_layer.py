@@ -1,0 +1,120 @@
+"""Steady plane shear of a layer (2-D) or box (3-D) under a confining normal stress.
+
+The flow v = γ̇ y e1 between walls at y = 0 and y = H: the walls carry the
+tangential velocity (v1 = 0 at the bottom, γ̇ H at the top; v3 = 0 in 3-D)
+and the confining normal stress e2·T e2 = -P_wall, their normal velocity
+left free; the x-faces carry the exact velocity, the z-faces (3-D) are
+free-slip. This is homogeneous simple shear: the fabric is uniform, equal to
+the 0-D steady fabric, and the stress equals the 0-D model's (the FE solution
+must reproduce both to solver tolerance). It is the FE half of the 3-D
+calibration scene and the plane-Couette verification case.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from .. import _compat as C
+from ..fem import FreeSlip, NormalStress, SolverOptions, SteadyFlow, Velocity, box, rectangle
+from ..shape import GrainShape
+from ..stress import StressLaw
+
+__all__ = ["ShearedLayer", "build_sheared_layer", "mean_stress"]
+
+
+@dataclass(frozen=True)
+class ShearedLayer:
+    """The sheared layer's geometry and loading.
+
+    Attributes:
+        dim: 2 (rectangle) or 3 (box).
+        gamma_dot: shear rate γ̇ = ∂v1/∂y (1/s), nonzero.
+        P_wall: confining normal stress on the walls (Pa), > 0.
+        height: H, the wall separation (m).
+        length: extent in x (and z in 3-D) (m).
+        n: cells across the height (and per unit length along x, z).
+        cell: "simplex" or "tensor" (quadrilaterals / hexahedra).
+    """
+
+    dim: int = 3
+    gamma_dot: float = 1.0
+    P_wall: float = 1.0
+    height: float = 1.0
+    length: float = 1.0
+    n: int = 4
+    cell: str = "simplex"
+
+    def __post_init__(self) -> None:
+        if self.dim not in (2, 3):
+            raise ValueError(f"ShearedLayer: dim = {self.dim!r}; use 2 or 3")
+        if not np.isfinite(self.gamma_dot) or self.gamma_dot == 0:
+            raise ValueError(f"ShearedLayer: gamma_dot = {self.gamma_dot!r} must be a nonzero rate")
+        for name in ("P_wall", "height", "length"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"ShearedLayer: {name} = {value!r} must be positive")
+        if int(self.n) != self.n or self.n < 1:
+            raise ValueError(f"ShearedLayer: n = {self.n!r} must be a positive integer")
+        if self.cell not in ("simplex", "tensor"):
+            raise ValueError(f"ShearedLayer: cell = {self.cell!r}; use 'simplex' or 'tensor'")
+
+
+def build_sheared_layer(
+    config: ShearedLayer,
+    law: StressLaw,
+    shape: GrainShape | None = None,
+    options: SolverOptions = SolverOptions(),
+    comm: MPI.Comm = MPI.COMM_WORLD,
+) -> SteadyFlow:
+    """The steady problem of the sheared layer (call ``.solve()`` on it)."""
+    H, Lx, g, n = config.height, config.length, config.gamma_dot, config.n
+    nx = max(1, round(n * Lx / H))
+    if config.dim == 2:
+        cell = "triangle" if config.cell == "simplex" else "quadrilateral"
+        domain = rectangle(comm, Lx, H, nx, n, cell=cell)
+    else:
+        cell = "tetrahedron" if config.cell == "simplex" else "hexahedron"
+        domain = box(comm, (Lx, H, Lx), (nx, n, nx), cell=cell)
+    d = config.dim
+    wall_components = (0,) if d == 2 else (0, 2)
+    top = (g * H, 0.0) if d == 2 else (g * H, 0.0, 0.0)
+    bottom = (0.0,) * d
+
+    def exact(x):
+        v = np.zeros((d, x.shape[1]))
+        v[0] = g * x[1]
+        return v
+
+    conditions = [
+        Velocity("bottom", bottom, wall_components),
+        Velocity("top", top, wall_components),
+        NormalStress("bottom", config.P_wall),
+        NormalStress("top", config.P_wall),
+        Velocity("left", exact),
+        Velocity("right", exact),
+    ]
+    if d == 3:
+        conditions += [FreeSlip("back", 2), FreeSlip("front", 2)]
+    problem = SteadyFlow(domain, law, conditions, shape=shape, options=options)
+    problem.set_initial(velocity=exact, pressure=config.P_wall)
+    return problem
+
+
+def mean_stress(problem: SteadyFlow) -> np.ndarray:
+    """The volume average of the Cauchy stress T over the domain, (d, d)."""
+    msh, d = problem.domain.mesh, problem.domain.dim
+    comm = msh.comm
+    vol = comm.allreduce(
+        fem.assemble_scalar(C.form(fem.Constant(msh, C.ScalarType(1.0)) * ufl.dx)), op=MPI.SUM
+    )
+    out = np.empty((d, d))
+    for i in range(d):
+        for j in range(d):
+            local = fem.assemble_scalar(C.form(problem.stress[i, j] * problem.dx))
+            out[i, j] = comm.allreduce(local, op=MPI.SUM) / vol
+    return out
