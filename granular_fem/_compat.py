@@ -12,6 +12,13 @@ versions. The differences, by topic:
 * ``fem.Expression.eval(cells)`` (0.5) or ``eval(mesh, cells)`` (0.8+);
   ``element.interpolation_points()`` is a method up to 0.9, a property after;
 * lifting and boundary values: keyword ``scale`` (0.5) or ``alpha`` (0.7+);
+  ``apply_lifting`` needs ``x0=[]`` rather than None up to 0.9;
+* ``W.sub(i).collapse()`` returns the dof map as a list of ints, or (0.11) a
+  list holding one array (:func:`collapse`);
+* ``Expression.eval`` returns (cells, points * values) up to 0.9 and
+  (cells, points, *shape) on 0.11 (:func:`eval_expression` flattens);
+* XDMF cannot write a P2 field on 0.9+ (interpolate to P1 first); 0.5
+  silently writes vertex values; VTXWriter needs ADIOS2 (absent on Debian 12);
 * ``fem.form``: ``jit_params`` (0.5) or ``jit_options`` (0.6+);
 * gmsh I/O: ``dolfinx.io.gmshio`` returning a tuple (0.5-0.9) or
   ``dolfinx.io.gmsh`` returning ``MeshData`` (0.10+);
@@ -52,10 +59,13 @@ __all__ = [
     "assemble_vector",
     "gmsh_model_to_mesh",
     "basix_cell",
+    "collapse",
     "versions",
 ]
 
-DOLFINX_VERSION: tuple[int, int] = tuple(int(x) for x in dolfinx.__version__.split(".")[:2])
+DOLFINX_VERSION: tuple[int, int] = tuple(
+    int("".join(c for c in x if c.isdigit()) or 0) for x in dolfinx.__version__.split(".")[:2]
+)
 _V = DOLFINX_VERSION
 _OLD = _V < (0, 7)  # the UFL-element API of Debian 12's 0.5.2
 
@@ -127,6 +137,17 @@ def functionspace(mesh, el) -> fem.FunctionSpace:
     return fem.functionspace(mesh, el)
 
 
+def collapse(sub) -> tuple[fem.FunctionSpace, np.ndarray]:
+    """The collapsed space of a sub-space and its dof map into the parent (an int32 array).
+
+    0.11 returns the map as a list holding one array; earlier versions a list of ints.
+    """
+    V, m = sub.collapse()
+    if isinstance(m, (list, tuple)) and len(m) and isinstance(m[0], np.ndarray):
+        m = np.concatenate(m)
+    return V, np.asarray(m, dtype=np.int32)
+
+
 def petsc_vec(u: fem.Function) -> PETSc.Vec:
     """The PETSc vector that wraps a Function's degrees of freedom."""
     if _V < (0, 8):
@@ -161,8 +182,10 @@ def eval_expression(e: fem.Expression, mesh, cells: np.ndarray) -> np.ndarray:
     """Values of a compiled expression on ``cells``: shape (ncells, npoints * value_size)."""
     cells = np.asarray(cells, dtype=np.int32)
     if _V < (0, 8):
-        return e.eval(cells)
-    return e.eval(mesh, cells)
+        values = e.eval(cells)
+    else:
+        values = e.eval(mesh, cells)
+    return np.asarray(values).reshape(len(cells), -1)
 
 
 def form(a, jit_options: dict | None = None):
@@ -176,19 +199,16 @@ def form(a, jit_options: dict | None = None):
 
 def apply_lifting(b: PETSc.Vec, a: list, bcs: list, x0: list | None = None, alpha: float = 1.0) -> None:
     """B -= alpha * A (g - x0) for the Dirichlet conditions (``scale`` on 0.5)."""
-    x0 = [] if x0 is None else x0
+    x0 = [] if x0 is None else x0  # 0.5-0.9 need a list (None raises); 0.10+ accept both
     if _OLD:
         dolfinx.fem.petsc.apply_lifting(b, a, bcs=bcs, x0=x0, scale=alpha)
     else:
-        dolfinx.fem.petsc.apply_lifting(b, a, bcs=bcs, x0=x0 or None, alpha=alpha)
+        dolfinx.fem.petsc.apply_lifting(b, a, bcs=bcs, x0=x0, alpha=alpha)
 
 
 def set_bc(b: PETSc.Vec, bcs: list, x0: PETSc.Vec | None = None, alpha: float = 1.0) -> None:
     """Set b = alpha * (g - x0) at constrained dofs (``scale`` on 0.5)."""
-    if _OLD:
-        dolfinx.fem.petsc.set_bc(b, bcs, x0, alpha)
-    else:
-        dolfinx.fem.petsc.set_bc(b, bcs, x0, alpha)
+    dolfinx.fem.petsc.set_bc(b, bcs, x0, alpha)  # positional: 'scale' on 0.5, 'alpha' after
 
 
 def create_matrix(a) -> PETSc.Mat:

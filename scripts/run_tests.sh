@@ -8,7 +8,9 @@ PY=$1; MPIEXEC=$2; shift 2
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 export OMPI_MCA_rmaps_base_oversubscribe=1 PRTE_MCA_rmaps_default_mapping_policy=:oversubscribe
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
-echo "== lane: $("$PY" -c 'import mpi4py, dolfinx; from granular_fem import _compat as C; v = C.versions(); print(", ".join(f"{k} {x}" for k, x in v.items()))')"
+# a dolfinx that fails to import must fail the suite, not skip the FE tests
+export GRANULAR_FEM_REQUIRE_FEM=1
+echo "== lane: $("$PY" -c 'from mpi4py import MPI; import dolfinx; from granular_fem import _compat as C; v = C.versions(); print(", ".join(f"{k} {x}" for k, x in v.items()))')"
 echo "== lane: MPI $("$PY" -c 'from mpi4py import MPI; print(MPI.Get_library_version().replace(chr(0), "").splitlines()[0])')"
 
 check() {  # name rc

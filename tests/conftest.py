@@ -7,6 +7,21 @@ import tempfile
 
 import pytest
 
+try:  # first: the PyPI dolfinx wheel loads libmpi through mpi4py.MPI
+    from mpi4py import MPI  # noqa: F401
+except ImportError:
+    pass
+
+
+def pytest_sessionstart(session):
+    """Where CI says the FE stack must be there, a broken import fails the run, not skips it."""
+    import os
+
+    if os.environ.get("GRANULAR_FEM_REQUIRE_FEM") == "1":
+        import dolfinx  # noqa: F401
+
+        from granular_fem import _compat  # noqa: F401
+
 
 @pytest.fixture
 def mpi_tmp_path():

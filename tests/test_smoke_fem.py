@@ -29,7 +29,7 @@ def _stokes_poiseuille(n: int):
     P2 = C.element("Lagrange", msh, 2, (2,))
     P1 = C.element("Lagrange", msh, 1)
     W = C.functionspace(msh, C.mixed_element([P2, P1]))
-    V, _ = W.sub(0).collapse()
+    V, _ = C.collapse(W.sub(0))
     (u, p), (v, q) = ufl.TrialFunctions(W), ufl.TestFunctions(W)
     a = (ufl.inner(ufl.grad(u), ufl.grad(v)) - p * ufl.div(v) - q * ufl.div(u)) * ufl.dx
     zero = fem.Constant(msh, C.ScalarType(0.0))

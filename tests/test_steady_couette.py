@@ -47,16 +47,18 @@ def laws(d):
 
 
 @pytest.mark.parametrize("d", [2, 3])
-@pytest.mark.parametrize("fabric_degree", [0, 1])
-def test_couette_equals_zero_d(d, fabric_degree):
+@pytest.mark.parametrize("fabric_degree, periodic", [(0, False), (1, False), (1, True)])
+def test_couette_equals_zero_d(d, fabric_degree, periodic):
     from granular_fem.fem import SolverOptions
     from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
     from granular_fem.shape import GrainShape
 
     shape = GrainShape(0.5)
-    cfg = ShearedLayer(dim=d, gamma_dot=1.0, P_wall=P_WALL, n=2 if d == 3 else 4)
+    cfg = ShearedLayer(dim=d, gamma_dot=1.0, P_wall=P_WALL, n=2 if d == 3 else 4, periodic=periodic)
     for law in laws(d):
         problem = build_sheared_layer(cfg, law, shape, SolverOptions(fabric_degree=fabric_degree))
+        if periodic:  # start away from the answer: the periodic problem must find it
+            problem.set_initial(velocity=lambda x: np.vstack([x[1] ** 2] + [0 * x[0]] * (d - 1)))
         result = problem.solve()
         A0, T0 = zero_d_reference(law, shape, d)
         A = problem.fabric.values()

@@ -3,9 +3,12 @@
 Everything here imports dolfinx (through :mod:`granular_fem._compat`).
 """
 
+from mpi4py import MPI  # noqa: F401  (first: the PyPI wheel loads libmpi through mpi4py.MPI)
+
 from .boundary import FreeSlip, NormalStress, Traction, Velocity
 from .domain import Domain, box, load_gmsh, rectangle
 from .fabric_field import FabricField
+from .periodic import PeriodicConstraint
 from .solver import NonlinearSolver, SolveError
 from .steady import SolverOptions, SteadyFlow, SteadyResult
 
@@ -19,6 +22,7 @@ __all__ = [
     "NormalStress",
     "FreeSlip",
     "FabricField",
+    "PeriodicConstraint",
     "NonlinearSolver",
     "SolveError",
     "SolverOptions",

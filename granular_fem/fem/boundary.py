@@ -106,7 +106,7 @@ def _component_space(W, comps):
         sub = Vu.sub(comps[0])
     else:
         return None
-    return sub, sub.collapse()[0]
+    return sub, C.collapse(sub)[0]
 
 
 def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
@@ -161,7 +161,7 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
             if not 0 <= bc.axis < d:
                 raise ValueError(f"FreeSlip on {bc.boundary!r}: axis {bc.axis} is not < dimension {d}")
             sub = W.sub(0).sub(bc.axis)
-            Vc = sub.collapse()[0]
+            Vc = C.collapse(sub)[0]
             dofs = fem.locate_dofs_topological((sub, Vc), fdim, facets)
             dirichlet.append(fem.dirichletbc(fem.Function(Vc), dofs, sub))
         elif isinstance(bc, Traction):

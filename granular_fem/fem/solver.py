@@ -109,6 +109,8 @@ class NonlinearSolver:
         options: PETSc options merged over ``DIRECT_OPTIONS``.
         fieldsplit: optional {name: dof indices (local, owned)} for
             PC fieldsplit (names "u" and "p" for the Stokes split).
+        constraint: optional :class:`~granular_fem.fem.periodic.PeriodicConstraint`;
+            Newton then runs on the reduced unknowns (F_r = Pᵀ F, J_r = Pᵀ J P).
     """
 
     def __init__(
@@ -121,6 +123,7 @@ class NonlinearSolver:
         prefix: str | None = None,
         options: Mapping[str, object] | None = None,
         fieldsplit: Mapping[str, np.ndarray] | None = None,
+        constraint=None,
     ):
         self.u = u
         self.bcs = list(bcs)
@@ -136,14 +139,26 @@ class NonlinearSolver:
         self.A = C.create_matrix(self._J)
         self.Pmat = C.create_matrix(self._P) if self._P is not None else None
         self.x = C.petsc_vec(u).duplicate()
+        self.constraint = constraint
+        if constraint is not None:
+            if self._P is not None or fieldsplit:
+                raise ValueError("periodic constraints work with the direct linear solver only")
+            self.b_red = constraint.reduced_vector()
+            self.x_red = constraint.reduced_vector()
+            C.assemble_matrix(self.A, self._J, self.bcs)
+            self.A_red = self.A.ptap(constraint.P)
 
         snes = PETSc.SNES().create(comm)
         snes.setOptionsPrefix(self.prefix)
         opts = PETSc.Options()
         for key, value in self.options.items():
             opts[self.prefix + key] = value
-        snes.setFunction(self._residual, self.b)
-        snes.setJacobian(self._jacobian, self.A, self.Pmat if self.Pmat is not None else self.A)
+        if constraint is None:
+            snes.setFunction(self._residual, self.b)
+            snes.setJacobian(self._jacobian, self.A, self.Pmat if self.Pmat is not None else self.A)
+        else:
+            snes.setFunction(self._residual_reduced, self.b_red)
+            snes.setJacobian(self._jacobian_reduced, self.A_red, self.A_red)
         if fieldsplit:
             pc = snes.getKSP().getPC()
             pc.setType("fieldsplit")
@@ -172,6 +187,15 @@ class NonlinearSolver:
         if self.Pmat is not None:
             C.assemble_matrix(self.Pmat, self._P, self.bcs)
 
+    def _residual_reduced(self, snes, x_red, b_red) -> None:
+        self.constraint.prolong(x_red, self.x)
+        self._residual(snes, self.x, self.b)
+        self.constraint.P.multTranspose(self.b, b_red)
+
+    def _jacobian_reduced(self, snes, x_red, A, P) -> None:
+        C.assemble_matrix(self.A, self._J, self.bcs)
+        self.A.ptap(self.constraint.P, result=self.A_red)
+
     @property
     def iterations(self) -> int:
         """Newton iterations of the last solve."""
@@ -186,7 +210,12 @@ class NonlinearSolver:
         """Solve from the current ``u``; return Newton iterations or raise SolveError."""
         self.history.clear()
         C.petsc_vec(self.u).copy(self.x)
-        self.snes.solve(None, self.x)
+        if self.constraint is None:
+            self.snes.solve(None, self.x)
+        else:
+            self.constraint.restrict(self.x, self.x_red)
+            self.snes.solve(None, self.x_red)
+            self.constraint.prolong(self.x_red, self.x)
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         norm = self.history[-1] if self.history else float("nan")
@@ -208,6 +237,7 @@ class NonlinearSolver:
         opts = PETSc.Options()
         for key in self.options:
             opts.delValue(self.prefix + key)
-        for obj in (self.snes, self.A, self.Pmat, self.b, self.x):
+        extra = (self.b_red, self.x_red, self.A_red) if self.constraint is not None else ()
+        for obj in (self.snes, self.A, self.Pmat, self.b, self.x, *extra):
             if obj is not None:
                 obj.destroy()

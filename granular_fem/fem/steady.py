@@ -40,6 +40,7 @@ from . import forms
 from .boundary import build_boundary_data
 from .domain import Domain
 from .fabric_field import FabricField
+from .periodic import PeriodicConstraint
 from .solver import ITERATIVE_OPTIONS, NonlinearSolver, SolveError
 
 __all__ = ["SolverOptions", "SteadyFlow", "SteadyResult"]
@@ -118,7 +119,7 @@ class SteadyResult:
 
 def _owned_global_dofs(W, sub_index: int) -> np.ndarray:
     """Global indices of the owned dofs of sub-space ``sub_index`` of a mixed space."""
-    _, local = W.sub(sub_index).collapse()
+    _, local = C.collapse(W.sub(sub_index))
     local = np.asarray(local, dtype=np.int64)
     im, bs = W.dofmap.index_map, W.dofmap.index_map_bs
     owned = local[local < im.size_local * bs]
@@ -136,6 +137,9 @@ class SteadyFlow:
         body_force: g, body force per unit mass (vector, m/s²); None for none.
         density: bulk density ρ (kg/m³) multiplying g; default law.rho_s.
         options: discretisation and solver options.
+        periodic: optional (slave, master, translation): the slave boundary's
+            fields equal the master's at x + translation (e.g.
+            ("right", "left", (-length, 0))).
     """
 
     def __init__(
@@ -146,8 +150,10 @@ class SteadyFlow:
         shape: GrainShape | None = None,
         body_force: Sequence[float] | None = None,
         density: float | None = None,
-        options: SolverOptions = SolverOptions(),
+        options: SolverOptions | None = None,
+        periodic: tuple[str, str, Sequence[float]] | None = None,
     ):
+        options = options or SolverOptions()
         self.domain, self.law, self.shape, self.options = domain, law, shape, options
         msh = domain.mesh
         d = domain.dim
@@ -202,6 +208,12 @@ class SteadyFlow:
                 + (1.0 / eta_eff) * dp * q * dx
             )
             split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
+        self.constraint = None
+        if periodic is not None:
+            slave, master, shift = periodic
+            self.constraint = PeriodicConstraint(
+                domain, self.W, slave, master, shift, self.boundary.dirichlet
+            )
         self.solver = NonlinearSolver(
             F,
             self.w,
@@ -210,18 +222,19 @@ class SteadyFlow:
             prefix=options.prefix,
             options=solver_opts,
             fieldsplit=split,
+            constraint=self.constraint,
         )
 
     # -- initial state -------------------------------------------------------
     def set_initial(self, velocity=None, pressure: float | None = None) -> None:
         """Initial guess: a callable x -> (d, n) velocity and/or a uniform pressure."""
         if velocity is not None:
-            V, vmap = self.W.sub(0).collapse()
+            V, vmap = C.collapse(self.W.sub(0))
             f = fem.Function(V)
             f.interpolate(velocity)
             self.w.x.array[vmap] = f.x.array
         if pressure is not None:
-            _, pmap = self.W.sub(1).collapse()
+            _, pmap = C.collapse(self.W.sub(1))
             self.w.x.array[pmap] = pressure
         self.w.x.scatter_forward()
 
@@ -260,8 +273,8 @@ class SteadyFlow:
 
     def solve(self) -> SteadyResult:
         """Solve the steady problem (with the fabric fixed point if grains are elongated)."""
-        V, vmap = self.W.sub(0).collapse()
-        Q, pmap = self.W.sub(1).collapse()
+        V, vmap = C.collapse(self.W.sub(0))
+        Q, pmap = C.collapse(self.W.sub(1))
         result = SteadyResult(fem.Function(V), fem.Function(Q), None)
         comm = self.domain.comm
         if not self.has_fabric:

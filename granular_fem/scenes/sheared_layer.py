@@ -1,9 +1,9 @@
 """Steady plane shear of a layer (2-D) or box (3-D) under a confining normal stress.
 
-The flow v = γ̇ y e1 between walls at y = 0 and y = H: the walls carry the
-tangential velocity (v1 = 0 at the bottom, γ̇ H at the top; v3 = 0 in 3-D)
-and the confining normal stress e2·T e2 = -P_wall, their normal velocity
-left free; the x-faces carry the exact velocity, the z-faces (3-D) are
+The flow v = γ̇ y e1 between walls at y = 0 and y = H: the bottom wall is
+at rest (v = 0), the top wall moves at v1 = γ̇ H (v3 = 0 in 3-D) with its
+normal velocity free and the confining normal stress e2·T e2 = -P_wall; the
+x-faces are periodic or carry the exact velocity, the z-faces (3-D) are
 free-slip. This is homogeneous simple shear: the fabric is uniform, equal to
 the 0-D steady fabric, and the stress equals the 0-D model's (the FE solution
 must reproduce both to solver tolerance). It is the FE half of the 3-D
@@ -39,6 +39,7 @@ class ShearedLayer:
         length: extent in x (and z in 3-D) (m).
         n: cells across the height (and per unit length along x, z).
         cell: "simplex" or "tensor" (quadrilaterals / hexahedra).
+        periodic: the x-faces periodic (True) or carrying the exact velocity.
     """
 
     dim: int = 3
@@ -48,6 +49,7 @@ class ShearedLayer:
     length: float = 1.0
     n: int = 4
     cell: str = "simplex"
+    periodic: bool = False
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -68,7 +70,7 @@ def build_sheared_layer(
     config: ShearedLayer,
     law: StressLaw,
     shape: GrainShape | None = None,
-    options: SolverOptions = SolverOptions(),
+    options: SolverOptions | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
 ) -> SteadyFlow:
     """The steady problem of the sheared layer (call ``.solve()`` on it)."""
@@ -90,17 +92,20 @@ def build_sheared_layer(
         v[0] = g * x[1]
         return v
 
+    # the bottom wall holds all components (no rigid motion normal to the walls,
+    # which periodic sides would otherwise leave free); the top wall moves
+    # tangentially and carries the confining stress, its normal velocity free
     conditions = [
-        Velocity("bottom", bottom, wall_components),
+        Velocity("bottom", bottom),
         Velocity("top", top, wall_components),
-        NormalStress("bottom", config.P_wall),
         NormalStress("top", config.P_wall),
-        Velocity("left", exact),
-        Velocity("right", exact),
     ]
+    if not config.periodic:
+        conditions += [Velocity("left", exact), Velocity("right", exact)]
     if d == 3:
         conditions += [FreeSlip("back", 2), FreeSlip("front", 2)]
-    problem = SteadyFlow(domain, law, conditions, shape=shape, options=options)
+    periodic = ("right", "left", (-Lx,) + (0.0,) * (d - 1)) if config.periodic else None
+    problem = SteadyFlow(domain, law, conditions, shape=shape, options=options, periodic=periodic)
     problem.set_initial(velocity=exact, pressure=config.P_wall)
     return problem
 
