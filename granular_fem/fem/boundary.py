@@ -82,19 +82,37 @@ class BoundaryData:
     Attributes:
         dirichlet: the dolfinx DirichletBCs on the mixed space.
         traction: ∫ t · w ds, as a UFL form (or 0).
-        velocity_values: boundary name -> (Constant or Function) holding the wall velocity.
+        velocity_values: boundary name -> Function holding the wall velocity.
+        velocity_components: boundary name -> constrained components (None: all).
+        loads: boundary name -> Constant of a traction or normal stress (set ``.value``).
     """
 
     dirichlet: list
     traction: object
     velocity_values: dict
+    velocity_components: dict
+    loads: dict
+    _dim: int
 
     def set_velocity(self, boundary: str, value: Sequence[float]) -> None:
-        """Change a constant wall velocity in place (forms need no recompilation)."""
-        holder = self.velocity_values[boundary]
-        if not isinstance(holder, fem.Constant):
-            raise TypeError(f"the velocity on {boundary!r} is a field; interpolate into it instead")
-        holder.value[:] = np.asarray(value, dtype=float)[: holder.value.size]
+        """Change a wall velocity in place to a uniform value (no form is recompiled).
+
+        ``value`` has one entry per constrained component (or the full vector).
+        """
+        holder = self.velocity_values.get(boundary)
+        if holder is None:
+            raise KeyError(f"no velocity condition on {boundary!r}; there are {sorted(self.velocity_values)}")
+        value = np.atleast_1d(np.asarray(value, dtype=float))
+        bs = holder.function_space.dofmap.index_map_bs
+        if value.size not in (bs, self._dim):
+            raise ValueError(
+                f"set_velocity({boundary!r}): {value.size} values for {bs} constrained components"
+            )
+        comps = self.velocity_components.get(boundary)
+        if value.size != bs:
+            value = value[list(comps)] if comps is not None else value
+        holder.x.array.reshape(-1, bs)[:] = value[:bs]
+        holder.x.scatter_forward()
 
 
 def _component_space(W, comps):
@@ -123,7 +141,7 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
     fdim = msh.topology.dim - 1
     msh.topology.create_connectivity(fdim, msh.topology.dim)
     domain.require(sorted({c.boundary for c in conditions}))
-    dirichlet, values = [], {}
+    dirichlet, values, components, loads = [], {}, {}, {}
     traction = 0
     n = ufl.FacetNormal(msh)
     for bc in conditions:
@@ -137,6 +155,7 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
                     sub = build_boundary_data(domain, W, [comp], w_test)
                     dirichlet += sub.dirichlet
                     values[f"{bc.boundary}[{k}]"] = sub.velocity_values[bc.boundary]
+                    components[f"{bc.boundary}[{k}]"] = (k,)
                 continue
             sub, Vc = _component_space(W, comps)
             dofs = fem.locate_dofs_topological((sub, Vc), fdim, facets)
@@ -157,6 +176,7 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
                 holder.interpolate(lambda x, v=val: np.tile(v[:, None], (1, x.shape[1]))[: len(v)])
             dirichlet.append(fem.dirichletbc(holder, dofs, sub))
             values[bc.boundary] = holder
+            components[bc.boundary] = comps
         elif isinstance(bc, FreeSlip):
             if not 0 <= bc.axis < d:
                 raise ValueError(f"FreeSlip on {bc.boundary!r}: axis {bc.axis} is not < dimension {d}")
@@ -174,17 +194,17 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
                         f"Traction on {bc.boundary!r}: value has {val.size} components, need {d}"
                     )
                 t = fem.Constant(msh, val.astype(C.ScalarType))
-                values[bc.boundary] = t
+                loads[bc.boundary] = t
             traction = traction + ufl.dot(t, w_test) * domain.ds(bc.boundary)
         elif isinstance(bc, NormalStress):
             P = fem.Constant(msh, C.ScalarType(bc.P))
-            values[bc.boundary] = P
+            loads[bc.boundary] = P
             traction = traction + ufl.dot(-P * n, w_test) * domain.ds(bc.boundary)
         else:
             raise TypeError(
                 f"unknown boundary condition {bc!r}: use Velocity, Traction, NormalStress or FreeSlip"
             )
-    return BoundaryData(dirichlet, traction, values)
+    return BoundaryData(dirichlet, traction, values, components, loads, d)
 
 
 def _component_value(value, k, d):

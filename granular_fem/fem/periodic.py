@@ -161,6 +161,6 @@ class PeriodicConstraint:
         x_red.array[:] = x_full.array_r[self.nonslave_local]
 
     def prolong(self, x_red: PETSc.Vec, x_full: PETSc.Vec) -> None:
-        """x = P x_r, ghosts updated."""
+        """X = P x_r, ghosts updated."""
         self.P.mult(x_red, x_full)
         x_full.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)

@@ -1,0 +1,179 @@
+"""The transient solver on the 2-D shear channel.
+
+* Linear start (homogeneous flow): the FE history of A and of the wall
+  stress equals the core's 0-D model. With the exponential fabric integrator
+  a frozen velocity gradient is integrated exactly, so the agreement is to
+  the solver tolerances (Newton and coupling, 1e-10): there is no time
+  discretisation error to measure; with explicit Euler inside, the coupled
+  scheme shows Euler's order.
+* A smooth inhomogeneous start (inertia matters, every point flowing, a
+  rate-dependent power-law μ(I) so the problem is well-posed): the temporal
+  order of BDF1 and BDF2 by self-convergence against a small-step solution.
+* r_g = 0 carries no fabric and reduces to isotropic μ(I).
+* The thesis's "rate" weight started from rest is detected as ill-posed.
+* 1 and 2 ranks give the same history.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.fem
+
+pytest.importorskip("dolfinx")
+
+
+def _history(flow, every=1):
+    rows = []
+
+    def record(f, info):
+        if f.step_count % every == 0:
+            rows.append(
+                (f.t, *f.boundary_traction("top"), *(f.fabric.values()[0].ravel() if f.has_fabric else ()))
+            )
+
+    flow.run(callback=record)
+    return np.array(rows)
+
+
+def _reference(cfg, t_end, dt, method="exp"):
+    from granular_fem.homogeneous import HomogeneousConfig, SimpleShear, run_homogeneous
+    from granular_fem.scenes.shear_channel import channel_law
+
+    law, shape = channel_law(cfg)
+    return run_homogeneous(
+        HomogeneousConfig(
+            law, shape, SimpleShear(cfg.shear_rate, 2), t_end, dt, wall_pressure=cfg.P_wall, method=method
+        )
+    )
+
+
+@pytest.mark.parametrize("nu_weight", ["unit", "rate"])
+def test_linear_start_equals_zero_d(nu_weight):
+    import warnings
+
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    cfg = ShearChannel(r_g=0.5, ny=4, nx=1, nu_weight=nu_weight)
+    t_end, dt = cfg.time_of_strain(2.0), 0.1
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        flow = build_shear_channel(cfg, TimeStepping(dt=dt, t_end=t_end, on_ill_posed="warn"))
+        hist = _history(flow)
+    ref = _reference(cfg, t_end, dt)
+    assert np.allclose(hist[:, 0], ref.t[1:], atol=1e-12)
+    err_T12 = np.abs(hist[:, 1] - ref.T[1:, 0, 1])
+    err_A = np.abs(hist[:, 3:] - ref.A[1:].reshape(-1, 4)).max(axis=1)
+    half = len(hist) // 2
+    # up to strain 1 the FE history is the 0-D one to the solver tolerances (1e-10)
+    assert err_T12[:half].max() < 1e-10 and err_A[:half].max() < 1e-9
+    assert np.abs(hist[:, 2] - ref.T[1:, 1, 1])[:half].max() < 1e-9  # wall T22 = -P_wall
+    assert hist[-1, 3] > 0.75  # the fabric aligned (A11 -> 0.8244 at steady state)
+    ill = [w for w in caught if "ill-posed" in str(w.message)]
+    if nu_weight == "unit":
+        assert not ill
+        assert err_T12.max() < 1e-10 and err_A.max() < 1e-9
+    else:
+        # the "rate" weight is ill-posed even here: round-off departures from the
+        # homogeneous state grow exponentially (hidden by the homogeneous start)
+        assert ill
+        assert err_T12[-1] > 100 * max(err_T12[:half].max(), 1e-14)
+
+
+def test_coupled_scheme_keeps_the_integrator_order():
+    """With explicit Euler inside, the FE fabric error against the exact 0-D solution is O(dt)."""
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    cfg = ShearChannel(r_g=0.5, ny=2, nx=1)
+    t_end = cfg.time_of_strain(1.0)
+    exact = _reference(cfg, t_end, t_end / 4).A[-1]
+    errors = []
+    dts = [t_end / 8, t_end / 16, t_end / 32]
+    for dt in dts:
+        flow = build_shear_channel(cfg, TimeStepping(dt=dt, t_end=t_end, fabric_method="euler"))
+        flow.run()
+        errors.append(np.abs(flow.fabric.values()[0] - exact).max())
+    rates = np.diff(np.log(errors)) / np.diff(np.log(dts))
+    assert np.all(np.abs(rates - 1.0) < 0.15), (errors, rates)
+
+
+def test_spheres_carry_no_fabric_and_give_mu_p():
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    cfg = ShearChannel(r_g=0.0, ny=4, nx=1)
+    flow = build_shear_channel(cfg, TimeStepping(dt=0.25, t_end=cfg.time_of_strain(1.0)))
+    assert flow.fabric is None
+    hist = _history(flow)
+    # isotropic law in plane shear: tau22 = 0, so p = P_wall and |T12| = mu_s P_wall
+    assert np.allclose(hist[:, 1], -cfg.mu_s * cfg.P_wall, rtol=1e-9)
+    assert np.allclose(hist[:, 2], -cfg.P_wall, rtol=1e-9)
+
+
+def _smooth_start(scheme, dt, t_end):
+    """A well-posed inhomogeneous transient: rate-dependent μ(I), every point flowing."""
+    from mpi4py import MPI
+
+    from granular_fem.fem import NormalStress, Velocity, rectangle
+    from granular_fem.fem.transient import TimeStepping, TransientFlow
+    from granular_fem.friction import PowerLawFriction
+    from granular_fem.shape import GrainShape
+    from granular_fem.stress import StressLaw, phi_from_thesis
+
+    H, length = 2.0, 0.25
+    dom = rectangle(MPI.COMM_WORLD, length, H, 1, 8)
+    law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), phi_from_thesis(4.01), -0.26, d_g=0.05)
+    walls = [Velocity("bottom", (1.0,), (0,)), Velocity("top", (-1.0,), (0,))]
+    flow = TransientFlow(
+        dom,
+        law,
+        walls + [NormalStress("bottom", 0.1), NormalStress("top", 0.1)],
+        TimeStepping(dt=dt, t_end=t_end, scheme=scheme),
+        shape=GrainShape(0.5),
+        periodic=("right", "left", (-length, 0.0)),
+    )
+    flow.set_initial(
+        velocity=lambda x: np.vstack([1 - x[1] + 0.3 * np.sin(np.pi * x[1]), 0 * x[0]]), pressure=0.1
+    )
+    flow.run()
+    return flow
+
+
+@pytest.mark.parametrize("scheme, order", [("bdf1", 1.0), ("bdf2", 2.0)])
+def test_bdf_order_on_a_smooth_inhomogeneous_transient(scheme, order):
+    t_end = 0.4
+    ref = _smooth_start("bdf2", t_end / 128, t_end).velocity().x.array
+    dts = [t_end / 4, t_end / 8, t_end / 16]
+    errors = [np.abs(_smooth_start(scheme, dt, t_end).velocity().x.array - ref).max() for dt in dts]
+    rates = np.diff(np.log(errors)) / np.diff(np.log(dts))
+    assert np.all(rates > order - 0.2), (errors, rates)
+
+
+def test_rate_weight_from_rest_is_detected_as_ill_posed():
+    from granular_fem.fem.transient import IllPosedError, TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    cfg = ShearChannel(r_g=0.5, ny=8, nx=1, start="rest", nu_weight="rate")
+    flow = build_shear_channel(cfg, TimeStepping(dt=0.05, t_end=cfg.time_of_strain(1.0)))
+    with pytest.raises(IllPosedError, match="ill-posed"):
+        flow.run()
+    # nothing non-finite was left in the solution
+    assert np.all(np.isfinite(flow.w.x.array))
+
+
+@pytest.mark.mpi
+def test_parallel_history_equals_serial():
+    from mpi4py import MPI
+
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    cfg = ShearChannel(r_g=0.5, ny=8, nx=2, start="linear", reversal_strain=None)
+    runs = []
+    for comm in (MPI.COMM_WORLD, MPI.COMM_SELF):
+        flow = build_shear_channel(cfg, TimeStepping(dt=0.1, t_end=cfg.time_of_strain(1.0)), comm=comm)
+        runs.append(_history(flow)[:, :3])
+    assert np.abs(runs[0] - runs[1]).max() < 1e-10
