@@ -60,6 +60,7 @@ __all__ = [
     "gmsh_model_to_mesh",
     "basix_cell",
     "collapse",
+    "atan2",
     "versions",
 ]
 
@@ -186,6 +187,12 @@ def eval_expression(e: fem.Expression, mesh, cells: np.ndarray) -> np.ndarray:
     else:
         values = e.eval(mesh, cells)
     return np.asarray(values).reshape(len(cells), -1)
+
+
+def atan2(y, x):
+    """UFL's two-argument arctangent (``atan_2`` up to UFL 2023, ``atan2`` after)."""
+    f = getattr(ufl, "atan2", None) or ufl.atan_2
+    return f(y, x)
 
 
 def form(a, jit_options: dict | None = None):

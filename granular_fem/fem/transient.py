@@ -262,7 +262,13 @@ class TransientFlow:
     def set_initial(
         self, velocity: Callable | None = None, pressure: float | Callable | None = None, fabric=None
     ):
-        """Initial velocity (callable x -> (d, n)), pressure (number or callable) and fabric ((n,d,d) or (d,d))."""
+        """Set the initial state.
+
+        Args:
+            velocity: callable x -> (d, n) array.
+            pressure: a number or a callable x -> (n,) array.
+            fabric: (n, d, d) at the DG nodes, or one (d, d) for all.
+        """
         if velocity is not None:
             V, vmap = C.collapse(self.W.sub(0))
             f = fem.Function(V)
@@ -291,6 +297,13 @@ class TransientFlow:
         for name, arr in (("velocity/pressure", self.w.x.array),):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"set_initial: the initial {name} has NaN or Inf entries")
+
+    def scale_velocity(self, factor: float) -> None:
+        """Multiply the velocity and its BDF history by ``factor`` (e.g. -1: a kinematic reversal)."""
+        _, vmap = C.collapse(self.W.sub(0))
+        for f in (self.w, self.w_n, self.w_nm1):
+            f.x.array[vmap] *= factor
+            f.x.scatter_forward()
 
     # -- one step ------------------------------------------------------------
     def _set_bdf(self, dt: float) -> None:
@@ -370,9 +383,10 @@ class TransientFlow:
         dmin, where, frac = self._diag.evaluate()
         if frac > 0:
             msg = (
-                f"the law is ill-posed for the state at t = {self.t:.4g}: dτ/dγ̇ < 0 at {100 * frac:.1f} % of the "
-                "flowing nodes (the 'rate' ν-weight with ν < 0 makes the shear stress fall as the shear rate "
-                "rises: backward diffusion, growth at the grid scale; MODEL.md section 7). Use "
+                f"the law is ill-posed for the state at t = {self.t:.4g}: dτ/dγ̇ < 0 at "
+                f"{100 * frac:.1f} % of the flowing nodes (the 'rate' ν-weight with ν < 0 makes the "
+                "shear stress fall as the shear rate rises: backward diffusion, growth at the grid "
+                "scale; MODEL.md section 7). Use "
                 "nu_weight='unit', or on_ill_posed='warn' to continue a homogeneous flow that hides it."
             )
             self._ill_posed_message = msg
@@ -409,6 +423,11 @@ class TransientFlow:
         return self.history
 
     # -- fields and diagnostics ----------------------------------------------
+    @property
+    def dissipation_field(self) -> fem.Function:
+        """The dissipation density T:D at the DG nodes, updated after every step (W/m³)."""
+        return self._diag.D
+
     def velocity(self) -> fem.Function:
         """The current velocity (a collapsed copy, named "velocity")."""
         return _collapsed(self.w, 0, "velocity")

@@ -20,7 +20,7 @@ a rectangle. The strain unit is |ΔV|/H, the shear rate of the linear profile.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from mpi4py import MPI
@@ -32,7 +32,16 @@ from ..friction import ConstantFriction
 from ..shape import GrainShape
 from ..stress import StressLaw, phi_from_thesis
 
-__all__ = ["ShearChannel", "channel_law", "build_shear_channel", "set_wall_speed", "THESIS_R05"]
+__all__ = [
+    "ShearChannel",
+    "ChannelRun",
+    "channel_law",
+    "build_shear_channel",
+    "set_wall_speed",
+    "run_channel",
+    "summarise",
+    "THESIS_R05",
+]
 
 #: The thesis's 2-D parameters for r_g = 0.5 (Table 3.2): (φ_thesis, η).
 THESIS_R05 = (4.01, -0.26)
@@ -57,8 +66,17 @@ class ShearChannel:
         ny: cells across the height.
         nx: cells along the length.
         density: bulk density ρ (kg/m³).
+        reversal: "field" (default): at the reversal the whole velocity field
+            (and its BDF history) changes sign with the walls, the quasi-static
+            limit in which the thesis reverses the shear (its velocity profile
+            stays linear); "walls": only the walls flip and inertia carries the
+            interior (with ρ = 1, P_wall = 0.1 the layer takes ~ρVH/(μ_s P_wall)
+            = 50 s to re-shear: the interior coasts meanwhile).
         reversal_strain: strain |ΔV| t/H at which the walls reverse; None for none.
-        delta: the regularisation rate δ (1/s).
+        delta: the regularisation rate δ (1/s); 1e-3 of the wall shear rate by
+            default: the homogeneous stress then differs from δ = 0 by a relative
+            δ²/(2|D|²) ~ 1e-6, and Newton copes with the reversal, where the
+            near-wall shear rate passes through zero (see docs/stability.md).
     """
 
     r_g: float = 0.5
@@ -74,11 +92,14 @@ class ShearChannel:
     ny: int = 16
     nx: int = 2
     density: float = 1.0
+    reversal: str = "field"
     reversal_strain: float | None = None
-    delta: float = 1e-6
+    delta: float = 1e-3
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
+        if self.reversal not in ("field", "walls"):
+            raise ValueError(f"ShearChannel: reversal = {self.reversal!r}; use 'field' or 'walls'")
         if self.start not in ("linear", "rest"):
             raise ValueError(f"ShearChannel: start = {self.start!r}; use 'linear' or 'rest'")
         for name in ("V_wall", "P_wall", "height", "length", "density", "delta"):
@@ -165,3 +186,160 @@ def set_wall_speed(flow: TransientFlow, V: float) -> None:
     """Set the bottom wall to +V and the top to -V, in place (V < 0 is the reversed shear)."""
     flow.boundary.set_velocity("bottom", (V,))
     flow.boundary.set_velocity("top", (-V,))
+
+
+@dataclass
+class ChannelRun:
+    """The history of one channel run (one row per accepted step, plus t = 0).
+
+    Attributes:
+        config: the channel.
+        t: times (s).
+        strain: |ΔV| t / H, the strain of the linear profile.
+        wall_T12: mean T12 on the top wall (Pa) (its traction's tangential component).
+        wall_T22: mean T22 on the top wall (Pa).
+        A: volume-averaged fabric (nt, 2, 2).
+        newton: Newton iterations per step.
+        min_dissipation: minimum dissipation density per step (W/m³).
+        status: "completed" or the reason the run stopped.
+        reversal_strain: strain of the reversal (None if none).
+    """
+
+    config: ShearChannel
+    t: list = field(default_factory=list)
+    strain: list = field(default_factory=list)
+    wall_T12: list = field(default_factory=list)
+    wall_T22: list = field(default_factory=list)
+    A: list = field(default_factory=list)
+    newton: list = field(default_factory=list)
+    min_dissipation: list = field(default_factory=list)
+    status: str = "completed"
+    reversal_strain: float | None = None
+
+    def arrays(self) -> dict:
+        """The history as NumPy arrays."""
+        return {
+            k: np.asarray(getattr(self, k))
+            for k in ("t", "strain", "wall_T12", "wall_T22", "A", "newton", "min_dissipation")
+        }
+
+
+def _mean_fabric(flow: TransientFlow) -> np.ndarray:
+    if not flow.has_fabric:
+        return np.eye(2) / 2
+    import ufl
+    from dolfinx import fem
+
+    from .. import _compat as C
+
+    comm = flow.domain.comm
+    dx = ufl.dx(domain=flow.domain.mesh)
+    one = fem.Constant(flow.domain.mesh, C.ScalarType(1.0))
+    vol = comm.allreduce(fem.assemble_scalar(C.form(one * dx)), op=MPI.SUM)
+    A = flow.fabric.A
+    return np.array(
+        [
+            [comm.allreduce(fem.assemble_scalar(C.form(A[i, j] * dx)), op=MPI.SUM) / vol for j in range(2)]
+            for i in range(2)
+        ]
+    )
+
+
+def run_channel(
+    cfg: ShearChannel,
+    stepping: TimeStepping,
+    total_strain: float,
+    options: SolverOptions | None = None,
+    writer_path=None,
+    write_every: int = 1,
+    progress=None,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+) -> ChannelRun:
+    """Run the channel to ``total_strain`` (reversing at cfg.reversal_strain), recording its history.
+
+    An ill-posed or failed run is not an exception here: the history up to
+    the failure is returned with ``status`` naming the cause (and nothing
+    non-finite in it).
+    """
+    from ..fem.output import FIELD_NAMES, XDMFSeries, fabric_fields
+    from ..fem.transient import TransientError
+
+    flow = build_shear_channel(cfg, stepping, options, comm=comm)
+    run = ChannelRun(cfg, reversal_strain=cfg.reversal_strain)
+    rate = abs(cfg.shear_rate)
+    writer = None
+    if writer_path is not None:
+        import ufl
+
+        v, p = ufl.split(flow.w)
+        fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["pressure"]: p, FIELD_NAMES["stress"]: flow.stress}
+        fields[FIELD_NAMES["dissipation"]] = flow.dissipation_field
+        if flow.has_fabric:
+            fields[FIELD_NAMES["fabric"]] = flow.fabric.A
+            fields.update(fabric_fields(flow.fabric.A))
+        writer = XDMFSeries(writer_path, flow.domain.mesh, fields)
+        writer.write(0.0)
+
+    def record(f: TransientFlow, info) -> None:
+        tr = f.boundary_traction("top")
+        run.t.append(f.t)
+        run.strain.append(rate * f.t)
+        run.wall_T12.append(tr[0])
+        run.wall_T22.append(tr[1])
+        run.A.append(_mean_fabric(f))
+        if info is not None:
+            run.newton.append(info.newton_iterations)
+            run.min_dissipation.append(info.min_dissipation)
+        if writer is not None and info is not None and f.step_count % write_every == 0:
+            writer.write(f.t)
+
+    record(flow, None)
+    t_rev = cfg.time_of_strain(cfg.reversal_strain) if cfg.reversal_strain is not None else None
+    t_end = cfg.time_of_strain(total_strain)
+    try:
+        if t_rev is not None and t_rev < t_end:
+            flow.run(t_rev, callback=record, progress=progress)
+            set_wall_speed(flow, -cfg.V_wall)
+            if cfg.reversal == "field":
+                flow.scale_velocity(-1.0)
+        flow.run(t_end, callback=record, progress=progress)
+    except TransientError as exc:
+        run.status = f"stopped at t = {flow.t:.4g}: {exc}"
+    return run
+
+
+def summarise(run: ChannelRun) -> dict:
+    """The summary numbers of a run (MODEL.md 6.2; issue list of the scene)."""
+    h = run.arrays()
+    cfg = run.config
+    P = cfg.P_wall
+    strain = h["strain"]
+    forward = strain <= (run.reversal_strain if run.reversal_strain is not None else np.inf) + 1e-12
+    if forward.sum() < 2:
+        return {"status": run.status}
+    A = h["A"][forward]
+    T12 = h["wall_T12"][forward] / P
+    eig = np.linalg.eigvalsh(A[-1])[::-1]
+    dA11 = A[:, 0, 0] - A[0, 0, 0]
+    target = 0.95 * dA11[-1]
+    reach = np.flatnonzero(np.abs(dA11) >= abs(target) - 1e-15) if abs(dA11[-1]) > 1e-12 else []
+    i_min = int(np.argmin(np.abs(T12)))
+    out = {
+        "status": run.status,
+        "steady_A_eigenvalues": eig.tolist(),
+        "steady_A11_A12_A22": [A[-1, 0, 0], A[-1, 0, 1], A[-1, 1, 1]],
+        "steady_wall_T12_over_P": float(T12[-1]),
+        "min_wall_abs_T12_over_P": float(abs(T12[i_min])),
+        "strain_of_min": float(strain[forward][i_min]),
+        "strain_to_95pct_A11": float(strain[forward][reach[0]]) if len(reach) else None,
+        "newton_per_step_mean": float(np.mean(h["newton"])) if len(h["newton"]) else 0.0,
+        "newton_per_step_max": int(np.max(h["newton"])) if len(h["newton"]) else 0,
+        "min_dissipation": float(np.min(h["min_dissipation"])) if len(h["min_dissipation"]) else None,
+        "final_strain": float(strain[-1]),
+    }
+    if run.reversal_strain is not None and (~forward).any():
+        Ar = h["A"][~forward]
+        out["after_reversal_A11_A12_A22"] = [Ar[-1, 0, 0], Ar[-1, 0, 1], Ar[-1, 1, 1]]
+        out["after_reversal_wall_T12_over_P"] = float(h["wall_T12"][~forward][-1] / P)
+        out["min_abs_A12_after_reversal"] = float(np.min(np.abs(Ar[:, 0, 1])))
+    return out

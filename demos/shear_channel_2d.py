@@ -1,0 +1,86 @@
+# %% [markdown]
+# # The 2-D shear channel with shear reversal (thesis chapter 3)
+#
+# Grains between two walls moving at V_bottom = +1 and V_top = -1 (no slip),
+# confined by the normal stress e2·T e2 = -P_wall (P_wall = 0.1) on the walls,
+# no gravity, μ = μ_s = 0.4, isotropic initial fabric, periodic sides:
+#
+#     ρ ∂v/∂t = div T,  div v = 0,  T = -p 1 + τ(D, A, p),
+#     dA/dt = W A - A W + λ (D A + A D - 2 (A:D) A) - ψ |D| (A - 1/2),
+#
+# with τ the thesis's 2-D law (3.12, ν = η) in the library's normalisation
+# (MODEL.md 3). r_g ∈ {0, 0.2, 0.5}; both ν weights ("unit", the default,
+# and the thesis's "rate"); two starts (the thesis's linear profile, and
+# rest); after steady state the shear is reversed. Outputs go to
+# results/shear_channel_2d/: XDMF per case, the charts (thesis Figs.
+# 3.5-3.10), summary.json.
+#
+# r_g = 0.2 has no published 2-D parameters. The stand-in used here (see
+# docs/validation.md) interpolates φ and η linearly in r_g between spheres
+# (φ = 1, η = 0) and the thesis's r_g = 0.5 values: φ = 1.734, η = -0.104.
+#
+# Run: `.venv/bin/python demos/shear_channel_2d.py [--quick]`, or in parallel
+# `mpirun -n 2 .venv/bin/python demos/shear_channel_2d.py`.
+
+# %%
+import argparse
+import json
+import os
+import pathlib
+import time
+
+from mpi4py import MPI
+
+from granular_fem.fem.transient import TimeStepping
+from granular_fem.plots import channel_figure
+from granular_fem.scenes.shear_channel import ShearChannel, run_channel, summarise
+from granular_fem.stress import phi_from_thesis
+
+parser = argparse.ArgumentParser(description=__doc__)
+parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
+parser.add_argument("--out", default="results/shear_channel_2d")
+args = parser.parse_args()
+quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
+comm = MPI.COMM_WORLD
+out = pathlib.Path(args.out)
+
+# %% parameters
+ny, dt = (8, 0.1) if quick else (32, 0.05)
+forward, total = (2.0, 3.0) if quick else (6.0, 12.0)
+phi_r02 = 1.0 + 0.2 / 0.5 * (phi_from_thesis(4.01) - 1.0)
+eta_r02 = 0.2 / 0.5 * -0.26
+cases = [(0.0, "unit")] + [(r, w) for r in (0.2, 0.5) for w in ("unit", "rate")]
+
+# %% runs
+summary, runs = {}, {}
+for start in ("linear", "rest"):
+    runs[start] = {}
+    for r_g, weight in cases:
+        params = {"phi": phi_r02, "eta": eta_r02} if r_g == 0.2 else {}
+        cfg = ShearChannel(r_g=r_g, nu_weight=weight, start=start, ny=ny, reversal_strain=forward, **params)
+        # the homogeneous linear start hides the rate weight's ill-posedness: continue and report it
+        stepping = TimeStepping(dt=dt, t_end=1.0, on_ill_posed="warn" if start == "linear" else "stop")
+        label = f"r_g={r_g} {weight} {start}" if r_g else f"r_g=0 {start}"
+        t0 = time.perf_counter()
+        xdmf = out / f"{label.replace(' ', '_').replace('=', '')}.xdmf"
+        run = run_channel(cfg, stepping, total, writer_path=xdmf, write_every=4)
+        runs[start][label] = run
+        summary[label] = summarise(run) | {"wall_time_s": time.perf_counter() - t0, "ny": ny, "dt": dt}
+        if comm.rank == 0:
+            s = summary[label]
+            print(
+                f"{label:24s} {s['status'][:60]:60s} T12/P steady {s.get('steady_wall_T12_over_P', float('nan')):+.4f}"
+                f" ({summary[label]['wall_time_s']:.1f} s)",
+                flush=True,
+            )
+
+# %% outputs
+if comm.rank == 0:
+    for start, rs in runs.items():
+        channel_figure(
+            rs,
+            out / f"channel_{start}_start.png",
+            f"shear channel, {start} start, reversal at strain {forward}",
+        )
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    print(f"wrote {out}/summary.json and the charts")

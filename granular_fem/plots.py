@@ -1,0 +1,90 @@
+"""Charts of histories (matplotlib, off-screen): the channel's Figures 3.5-3.10 and more.
+
+Imports matplotlib lazily with the Agg backend, so it works without a display
+and on any rank (call it on rank 0 only).
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+__all__ = ["channel_figure", "work_precision"]
+
+_COLOURS = {0.0: "tab:gray", 0.2: "tab:blue", 0.5: "tab:red"}
+_STYLES = {"unit": "-", "rate": "--"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def channel_figure(runs: dict, path: str | pathlib.Path, title: str) -> pathlib.Path:
+    """Four panels: wall T12/P_wall and the fabric against strain, T12 against A11 and A12.
+
+    Args:
+        runs: label -> :class:`~granular_fem.scenes.shear_channel.ChannelRun`.
+        path: PNG file to write.
+        title: figure title.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(2, 2, figsize=(11, 8))
+    for label, run in runs.items():
+        h = run.arrays()
+        if len(h["t"]) < 2:
+            continue
+        cfg = run.config
+        c = _COLOURS.get(cfg.r_g, None)
+        ls = _STYLES.get(cfg.nu_weight, "-") if cfg.r_g != 0.0 else ":"
+        s, T12, A = h["strain"], h["wall_T12"] / cfg.P_wall, h["A"]
+        ax[0, 0].plot(s, T12, ls, color=c, label=label)
+        ax[0, 1].plot(s, A[:, 0, 0], ls, color=c, label=f"{label}: A11")
+        ax[0, 1].plot(s, A[:, 1, 1], ls, color=c, alpha=0.6)
+        ax[0, 1].plot(s, A[:, 0, 1], ls, color=c, alpha=0.35)
+        ax[1, 0].plot(A[:, 0, 0], T12, ls, color=c, label=label)
+        ax[1, 1].plot(A[:, 0, 1], T12, ls, color=c, label=label)
+        if run.reversal_strain is not None:
+            for a in ax[0]:
+                a.axvline(run.reversal_strain, color="k", lw=0.5, alpha=0.3)
+    ax[0, 0].set(
+        xlabel="strain |ΔV| t / H", ylabel="wall T12 / P_wall", title="shear stress (thesis Fig. 3.5)"
+    )
+    ax[0, 1].set(xlabel="strain", ylabel="A11 (dark), A22, A12 (light)", title="fabric (Figs. 3.7-3.8)")
+    ax[1, 0].set(xlabel="A11", ylabel="wall T12 / P_wall", title="T12 against A11 (Fig. 3.9)")
+    ax[1, 1].set(xlabel="A12", ylabel="wall T12 / P_wall", title="T12 against A12 (Fig. 3.10)")
+    for a in ax.ravel():
+        a.grid(alpha=0.3)
+    ax[0, 0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def work_precision(curves: dict, path, xlabel: str, ylabel: str, title: str, loglog: bool = True):
+    """A work-precision chart: label -> (x values, y values), one curve each."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for label, (x, y) in curves.items():
+        ax.plot(np.asarray(x), np.asarray(y), "o-", label=label)
+    if loglog:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
