@@ -46,7 +46,7 @@ ITERATIVE_OPTIONS: dict[str, object] = {
     "snes_stol": 0.0,
     "snes_max_it": 40,
     "ksp_type": "fgmres",
-    "ksp_rtol": 1e-8,
+    "ksp_rtol": 1e-7,
     "ksp_atol": 1e-14,
     "ksp_max_it": 500,
     "ksp_gmres_restart": 200,

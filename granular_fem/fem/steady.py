@@ -123,7 +123,7 @@ def _owned_global_dofs(W, sub_index: int) -> np.ndarray:
     local = np.asarray(local, dtype=np.int64)
     im, bs = W.dofmap.index_map, W.dofmap.index_map_bs
     owned = local[local < im.size_local * bs]
-    return (owned + im.local_range[0] * bs).astype(np.int32)
+    return np.sort(owned + im.local_range[0] * bs).astype(np.int32)
 
 
 class SteadyFlow:
@@ -203,10 +203,10 @@ class SteadyFlow:
             Dv = ufl.sym(ufl.grad(v))
             Dd = ufl.sqrt(ufl.inner(Dv, Dv) + self.delta**2)
             eta_eff = law.c * forms.positive_pressure(p, self.p_min) * law.friction.mu_s * law.phi / (2 * Dd)
-            P = (
-                2 * eta_eff * ufl.inner(ufl.sym(ufl.grad(du)), ufl.sym(ufl.grad(w_test))) * dx
-                + (1.0 / eta_eff) * dp * q * dx
-            )
+            # the Jacobian itself (its velocity block is the consistent tangent, which
+            # is rank-deficient along N for a rate-independent law, so a Picard
+            # viscous operator preconditions it poorly) plus the scaled pressure mass
+            P = ufl.derivative(F, self.w) + (1.0 / eta_eff) * dp * q * dx
             split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
         self.constraint = None
         if periodic is not None:

@@ -52,6 +52,9 @@ from .periodic import PeriodicConstraint
 from .solver import NonlinearSolver, SolveError
 from .steady import SolverOptions
 
+#: Roughness above which, where the law is ill-posed, the growth is called grid-scale.
+GRID_SCALE_ROUGHNESS = 1e-3
+
 __all__ = ["TimeStepping", "TransientFlow", "TransientError", "StepInfo", "IllPosedError"]
 
 
@@ -130,6 +133,7 @@ class StepInfo:
         min_dissipation: minimum dissipation density over the DG nodes (W/m³).
         min_dissipation_at: coordinates of that node.
         ill_posed_fraction: fraction of flowing nodes where ∂τ/∂γ̇ < 0.
+        roughness: the grid-scale roughness R of the velocity (see _NodalDiagnostics).
         elapsed: wall time of the step (s).
     """
 
@@ -141,6 +145,7 @@ class StepInfo:
     min_dissipation: float
     min_dissipation_at: tuple
     ill_posed_fraction: float
+    roughness: float
     elapsed: float
 
 
@@ -381,6 +386,16 @@ class TransientFlow:
         self.t += dt
         self.step_count += 1
         dmin, where, frac = self._diag.evaluate()
+        rough = self._diag.roughness()
+        if self._diag.first_roughness is None:
+            self._diag.first_roughness = rough
+        if frac > 0 and rough > GRID_SCALE_ROUGHNESS and rough > 100 * self._diag.first_roughness:
+            raise IllPosedError(
+                f"grid-scale growth detected at t = {self.t:.4g}: the velocity-gradient roughness rose from "
+                f"{self._diag.first_roughness:.2e} to {rough:.2e} while the law is ill-posed for the state "
+                f"({100 * frac:.0f} % of the flowing nodes have dτ/dγ̇ < 0: the 'rate' ν-weight with ν < 0, "
+                "MODEL.md section 7); the solution is no longer meaningful and was not continued"
+            )
         if frac > 0:
             msg = (
                 f"the law is ill-posed for the state at t = {self.t:.4g}: dτ/dγ̇ < 0 at "
@@ -394,7 +409,9 @@ class TransientFlow:
                 raise IllPosedError(msg)
             if not any(h.ill_posed_fraction > 0 for h in self.history):
                 warnings.warn(msg, RuntimeWarning, stacklevel=2)
-        info = StepInfo(self.t, dt, newton, passes, halvings, dmin, where, frac, _time.perf_counter() - t0)
+        info = StepInfo(
+            self.t, dt, newton, passes, halvings, dmin, where, frac, rough, _time.perf_counter() - t0
+        )
         self.history.append(info)
         return info
 
@@ -506,6 +523,21 @@ class _NodalDiagnostics:
         self._P_expr = C.expression(p_plus, C.interpolation_points(self.S), msh)
         self.check_rate = flow.law.nu != 0.0 and flow.law.nu_weight == "rate"
         self.X = self.S.tabulate_dof_coordinates()
+        # grid-scale roughness: the jump of the velocity gradient across interior
+        # facets relative to the gradient itself, R = sqrt(Σ_F ∫_F h [[∇v]]² dS / ∫ |∇v|² dx);
+        # O(h^k)-small for a resolved flow, O(1) for a grid-scale mode
+        h = ufl.CellDiameter(msh)
+        jump = ufl.jump(ufl.grad(v))
+        self._rough_num = C.form(ufl.avg(h) * ufl.inner(jump, jump) * ufl.dS)
+        self._rough_den = C.form(ufl.inner(ufl.grad(v), ufl.grad(v)) * ufl.dx)
+        self.first_roughness: float | None = None
+
+    def roughness(self) -> float:
+        """The grid-scale roughness indicator R of the current velocity."""
+        comm = self.flow.domain.comm
+        num = comm.allreduce(fem.assemble_scalar(self._rough_num), op=MPI.SUM)
+        den = comm.allreduce(fem.assemble_scalar(self._rough_den), op=MPI.SUM)
+        return float(np.sqrt(max(num, 0.0) / den)) if den > 0 else 0.0
 
     def evaluate(self) -> tuple[float, tuple, float]:
         comm = self.flow.domain.comm
