@@ -108,8 +108,10 @@ def test_spheres_carry_no_fabric_and_give_mu_p():
     flow = build_shear_channel(cfg, TimeStepping(dt=0.25, t_end=cfg.time_of_strain(1.0)))
     assert flow.fabric is None
     hist = _history(flow)
-    # isotropic law in plane shear: tau22 = 0, so p = P_wall and |T12| = mu_s P_wall
-    assert np.allclose(hist[:, 1], -cfg.mu_s * cfg.P_wall, rtol=1e-9)
+    # isotropic law in plane shear: tau22 = 0, so p = P_wall and T12 = mu_s P_wall sqrt(2) D12/|D|_delta
+    g = cfg.shear_rate
+    T12 = cfg.mu_s * cfg.P_wall * np.sqrt(2.0) * (g / 2) / np.sqrt(g**2 / 2 + cfg.delta**2)
+    assert np.allclose(hist[:, 1], T12, rtol=1e-9)
     assert np.allclose(hist[:, 2], -cfg.P_wall, rtol=1e-9)
 
 
