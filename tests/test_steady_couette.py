@@ -86,3 +86,32 @@ def test_couette_isotropic_needs_no_fabric():
     I = 1.0 * 0.01 / np.sqrt(P_WALL / 1.0)
     assert T[0, 1] == pytest.approx((0.4 + 0.5 * I**0.4) * P_WALL, rel=1e-9)
     assert T[1, 1] == pytest.approx(-P_WALL, rel=1e-12)
+
+
+def test_tension_is_rejected():
+    """A pulling 'confining' traction gives p < 0: the solve must say so, not return it."""
+    from granular_fem.fem import SolveError, SolverOptions, Traction, Velocity, rectangle
+    from granular_fem.fem.steady import SteadyFlow
+    from granular_fem.friction import PowerLawFriction
+    from granular_fem.stress import StressLaw
+
+    from mpi4py import MPI
+
+    dom = rectangle(MPI.COMM_WORLD, 1.0, 1.0, 2, 2)
+    law = StressLaw.isotropic(PowerLawFriction(0.4, 0.5, 0.4), d_g=0.01)
+    exact = lambda x: np.vstack([x[1], 0 * x[0]])  # noqa: E731
+    problem = SteadyFlow(
+        dom,
+        law,
+        [
+            Velocity("bottom", (0.0, 0.0)),
+            Velocity("left", exact),
+            Velocity("right", exact),
+            Velocity("top", (1.0,), (0,)),
+            Traction("top", (0.0, +0.1)),
+        ],
+        options=SolverOptions(),
+    )
+    problem.set_initial(velocity=exact, pressure=0.1)
+    with pytest.raises(SolveError, match="tension"):
+        problem.solve()

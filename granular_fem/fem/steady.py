@@ -303,16 +303,31 @@ class SteadyFlow:
         result.velocity.x.array[:] = self.w.x.array[vmap]
         result.pressure.x.array[:] = self.w.x.array[pmap]
         result.velocity.name, result.pressure.name = "velocity", "pressure"
+        self.check_pressure(result)
         return result
 
-    def check_pressure(self, result: SteadyResult, where_flowing: float = 0.0) -> float:
-        """Minimum pressure over the nodes; raise if p <= p_min (the law needs p > 0)."""
-        pmin = result.pressure.x.array.min(initial=np.inf)
-        pmin = self.domain.comm.allreduce(pmin, op=MPI.MIN)
-        if pmin <= float(self.p_min.value):
+    def check_pressure(self, result: SteadyResult, rtol: float = 1e-3) -> float:
+        """Minimum nodal pressure; raise where the grains would be in tension.
+
+        μ(I) needs p > 0 (I = γ̇ d_g sqrt(ρ_s/p)). A free surface has p → 0, where
+        the discrete p may dip slightly below zero (-7e-5 max|p| in the Bagnold
+        case on 4 cells), so that is allowed; a pressure below -rtol max|p| means the
+        converged state has the grains pulled apart, which the law cannot
+        describe (the forms saw p₊ = max(p, p_min) there): that is an error.
+        Called by :meth:`solve`.
+        """
+        comm = self.domain.comm
+        arr = result.pressure.x.array
+        pmin = comm.allreduce(arr.min(initial=np.inf), op=MPI.MIN)
+        pmax = comm.allreduce(np.abs(arr).max(initial=0.0), op=MPI.MAX)
+        if pmin < -rtol * max(pmax, 1e-300):
+            X = result.pressure.function_space.tabulate_dof_coordinates()
+            local = (arr.min(initial=np.inf), tuple(X[int(np.argmin(arr))]) if arr.size else ())
+            _, where = min(comm.allgather(local), key=lambda x: x[0])
             raise SolveError(
-                f"the solution has p = {pmin:.3e} <= p_min = {float(self.p_min.value):g}: μ(I) needs p > 0; "
-                "check the confining stress or the body force direction"
+                f"the steady solution has p = {pmin:.3e} < 0 (at x = {np.round(where, 4).tolist()}): the grains "
+                "would be in tension, where μ(I) needs p > 0; check the confining stress, the traction "
+                "signs or the body force direction"
             )
         return pmin
 
