@@ -90,12 +90,12 @@ def test_couette_isotropic_needs_no_fabric():
 
 def test_tension_is_rejected():
     """A pulling 'confining' traction gives p < 0: the solve must say so, not return it."""
+    from mpi4py import MPI
+
     from granular_fem.fem import SolveError, SolverOptions, Traction, Velocity, rectangle
     from granular_fem.fem.steady import SteadyFlow
     from granular_fem.friction import PowerLawFriction
     from granular_fem.stress import StressLaw
-
-    from mpi4py import MPI
 
     dom = rectangle(MPI.COMM_WORLD, 1.0, 1.0, 2, 2)
     law = StressLaw.isotropic(PowerLawFriction(0.4, 0.5, 0.4), d_g=0.01)
