@@ -326,8 +326,8 @@ class SteadyFlow:
             _, where = min(comm.allgather(local), key=lambda x: x[0])
             raise SolveError(
                 f"the steady solution has p = {pmin:.3e} < 0 (at x = {np.round(where, 4).tolist()}): "
-                "the grains would be in tension, where μ(I) needs p > 0; check the confining stress, the traction "
-                "signs or the body force direction"
+                "the grains would be in tension, where μ(I) needs p > 0; check the confining "
+                "stress, the traction signs or the body force direction"
             )
         return pmin
 
