@@ -45,8 +45,8 @@ comm = MPI.COMM_WORLD
 out = pathlib.Path(args.out)
 
 # %% parameters
-ny, dt = (8, 0.1) if quick else (32, 0.05)
-forward, total = (2.0, 3.0) if quick else (6.0, 12.0)
+ny, dt = (8, 0.1) if quick else (16, 0.05)
+forward, total = (2.0, 3.0) if quick else (5.0, 10.0)
 phi_r02 = 1.0 + 0.2 / 0.5 * (phi_from_thesis(4.01) - 1.0)
 eta_r02 = 0.2 / 0.5 * -0.26
 cases = [(0.0, "unit")] + [(r, w) for r in (0.2, 0.5) for w in ("unit", "rate")]
