@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run the test suite with one interpreter: serially, then the MPI-marked tests
 # on 2 ranks. Usage: scripts/run_tests.sh PYTHON MPIEXEC [pytest args...]
-# pytest's exit code 5 (no test collected) counts as a failure.
+# GRANULAR_FEM_TESTS="tests/a.py tests/b.py" narrows the run. pytest's exit code 5 (no test collected) counts as a failure.
 set -u
 cd "$(dirname "$0")/.."
 PY=$1; MPIEXEC=$2; shift 2
@@ -21,11 +21,11 @@ check() {  # name rc
   esac
 }
 
-"$PY" -m pytest -q "$@" tests
+"$PY" -m pytest -q "$@" ${GRANULAR_FEM_TESTS:-tests}
 rc=$?
 check "serial tests" $rc || exit 1
 
 # -m mpi4py aborts every rank when one raises, so a fault cannot hang the run.
-timeout 1800 "$MPIEXEC" -n 2 "$PY" -m mpi4py -m pytest -q --color=no -m mpi "$@" tests
+timeout 1800 "$MPIEXEC" -n 2 "$PY" -m mpi4py -m pytest -q --color=no -m mpi "$@" ${GRANULAR_FEM_TESTS:-tests}
 rc=$?
 check "MPI tests (2 ranks)" $rc || exit 1

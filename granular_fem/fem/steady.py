@@ -225,6 +225,20 @@ class SteadyFlow:
             constraint=self.constraint,
         )
 
+        self._default_pressure(conditions)
+
+    def _default_pressure(self, conditions) -> None:
+        """Start from the largest confining stress of the conditions, if any.
+
+        At p = 0 the law has no stiffness (τ ∝ p), so Newton's first Jacobian
+        would be singular; a uniform p = max P_wall is the natural first guess.
+        """
+        from .boundary import NormalStress
+
+        P = [c.P for c in conditions if isinstance(c, NormalStress)]
+        if P:
+            self.set_initial(pressure=max(P))
+
     # -- initial state -------------------------------------------------------
     def set_initial(self, velocity=None, pressure: float | None = None) -> None:
         """Initial guess: a callable x -> (d, n) velocity and/or a uniform pressure."""
