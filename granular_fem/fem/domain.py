@@ -186,6 +186,24 @@ def from_gmsh_model(model, comm: MPI.Comm, gdim: int, rank: int = 0) -> Domain:
     return Domain(msh, facet_tags, names)
 
 
+def _gmsh_start(gmsh) -> bool:
+    """Make sure a gmsh session is running; True if this call started it (then finalize it).
+
+    gmsh >= 4.9 tells (``gmsh.isInitialized``); Debian 12's gmsh 4.8 cannot, so
+    there the session is (re)initialised, which gmsh accepts with a warning,
+    and never reported as started here (it is left running: a user's session
+    is not finalized under them).
+    """
+    is_initialized = getattr(gmsh, "isInitialized", None)
+    if is_initialized is not None:
+        if is_initialized():
+            return False
+        gmsh.initialize()
+        return True
+    gmsh.initialize()
+    return False
+
+
 def load_gmsh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD, gdim: int | None = None) -> Domain:
     """Load a gmsh ``.msh`` or ``.geo`` file; physical-group names name the boundaries."""
     path = pathlib.Path(path)
@@ -193,9 +211,7 @@ def load_gmsh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD, gdim: i
         raise FileNotFoundError(f"load_gmsh: no mesh file at {str(path)!r}")
     import gmsh
 
-    initialised = gmsh.isInitialized()
-    if not initialised:
-        gmsh.initialize()
+    initialised = not _gmsh_start(gmsh)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         found, error = None, None

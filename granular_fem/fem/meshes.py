@@ -1,0 +1,525 @@
+"""Meshes with named boundaries from gmsh-Python geometry scripts and from files.
+
+Three ways to a :class:`~granular_fem.fem.domain.Domain` beyond the built-in
+rectangle and box:
+
+* the repository's geometries, the gmsh-Python scripts of ``meshes/``
+  (:func:`annulus`, :func:`obstacle_channel`, :func:`annular_cell_3d`, or any
+  script through :func:`import_mesh_script`). Each script defines
+  ``model(h=..., ...)``, which builds a gmsh model in the current gmsh session
+  with *named* physical groups, and ``build(comm, h=..., ...)``, which runs it
+  through :func:`gmsh_domain`;
+* :func:`gmsh_domain` for a builder of one's own: the model is built on one
+  rank only, checked there (every boundary physical group named, a mesh of
+  the right dimension), and converted with
+  :func:`~granular_fem.fem.domain.from_gmsh_model`. A failure on the building
+  rank is broadcast, so every rank raises the same error instead of waiting;
+* :func:`load_mesh`, for files gmsh does not write (``.vtu``, ``.xdmf``, ...):
+  read by meshio on one rank, the facet cells (lines in 2-D, triangles in 3-D)
+  and their integer tag field become named boundaries. A file without tagged
+  facet cells is refused with an error that names what is missing.
+
+Curved boundaries: the scripts mesh with second-order geometry by default
+(``order=2``: gmsh places the edge mid-nodes on the true curve, dolfinx reads
+the P2 cells), so the geometric error O(h³) does not limit a P2 velocity.
+
+The scripts live in the repository's ``meshes/`` folder, not in the
+installed package; :func:`import_mesh_script` looks there (or in the folder
+named by the environment variable ``GRANULAR_FEM_MESHES``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import pathlib
+import sys
+from collections.abc import Callable, Mapping
+from types import ModuleType
+
+import numpy as np
+from mpi4py import MPI
+
+from .domain import Domain, _gmsh_start, from_gmsh_model
+
+__all__ = [
+    "MESH_SCRIPTS",
+    "mesh_directory",
+    "import_mesh_script",
+    "gmsh_domain",
+    "mesh_options",
+    "write_msh",
+    "annulus",
+    "obstacle_channel",
+    "annular_cell_3d",
+    "load_mesh",
+]
+
+#: The geometries of the repository's ``meshes/`` folder (script names).
+MESH_SCRIPTS = ("annulus", "obstacle_channel", "annular_cell_3d")
+
+# exception types that cross ranks with their own class (others become RuntimeError)
+_SHARED_ERRORS = {e.__name__: e for e in (ValueError, KeyError, TypeError, FileNotFoundError, RuntimeError)}
+
+# meshio cell type -> (topological dimension, gmsh element type)
+_MESHIO_TO_GMSH = {
+    "line": (1, 1),
+    "line3": (1, 8),
+    "triangle": (2, 2),
+    "triangle6": (2, 9),
+    "quad": (2, 3),
+    "quad9": (2, 10),
+    "tetra": (3, 4),
+    "tetra10": (3, 11),
+    "hexahedron": (3, 5),
+    "hexahedron27": (3, 12),
+}
+# cell-data fields that commonly carry facet tags, tried in this order
+_TAG_FIELDS = ("gmsh:physical", "facet_tags", "boundaries", "boundary", "tags", "markers", "medit:ref")
+_FACET_WORD = {2: "line cells", 3: "triangle or quadrilateral cells"}
+
+
+# -- the repository's scripts ---------------------------------------------------
+def mesh_directory() -> pathlib.Path:
+    """The folder of the gmsh geometry scripts.
+
+    ``$GRANULAR_FEM_MESHES`` if set, else the repository's ``meshes/`` beside
+    the package (an editable install or a clone).
+    """
+    env = os.environ.get("GRANULAR_FEM_MESHES")
+    path = pathlib.Path(env) if env else pathlib.Path(__file__).resolve().parents[2] / "meshes"
+    if not path.is_dir():
+        raise FileNotFoundError(
+            f"the gmsh geometry scripts are not at {str(path)!r}: they live in the repository's meshes/ "
+            "folder (use a clone or an editable install), or set GRANULAR_FEM_MESHES to their folder"
+        )
+    return path
+
+
+def import_mesh_script(name: str) -> ModuleType:
+    """The geometry script ``meshes/<name>.py`` as a module (``model``, ``build``, ...).
+
+    Args:
+        name: script name without ``.py``, e.g. "annulus".
+    """
+    folder = mesh_directory()
+    path = folder / f"{name}.py"
+    if not path.is_file():
+        found = sorted(p.stem for p in folder.glob("*.py") if not p.stem.startswith("_"))
+        raise FileNotFoundError(f"no geometry script {name!r} in {str(folder)!r}; the scripts are {found}")
+    key = f"granular_fem_meshes_{name}"
+    module = sys.modules.get(key)
+    if module is not None and getattr(module, "__file__", None) == str(path):
+        return module
+    spec = importlib.util.spec_from_file_location(key, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[key] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+# -- gmsh builders on one rank ----------------------------------------------------
+def mesh_options(h: float, order: int = 2, h_min: float | None = None) -> None:
+    """The gmsh options the geometry scripts share: size h, fixed algorithm and seed.
+
+    Sizes come from h alone (not from points or curvature), so the mesh is a
+    function of the parameters: the same on every run and every machine.
+    Call it in a builder after ``gmsh.model.add``; it sets global gmsh options.
+
+    Args:
+        h: mesh size (m).
+        order: geometry order the builder will ``setOrder`` to (checked here): 1 or 2.
+        h_min: smallest size a size field may ask for (default h: uniform size).
+    """
+    import gmsh
+
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"mesh size h = {h!r} must be positive")
+    if order not in (1, 2):
+        raise ValueError(f"geometry order = {order!r}; use 1 (straight edges) or 2 (curved)")
+    gmsh.option.setNumber("Mesh.MeshSizeMin", h if h_min is None else h_min)
+    gmsh.option.setNumber("Mesh.MeshSizeMax", h)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    gmsh.option.setNumber("Mesh.Algorithm", 6)  # Frontal-Delaunay (2-D)
+    gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay (3-D)
+    gmsh.option.setNumber("Mesh.RandomSeed", 1)
+    gmsh.option.setNumber("General.NumThreads", 1)
+    gmsh.option.setNumber("Mesh.ElementOrder", 1)  # setOrder raises it after meshing
+
+
+def _check_model(gmsh, gdim: int) -> None:
+    """Raise unless the current model has named facet groups and a mesh of dimension gdim."""
+    model = gmsh.model
+    cells = model.getPhysicalGroups(dim=gdim)
+    facets = model.getPhysicalGroups(dim=gdim - 1)
+    if not cells:
+        raise ValueError(f"the gmsh model has no physical group of dimension {gdim} (its cells)")
+    if not facets:
+        raise ValueError(
+            f"the gmsh model has no physical group of dimension {gdim - 1}: no boundary would have a name"
+        )
+    unnamed = [tag for dim, tag in facets if not model.getPhysicalName(dim, tag)]
+    if unnamed:
+        raise ValueError(f"the gmsh model's boundary physical groups {unnamed} have no name")
+    for dim, tag in cells + facets:
+        for entity in model.getEntitiesForPhysicalGroup(dim, tag):
+            types, _, _ = model.mesh.getElements(dim, entity)
+            if len(types) != 1:
+                raise ValueError(
+                    f"physical group {model.getPhysicalName(dim, tag) or tag!r} (dimension {dim}): entity "
+                    f"{entity} has {len(types)} element types, dolfinx reads exactly one (mesh it first)"
+                )
+
+
+def _message(exc: BaseException) -> str:
+    """The message of an exception (a KeyError's without the quotes str() adds)."""
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    return str(exc)
+
+
+def _raise_shared(error: tuple[str, str] | None) -> None:
+    if error is not None:
+        kind, message = error
+        raise _SHARED_ERRORS.get(kind, RuntimeError)(message)
+
+
+def gmsh_domain(
+    model: Callable[..., object], comm: MPI.Comm = MPI.COMM_WORLD, gdim: int = 2, rank: int = 0, **params
+) -> Domain:
+    """A Domain from a gmsh-Python builder, run on one rank.
+
+    ``model(**params)`` must build and mesh a gmsh model in the current gmsh
+    session (``gmsh.model.add`` first), with one physical group per boundary,
+    named. On ``rank`` the model is built and checked; any error there is
+    raised on every rank (with the same type for ValueError, KeyError,
+    TypeError, FileNotFoundError). The model is removed afterwards, and gmsh
+    finalized if this call started it.
+
+    Args:
+        model: the builder (e.g. ``meshes/annulus.py``'s ``model``).
+        comm: MPI communicator of the mesh.
+        gdim: geometric (= topological) dimension, 2 or 3.
+        rank: the rank that runs gmsh.
+        **params: passed to ``model``.
+    """
+    import gmsh
+
+    error, session = None, None
+    if comm.rank == rank:
+        try:
+            session = _GmshSession(gmsh)
+            model(**params)
+            _check_model(gmsh, gdim)
+        except Exception as exc:  # gmsh raises bare Exceptions
+            error = (type(exc).__name__, f"{_describe(model)}({_fmt(params)}): {_message(exc)}")
+    error = comm.bcast(error, root=rank)
+    try:
+        _raise_shared(error)
+        return from_gmsh_model(gmsh.model, comm, gdim, rank)
+    finally:
+        if session is not None:
+            session.close()
+
+
+class _GmshSession:
+    """A gmsh session for one build, left as it was found.
+
+    gmsh is started if needed. On close, the models the build added are
+    removed and the caller's current model restored, or gmsh is finalized if
+    it was started here.
+    """
+
+    def __init__(self, gmsh):
+        self.gmsh = gmsh
+        self.started = _gmsh_start(gmsh)
+        gmsh.option.setNumber("General.Terminal", 0)
+        self.models = set(gmsh.model.list())
+        self.current = gmsh.model.getCurrent()
+
+    def close(self) -> None:
+        gmsh = self.gmsh
+        if self.started:
+            gmsh.finalize()
+            return
+        for name in set(gmsh.model.list()) - self.models:
+            gmsh.model.setCurrent(name)
+            gmsh.model.remove()
+        if self.current in gmsh.model.list():
+            gmsh.model.setCurrent(self.current)
+
+
+def _describe(model) -> str:
+    """'annulus.py: model' for a builder defined in meshes/annulus.py."""
+    code = getattr(model, "__code__", None)
+    where = f"{pathlib.Path(code.co_filename).name}: " if code is not None else ""
+    return f"gmsh builder {where}{getattr(model, '__name__', 'model')}"
+
+
+def _fmt(params: Mapping) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in params.items())
+
+
+def write_msh(model: Callable[..., object], path: str | pathlib.Path, **params) -> pathlib.Path:
+    """Build ``model(**params)`` with gmsh (this process only) and write it to ``path`` (.msh).
+
+    Only elements in physical groups are written, with the physical names,
+    so :func:`~granular_fem.fem.domain.load_gmsh` and meshio read the named
+    boundaries back.
+    """
+    import gmsh
+
+    path = pathlib.Path(path)
+    session = _GmshSession(gmsh)
+    try:
+        model(**params)
+        gmsh.write(str(path))
+    finally:
+        session.close()
+    return path
+
+
+# -- the repository's geometries ---------------------------------------------------
+def annulus(
+    comm: MPI.Comm = MPI.COMM_WORLD, R_i: float = 1.0, R_o: float = 2.0, h: float = 0.1, order: int = 2
+) -> Domain:
+    """The 2-D annular Couette cell R_i < r < R_o (``meshes/annulus.py``).
+
+    Boundaries "inner" (r = R_i) and "outer" (r = R_o); cells "granular".
+
+    Args:
+        comm: MPI communicator.
+        R_i: inner radius (m).
+        R_o: outer radius (m), > R_i.
+        h: mesh size (m).
+        order: geometry order (1 straight edges, 2 curved).
+    """
+    return import_mesh_script("annulus").build(comm, h=h, R_i=R_i, R_o=R_o, order=order)
+
+
+def obstacle_channel(
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    length: float = 4.0,
+    height: float = 1.0,
+    centre: tuple[float, float] | None = None,
+    radius: float = 0.2,
+    h: float = 0.1,
+    h_obstacle: float | None = None,
+    order: int = 2,
+    periodic: bool = True,
+) -> Domain:
+    """The channel [0, length] x [0, height] around a cylinder (``meshes/obstacle_channel.py``).
+
+    Boundaries "bottom", "top", "left", "right", "obstacle"; "left" and
+    "right" are meshed periodically (matching nodes under x -> x + length),
+    for ``PeriodicConstraint(domain, W, "right", "left", (-length, 0))``.
+
+    Args:
+        comm: MPI communicator.
+        length: channel length (m), the period.
+        height: channel height (m).
+        centre: obstacle centre; default the channel's centre.
+        radius: obstacle radius (m).
+        h: mesh size (m).
+        h_obstacle: mesh size on the obstacle (default h).
+        order: geometry order.
+        periodic: mesh "right" as the image of "left" (False only for comparison).
+    """
+    return import_mesh_script("obstacle_channel").build(
+        comm,
+        h=h,
+        length=length,
+        height=height,
+        centre=centre,
+        radius=radius,
+        h_obstacle=h_obstacle,
+        order=order,
+        periodic=periodic,
+    )
+
+
+def annular_cell_3d(
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    R_i: float = 0.5,
+    R_o: float = 1.0,
+    height: float = 0.5,
+    h: float = 0.2,
+    order: int = 2,
+) -> Domain:
+    """The 3-D annular shear cell R_i < r < R_o, 0 < z < height (``meshes/annular_cell_3d.py``).
+
+    Boundaries "inner", "outer" (the cylinder walls), "bottom" (z = 0) and
+    "top" (z = height); cells "granular".
+    """
+    return import_mesh_script("annular_cell_3d").build(
+        comm, h=h, R_i=R_i, R_o=R_o, height=height, order=order
+    )
+
+
+# -- files through meshio -------------------------------------------------------------
+def _facet_tag_field(mesh, facet_blocks: list[int], tag_field: str | None, path) -> str:
+    fields = sorted(mesh.cell_data)
+    if tag_field is not None:
+        if tag_field not in mesh.cell_data:
+            raise KeyError(
+                f"load_mesh: {str(path)!r} has no cell-data field {tag_field!r}; its fields: {fields}"
+            )
+        return tag_field
+
+    def integer(name):
+        return all(np.issubdtype(np.asarray(mesh.cell_data[name][i]).dtype, np.integer) for i in facet_blocks)
+
+    preferred = [f for f in _TAG_FIELDS if f in mesh.cell_data and integer(f)]
+    if preferred:
+        return preferred[0]
+    candidates = [f for f in fields if integer(f)]
+    if len(candidates) == 1:
+        return candidates[0]
+    if not candidates:
+        raise ValueError(
+            f"load_mesh: {str(path)!r} has facet cells but no integer cell-data field to tag them "
+            f"(its cell-data fields: {fields}); the boundaries need a facet tag field, e.g. gmsh's "
+            "'gmsh:physical', or pass tag_field="
+        )
+    raise ValueError(
+        f"load_mesh: {str(path)!r}: several cell-data fields could carry the facet tags ({candidates}); "
+        "pass tag_field= to choose one"
+    )
+
+
+def _boundary_names(mesh, fdim: int, tags: np.ndarray, names: Mapping[str, int] | None) -> dict[str, int]:
+    if names is not None:
+        names = {str(k): int(v) for k, v in names.items()}
+        absent = {k: v for k, v in names.items() if v not in tags}
+        if absent:
+            raise KeyError(
+                f"load_mesh: no facet carries the tags {absent}; the facet tags are {sorted(tags)}"
+            )
+        return names
+    found = {}
+    for name, data in (mesh.field_data or {}).items():  # gmsh convention: name -> [tag, dim]
+        data = np.atleast_1d(np.asarray(data)).ravel()
+        if len(data) >= 2 and int(data[1]) == fdim and int(data[0]) in tags:
+            found[str(name)] = int(data[0])
+    for tag in sorted(set(tags) - set(found.values())):
+        found[f"tag{tag}"] = int(tag)
+    return found
+
+
+def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> tuple[int, dict[str, int]]:
+    """Read ``path`` with meshio into a discrete gmsh model; return (gdim, boundary names)."""
+    import meshio
+
+    try:
+        mesh = meshio.read(str(path))
+    except Exception as exc:
+        raise ValueError(f"load_mesh: meshio cannot read {str(path)!r}: {exc}") from exc
+    blocks = [(i, b.type, np.asarray(b.data)) for i, b in enumerate(mesh.cells)]
+    unknown = sorted({t for _, t, _ in blocks if t not in _MESHIO_TO_GMSH and t != "vertex"})
+    known = [(i, t, c) for i, t, c in blocks if t in _MESHIO_TO_GMSH]
+    if not known:
+        raise ValueError(f"load_mesh: {str(path)!r} has no cells granular_fem reads (its cells: {unknown})")
+    tdim = max(_MESHIO_TO_GMSH[t][0] for _, t, _ in known)
+    if tdim < 2:
+        raise ValueError(f"load_mesh: {str(path)!r} has only line cells; it reads 2-D and 3-D meshes")
+    gdim = gdim or tdim
+    if tdim != gdim:
+        raise ValueError(f"load_mesh: {str(path)!r} has cells of dimension {tdim}, not {gdim}")
+    cell_blocks = [(i, t, c) for i, t, c in known if _MESHIO_TO_GMSH[t][0] == tdim]
+    facet_blocks = [(i, t, c) for i, t, c in known if _MESHIO_TO_GMSH[t][0] == tdim - 1]
+    for kind, group in (("cell", cell_blocks), ("facet", facet_blocks)):
+        if len({t for _, t, _ in group}) > 1:
+            raise ValueError(
+                f"load_mesh: {str(path)!r} mixes {kind} types {sorted({t for _, t, _ in group})}; "
+                "dolfinx meshes have one cell type"
+            )
+    if not facet_blocks:
+        raise ValueError(
+            f"load_mesh: {str(path)!r} has no {_FACET_WORD[tdim]}: its boundary facets and their tags are "
+            f"missing (cells: {sorted({t for _, t, _ in blocks})}), so no boundary can be named. Export the "
+            "tagged boundary facets with the mesh (gmsh: physical groups of the boundary curves/surfaces)"
+        )
+    field = _facet_tag_field(mesh, [i for i, _, _ in facet_blocks], tag_field, path)
+    facet_tags = np.concatenate([np.asarray(mesh.cell_data[field][i]).ravel() for i, _, _ in facet_blocks])
+    facet_tags = facet_tags.astype(np.int64)
+    boundaries = _boundary_names(mesh, tdim - 1, np.unique(facet_tags), names)
+
+    points = np.zeros((len(mesh.points), 3))
+    points[:, : mesh.points.shape[1]] = mesh.points
+    gmsh.model.add(f"meshio:{pathlib.Path(path).name}")
+    body = gmsh.model.addDiscreteEntity(tdim)
+    gmsh.model.mesh.addNodes(tdim, body, np.arange(1, len(points) + 1), points.ravel())
+    next_tag = 1
+
+    def add(entity, cell_type, cells):
+        nonlocal next_tag
+        n = len(cells)
+        element = _MESHIO_TO_GMSH[cell_type][1]
+        tags = np.arange(next_tag, next_tag + n)
+        gmsh.model.mesh.addElementsByType(entity, element, tags, (cells + 1).ravel())
+        next_tag += n
+
+    for _, t, c in cell_blocks:
+        add(body, t, c)
+    gmsh.model.addPhysicalGroup(tdim, [body], 1)
+    gmsh.model.setPhysicalName(tdim, 1, "cells")
+    facet_type = facet_blocks[0][1]
+    facets = np.concatenate([c for _, _, c in facet_blocks])
+    for name, tag in boundaries.items():
+        entity = gmsh.model.addDiscreteEntity(tdim - 1)
+        add(entity, facet_type, facets[facet_tags == tag])
+        gmsh.model.addPhysicalGroup(tdim - 1, [entity], tag)
+        gmsh.model.setPhysicalName(tdim - 1, tag, name)
+    return gdim, boundaries
+
+
+def load_mesh(
+    path: str | pathlib.Path,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    gdim: int | None = None,
+    tag_field: str | None = None,
+    names: Mapping[str, int] | None = None,
+) -> Domain:
+    """A Domain from any mesh file meshio reads (.vtu, .xdmf, .msh, .mesh, ...).
+
+    The cells of the highest dimension form the mesh; the facet cells (lines
+    in 2-D, triangles in 3-D) with the integer cell-data field ``tag_field``
+    are the boundaries. Boundary names come from ``names`` (name -> tag; then
+    only the facets with those tags are kept), else from the file's field data
+    in gmsh's convention (name -> [tag, dim]), else "tag<N>". The file is read
+    on rank 0 and distributed; an error there is raised on every rank.
+
+    Args:
+        path: the mesh file.
+        comm: MPI communicator.
+        gdim: dimension (default: that of the highest-dimensional cells).
+        tag_field: the facet tag field; default the first of "gmsh:physical",
+            "facet_tags", "boundaries", ... present, or the only integer field.
+        names: boundary name -> tag, for files that carry no names.
+
+    Raises:
+        ValueError: the file has no facet cells or no tag field on them.
+        KeyError: ``tag_field`` or a tag of ``names`` is not in the file.
+        FileNotFoundError: no file at ``path``.
+    """
+    import gmsh
+
+    path = pathlib.Path(path)
+    error, session, found = None, None, None
+    if comm.rank == 0:
+        try:
+            if not path.is_file():
+                raise FileNotFoundError(f"load_mesh: no mesh file at {str(path)!r}")
+            session = _GmshSession(gmsh)
+            found, _ = _meshio_to_gmsh(gmsh, path, gdim, tag_field, names)
+        except Exception as exc:  # gmsh and meshio raise bare Exceptions too
+            error = (type(exc).__name__, _message(exc))
+    error, found = comm.bcast((error, found), root=0)
+    try:
+        _raise_shared(error)
+        return from_gmsh_model(gmsh.model, comm, found, 0)
+    finally:
+        if session is not None:
+            session.close()

@@ -1,0 +1,318 @@
+"""The gmsh geometries of meshes/, their named boundaries, periodic meshing and file loading.
+
+* each geometry builds (gmsh on rank 0) into a Domain with its named
+  boundaries, whose measures are the exact lengths/areas (second-order
+  geometry makes the curved ones exact to O(h⁴));
+* the obstacle channel's left/right sides are meshed periodically: the
+  periodic constraint pairs every dof, and without gmsh's periodic meshing
+  the graded mesh does not match;
+* a boundary a problem needs but the mesh lacks, or a wrong builder
+  parameter, raises a clear error on every rank (no rank waits);
+* a mesh written as .msh by a script's __main__ loads back (load_gmsh, and
+  load_mesh through meshio), and converted by meshio to .vtu/.xdmf it loads
+  with the same boundaries; a file without tagged facets is refused with an
+  error naming what is missing.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.fem
+
+pytest.importorskip("dolfinx")
+pytest.importorskip("gmsh")
+
+
+def measures(domain):
+    """(volume, {boundary: measure}) summed over the ranks."""
+    import ufl
+    from dolfinx import fem
+    from mpi4py import MPI
+
+    from granular_fem import _compat as C
+
+    one = fem.Constant(domain.mesh, C.ScalarType(1.0))
+    comm = domain.comm
+
+    def total(form):
+        return comm.allreduce(fem.assemble_scalar(C.form(form)), op=MPI.SUM)
+
+    return total(one * ufl.dx), {name: total(one * domain.ds(name)) for name in domain.boundaries}
+
+
+def global_cells(domain):
+    return domain.comm.allreduce(domain.mesh.topology.index_map(domain.dim).size_local)
+
+
+def taylor_hood(domain):
+    from granular_fem import _compat as C
+
+    msh = domain.mesh
+    return C.functionspace(
+        msh,
+        C.mixed_element([C.element("Lagrange", msh, 2, (domain.dim,)), C.element("Lagrange", msh, 1)]),
+    )
+
+
+@pytest.mark.mpi
+def test_annulus_has_named_curved_walls():
+    from mpi4py import MPI
+
+    from granular_fem.fem.meshes import annulus
+
+    R_i, R_o = 1.0, 2.0
+    domain = annulus(MPI.COMM_WORLD, R_i=R_i, R_o=R_o, h=0.2)
+    assert set(domain.boundaries) == {"inner", "outer"}
+    assert domain.dim == 2
+    area, length = measures(domain)
+    assert area == pytest.approx(math.pi * (R_o**2 - R_i**2), rel=1e-5)
+    assert length["inner"] == pytest.approx(2 * math.pi * R_i, rel=1e-5)
+    assert length["outer"] == pytest.approx(2 * math.pi * R_o, rel=1e-5)
+
+
+def test_second_order_geometry_is_more_accurate():
+    """Perimeter error: O(h²) with straight edges, O(h⁴) with curved P2 edges."""
+    from mpi4py import MPI
+
+    from granular_fem.fem.meshes import annulus
+
+    errors = {}
+    for order in (1, 2):
+        for h in (0.2, 0.1):
+            _, length = measures(annulus(MPI.COMM_WORLD, R_i=1.0, R_o=2.0, h=h, order=order))
+            errors[order, h] = abs(length["inner"] / (2 * math.pi) - 1)
+    rate = {o: math.log2(errors[o, 0.2] / errors[o, 0.1]) for o in (1, 2)}
+    assert 1.7 < rate[1] < 2.3, (errors, rate)
+    assert rate[2] > 3.5, (errors, rate)
+    assert errors[2, 0.1] < 1e-2 * errors[1, 0.1]
+
+
+@pytest.mark.mpi
+def test_obstacle_channel_has_named_boundaries_and_periodic_sides():
+    from mpi4py import MPI
+
+    from granular_fem.fem import PeriodicConstraint
+    from granular_fem.fem.meshes import obstacle_channel
+
+    L, H, a = 2.0, 1.0, 0.2
+    # an off-centre obstacle with a graded mesh: the two sides differ unless meshed periodically
+    domain = obstacle_channel(
+        MPI.COMM_WORLD, length=L, height=H, centre=(0.5, 0.45), radius=a, h=0.15, h_obstacle=0.04
+    )
+    assert set(domain.boundaries) == {"bottom", "top", "left", "right", "obstacle"}
+    area, length = measures(domain)
+    assert area == pytest.approx(L * H - math.pi * a**2, rel=1e-6)
+    for name, exact in (("bottom", L), ("top", L), ("left", H), ("right", H), ("obstacle", 2 * math.pi * a)):
+        assert length[name] == pytest.approx(exact, rel=1e-5), name
+    W = taylor_hood(domain)
+    constraint = PeriodicConstraint(domain, W, "right", "left", (-L, 0.0))
+    # every dof of the right side is a slave: 2 (2 n + 1) velocity and n + 1 pressure dofs on n edges
+    n_edges = domain.comm.allreduce(
+        int(np.sum(domain.facets("right") < domain.mesh.topology.index_map(1).size_local))
+    )
+    assert constraint.num_slaves == 2 * (2 * n_edges + 1) + n_edges + 1
+
+
+def test_channel_without_periodic_meshing_does_not_match():
+    """gmsh's periodic meshing is what makes the sides match (one-rank meshes: the
+    constraint's mismatch error is raised on the rank that finds it)."""
+    from mpi4py import MPI
+
+    from granular_fem.fem import PeriodicConstraint
+    from granular_fem.fem.meshes import obstacle_channel
+
+    domain = obstacle_channel(
+        MPI.COMM_SELF, length=2.0, centre=(0.5, 0.45), radius=0.2, h=0.15, h_obstacle=0.04, periodic=False
+    )
+    with pytest.raises(ValueError, match="must match under the translation"):
+        PeriodicConstraint(domain, taylor_hood(domain), "right", "left", (-2.0, 0.0))
+
+
+@pytest.mark.mpi
+def test_annular_cell_3d_has_named_walls():
+    from mpi4py import MPI
+
+    from granular_fem.fem.meshes import annular_cell_3d
+
+    R_i, R_o, Hz = 0.5, 1.0, 0.5
+    domain = annular_cell_3d(MPI.COMM_WORLD, R_i=R_i, R_o=R_o, height=Hz, h=0.25)
+    assert set(domain.boundaries) == {"inner", "outer", "bottom", "top"}
+    assert domain.dim == 3
+    volume, area = measures(domain)
+    assert volume == pytest.approx(math.pi * (R_o**2 - R_i**2) * Hz, rel=1e-4)
+    assert area["inner"] == pytest.approx(2 * math.pi * R_i * Hz, rel=1e-4)
+    assert area["outer"] == pytest.approx(2 * math.pi * R_o * Hz, rel=1e-4)
+    for name in ("bottom", "top"):
+        assert area[name] == pytest.approx(math.pi * (R_o**2 - R_i**2), rel=1e-4)
+
+
+@pytest.mark.mpi
+def test_missing_boundary_is_a_clear_key_error():
+    from mpi4py import MPI
+
+    from granular_fem.fem import NormalStress, SteadyFlow, Velocity
+    from granular_fem.fem.meshes import annulus
+    from granular_fem.friction import ConstantFriction
+    from granular_fem.stress import StressLaw
+
+    domain = annulus(MPI.COMM_WORLD, h=0.3, order=1)
+    with pytest.raises(KeyError, match=r"lacks the boundaries \['top'\].*\['inner', 'outer'\]"):
+        domain.require(["inner", "top"])
+    with pytest.raises(KeyError, match="no boundary named 'wall'.*'inner', 'outer'"):
+        domain.ds("wall")
+    law = StressLaw.isotropic(ConstantFriction(0.4))
+    with pytest.raises(KeyError, match=r"\['bottom'\]"):
+        SteadyFlow(domain, law, [Velocity("bottom", (0.0, 0.0)), NormalStress("outer", 1.0)])
+
+
+@pytest.mark.mpi
+def test_builder_errors_reach_every_rank():
+    """gmsh runs on rank 0 only; its errors are raised on every rank, with their type."""
+    import gmsh
+    from mpi4py import MPI
+
+    from granular_fem.fem.meshes import annulus, gmsh_domain, import_mesh_script
+
+    with pytest.raises(ValueError, match="0 < R_i < R_o"):
+        annulus(MPI.COMM_WORLD, R_i=2.0, R_o=1.0)
+    with pytest.raises(ValueError, match="mesh size h"):
+        annulus(MPI.COMM_WORLD, h=-1.0)
+
+    def unnamed_square():
+        gmsh.model.add("square")
+        square = gmsh.model.occ.addRectangle(0, 0, 0, 1, 1)
+        gmsh.model.occ.synchronize()
+        gmsh.model.addPhysicalGroup(2, [square], 1)
+        gmsh.model.addPhysicalGroup(1, [abs(c) for _, c in gmsh.model.getBoundary([(2, square)])], 7)
+        gmsh.model.mesh.generate(2)
+
+    with pytest.raises(ValueError, match=r"physical groups \[7\] have no name"):
+        gmsh_domain(unnamed_square, MPI.COMM_WORLD, gdim=2)
+    with pytest.raises(FileNotFoundError, match="no geometry script 'torus'.*annulus"):
+        import_mesh_script("torus")
+
+
+def on_rank_zero(comm, work):
+    """Run ``work()`` on rank 0 only; its failure is raised on every rank (none waits)."""
+    error = None
+    if comm.rank == 0:
+        try:
+            work()
+        except Exception as exc:  # re-raised below on every rank
+            error = f"{type(exc).__name__}: {exc}"
+    error = comm.bcast(error, root=0)
+    if error:
+        raise RuntimeError(f"rank 0 failed: {error}")
+
+
+def write_annulus_msh(path, order):
+    """Run meshes/annulus.py as a script (its __main__ writes the .msh), in this process."""
+    import runpy
+
+    from granular_fem.fem.meshes import mesh_directory
+
+    script = mesh_directory() / "annulus.py"
+    argv = sys.argv
+    sys.argv = [str(script), "--h", "0.3", "--order", str(order), "-o", str(path)]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    finally:
+        sys.argv = argv
+    assert path.is_file()
+
+
+@pytest.mark.mpi
+def test_msh_from_script_round_trip(mpi_tmp_path):
+    from mpi4py import MPI
+
+    from granular_fem.fem import load_gmsh
+    from granular_fem.fem.meshes import annulus, load_mesh
+
+    comm = MPI.COMM_WORLD
+    path = mpi_tmp_path / "annulus.msh"
+    on_rank_zero(comm, lambda: write_annulus_msh(path, order=2))
+    built = annulus(comm, R_i=1.0, R_o=2.0, h=0.3, order=2)
+    expected = measures(built)
+    for domain in (load_gmsh(path, comm, gdim=2), load_mesh(path, comm)):
+        assert domain.boundaries == built.boundaries
+        assert global_cells(domain) == global_cells(built)
+        area, length = measures(domain)
+        assert area == pytest.approx(expected[0], rel=1e-12)
+        for name in built.boundaries:
+            assert length[name] == pytest.approx(expected[1][name], rel=1e-12)
+
+
+def meshio_copy(source, target, keep_facets=True, keep_tags=True):
+    """Write ``source`` (any meshio file) to ``target`` with its points, cells and gmsh:physical."""
+    import meshio
+
+    mesh = meshio.read(source)
+    blocks = [(i, b) for i, b in enumerate(mesh.cells) if keep_facets or b.dim == 2]
+    cells = [(b.type, b.data) for _, b in blocks]
+    cell_data = {}
+    if keep_tags:
+        cell_data["gmsh:physical"] = [mesh.cell_data["gmsh:physical"][i] for i, _ in blocks]
+    meshio.write(target, meshio.Mesh(mesh.points, cells, cell_data=cell_data))
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("suffix, order", [("vtu", 2), ("vtu", 1), ("xdmf", 1)])
+def test_meshio_round_trip(mpi_tmp_path, suffix, order):
+    """.msh -> meshio -> .vtu/.xdmf -> load_mesh: the same mesh and boundaries.
+
+    These formats keep the tags but not gmsh's names, so the names are given.
+    (meshio 5 cannot read back a mixed quadratic XDMF, hence order 1 there.)
+    """
+    from mpi4py import MPI
+
+    from granular_fem.fem.meshes import annulus, load_mesh
+
+    comm = MPI.COMM_WORLD
+    msh, target = mpi_tmp_path / "annulus.msh", mpi_tmp_path / f"annulus.{suffix}"
+    on_rank_zero(comm, lambda: (write_annulus_msh(msh, order=order), meshio_copy(msh, target)))
+    built = annulus(comm, R_i=1.0, R_o=2.0, h=0.3, order=order)
+    unnamed = load_mesh(target, comm)
+    assert unnamed.boundaries == {"tag1": 1, "tag2": 2}
+    domain = load_mesh(target, comm, names=built.boundaries)
+    assert domain.boundaries == built.boundaries
+    assert global_cells(domain) == global_cells(built)
+    expected, got = measures(built), measures(domain)
+    assert got[0] == pytest.approx(expected[0], rel=1e-12)
+    for name in built.boundaries:
+        assert got[1][name] == pytest.approx(expected[1][name], rel=1e-12)
+    # a problem that needs a boundary the file does not name: the clear KeyError of Domain.require
+    with pytest.raises(KeyError, match=r"lacks the boundaries \['obstacle'\]"):
+        unnamed.require(["obstacle"])
+
+
+@pytest.mark.mpi
+def test_load_mesh_names_what_is_missing(mpi_tmp_path):
+    from mpi4py import MPI
+
+    from granular_fem.fem.meshes import load_mesh
+
+    comm = MPI.COMM_WORLD
+    msh = mpi_tmp_path / "annulus.msh"
+    no_facets, no_tags = mpi_tmp_path / "no_facets.vtu", mpi_tmp_path / "no_tags.vtu"
+
+    def write():
+        write_annulus_msh(msh, order=1)
+        meshio_copy(msh, no_facets, keep_facets=False)
+        meshio_copy(msh, no_tags, keep_tags=False)
+
+    on_rank_zero(comm, write)
+    with pytest.raises(ValueError, match="has no line cells: its boundary facets and their tags are missing"):
+        load_mesh(no_facets, comm)
+    with pytest.raises(ValueError, match="no integer cell-data field to tag them"):
+        load_mesh(no_tags, comm)
+    with pytest.raises(KeyError, match="no facet carries the tags"):
+        load_mesh(msh, comm, names={"inner": 1, "lid": 9})
+    with pytest.raises(KeyError, match="no cell-data field 'walls'"):
+        load_mesh(msh, comm, tag_field="walls")
+    with pytest.raises(FileNotFoundError, match="no mesh file"):
+        load_mesh(mpi_tmp_path / "absent.vtu", comm)
