@@ -9,6 +9,7 @@ from .boundary import FreeSlip, NormalStress, Traction, Velocity
 from .domain import Domain, box, load_gmsh, rectangle
 from .fabric_field import FabricField
 from .periodic import PeriodicConstraint
+from .meshes import load_mesh
 from .solver import NonlinearSolver, SolveError
 from .steady import SolverOptions, SteadyFlow, SteadyResult
 
@@ -17,6 +18,7 @@ __all__ = [
     "rectangle",
     "box",
     "load_gmsh",
+    "load_mesh",
     "Velocity",
     "Traction",
     "NormalStress",

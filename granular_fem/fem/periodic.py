@@ -42,6 +42,9 @@ def _subspaces(W):
                 walk(V.sub(i))
 
     walk(W)
+    if out == [W]:  # a scalar space that is not a sub-space: its own collapse
+        n = W.dofmap.index_map.size_local + W.dofmap.index_map.num_ghosts
+        return [(None, (W, np.arange(n, dtype=np.int32)))]
     return [(S, C.collapse(S)) for S in out]
 
 
@@ -89,8 +92,12 @@ class PeriodicConstraint:
         for comp, (S, (Vc, cmap)) in enumerate(_subspaces(W)):
             cmap = np.asarray(cmap)
             X = Vc.tabulate_dof_coordinates()
-            s_dofs = fem.locate_dofs_topological((S, Vc), fdim, slave_facets)[1]
-            m_dofs = fem.locate_dofs_topological((S, Vc), fdim, master_facets)[1]
+            if S is None:
+                s_dofs = fem.locate_dofs_topological(Vc, fdim, slave_facets)
+                m_dofs = fem.locate_dofs_topological(Vc, fdim, master_facets)
+            else:
+                s_dofs = fem.locate_dofs_topological((S, Vc), fdim, slave_facets)[1]
+                m_dofs = fem.locate_dofs_topological((S, Vc), fdim, master_facets)[1]
             s_w, m_w = cmap[s_dofs], cmap[m_dofs]
             keep = (s_w < n_owned) & ~constrained[s_w]
             slaves.append(s_w[keep])
@@ -112,15 +119,21 @@ class PeriodicConstraint:
 
         lookup = {k: i for i, k in enumerate(key(table[:, :4]))}
         hits = np.empty(len(slaves), dtype=np.int64)
+        error = ""
         for i, k in enumerate(key(slave_keys)):
             hit = lookup.get(k)
             if hit is None:
-                raise ValueError(
+                error = (
                     f"periodic boundary {slave!r} -> {master!r}: no master dof at "
                     f"{slave_keys[i, 1:]} (component {int(slave_keys[i, 0])}); the two boundaries' "
                     "meshes must match under the translation"
                 )
+                break
             hits[i] = hit
+        # every rank raises if any rank found no match (no rank is left waiting)
+        errors = [e for e in comm.allgather(error) if e]
+        if errors:
+            raise ValueError(errors[0])
         # a master with a Dirichlet value (a wall corner) leaves its slave independent
         keep = table[hits, 4] == 0
         slaves, hits = slaves[keep], hits[keep]
