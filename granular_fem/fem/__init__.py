@@ -8,8 +8,8 @@ from mpi4py import MPI  # noqa: F401  (first: the PyPI wheel loads libmpi throug
 from .boundary import FreeSlip, NormalStress, Traction, Velocity
 from .domain import Domain, box, load_gmsh, rectangle
 from .fabric_field import FabricField
-from .periodic import PeriodicConstraint
 from .meshes import load_mesh
+from .periodic import PeriodicConstraint
 from .solver import NonlinearSolver, SolveError
 from .steady import SolverOptions, SteadyFlow, SteadyResult
 
