@@ -19,7 +19,7 @@ from dolfinx import fem, io
 
 from .. import _compat as C
 
-__all__ = ["XDMFSeries", "FIELD_NAMES", "fabric_fields"]
+__all__ = ["XDMFSeries", "FIELD_NAMES", "fabric_fields", "ProgressLine"]
 
 #: Output names: field -> name in the file (units in brackets; no '/' for HDF5).
 FIELD_NAMES = {
@@ -99,3 +99,67 @@ def fabric_fields(A) -> dict:
         FIELD_NAMES["fabric_eigenvalues"]: ufl.as_vector([m + r, m - r]),
         FIELD_NAMES["fabric_direction"]: ufl.as_vector([ufl.cos(theta), ufl.sin(theta)]),
     }
+
+
+class ProgressLine:
+    """A progress line per step: time, strain, Newton iterations, residual, dissipation, timing.
+
+    Use as ``flow.run(progress=ProgressLine(t_end, strain_rate))``. Printed on
+    rank 0 only; ``quiet`` prints nothing, ``verbose`` adds the coupling passes,
+    halvings and roughness.
+
+    Args:
+        t_end: end time (s), for the estimate of the remaining time.
+        strain_rate: the scene's strain rate (1/s), to print the strain; None omits it.
+        every: print every n-th step.
+        quiet: print nothing.
+        verbose: print more.
+        stream: where to print (default sys.stdout).
+    """
+
+    def __init__(
+        self,
+        t_end: float,
+        strain_rate: float | None = None,
+        every: int = 1,
+        quiet: bool = False,
+        verbose: bool = False,
+        stream=None,
+    ):
+        import sys
+        import time
+
+        self.t_end, self.rate, self.every = t_end, strain_rate, max(1, int(every))
+        self.quiet, self.verbose = quiet, verbose
+        self.stream = stream or sys.stdout
+        self._t0 = time.perf_counter()
+        self._t_start = None
+
+    def __call__(self, flow, info) -> None:
+        import time
+
+        if self.quiet or flow.domain.comm.rank != 0 or flow.step_count % self.every:
+            return
+        if self._t_start is None:
+            self._t_start = flow.t - info.dt
+        elapsed = time.perf_counter() - self._t0
+        done = (flow.t - self._t_start) / max(self.t_end - self._t_start, 1e-300)
+        eta = elapsed * (1 - done) / done if done > 0 else float("nan")
+        residual = flow.solver.history[-1] if flow.solver.history else float("nan")
+        parts = [f"step {flow.step_count:5d}", f"t {flow.t:9.4g}"]
+        if self.rate is not None:
+            parts.append(f"strain {abs(self.rate) * flow.t:7.3f}")
+        parts += [
+            f"newton {info.newton_iterations:3d}",
+            f"res {residual:8.2e}",
+            f"min T:D {info.min_dissipation:+9.2e}",
+            f"elapsed {elapsed:7.1f} s",
+            f"left {eta:7.1f} s",
+        ]
+        if self.verbose:
+            parts += [
+                f"passes {info.coupling_iterations}",
+                f"halvings {info.halvings}",
+                f"rough {info.roughness:.1e}",
+            ]
+        print("  ".join(parts), file=self.stream, flush=True)
