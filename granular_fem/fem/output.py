@@ -136,6 +136,7 @@ class ProgressLine:
         self._t_start = None
 
     def __call__(self, flow, info) -> None:
+        """Print the line of the step just taken (the ``progress`` hook of TransientFlow.run)."""
         import time
 
         if self.quiet or flow.domain.comm.rank != 0 or flow.step_count % self.every:

@@ -494,8 +494,9 @@ class TransientFlow:
         data = np.load(file)
         if int(data["ranks"][0]) != comm.size or data["w"].shape != self.w.x.array.shape:
             raise ValueError(
-                f"load_checkpoint: the checkpoint at {str(path)!r} was written by {int(data['ranks'][0])} ranks "
-                f"for another partition; restart with the same mesh and {int(data['ranks'][0])} ranks"
+                f"load_checkpoint: the checkpoint at {str(path)!r} was written by "
+                f"{int(data['ranks'][0])} ranks for another partition; restart with the same mesh "
+                f"and {int(data['ranks'][0])} ranks"
             )
         for f, key in ((self.w, "w"), (self.w_n, "w_n"), (self.w_nm1, "w_nm1")):
             f.x.array[:] = data[key]
