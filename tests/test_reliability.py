@@ -1,0 +1,163 @@
+"""Reliability: bad input is refused early and clearly, killed runs keep their output.
+
+The list of every input and fault tried, with what the user sees, is
+docs/reliability.md.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from granular_fem.friction import ConstantFriction, JopFriction
+from granular_fem.shape import GrainShape
+from granular_fem.stress import StressLaw
+
+
+@pytest.mark.parametrize(
+    "build, match",
+    [
+        (lambda: GrainShape(1.2), "r_g"),
+        (lambda: GrainShape(float("nan")), "r_g"),
+        (lambda: StressLaw(ConstantFriction(0.4), phi=-1.0), "phi"),
+        (lambda: StressLaw(ConstantFriction(0.4), eta=-0.8), "eta"),
+        (lambda: StressLaw(ConstantFriction(0.4), delta=0.0), "delta"),
+        (lambda: StressLaw(ConstantFriction(0.4), d_g=-1.0), "d_g"),
+        (lambda: StressLaw(ConstantFriction(0.4), rho_s=float("inf")), "rho_s"),
+        (lambda: StressLaw(ConstantFriction(0.4), nu_weight="speed"), "nu_weight"),
+        (lambda: JopFriction(0.5, 0.4, 0.3), "mu_2"),
+    ],
+)
+def test_bad_parameters_are_refused_with_the_name(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()
+
+
+def test_misspelt_option_is_refused():
+    with pytest.raises(TypeError):
+        StressLaw(ConstantFriction(0.4), etaa=-0.2)
+
+
+@pytest.mark.fem
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"dt": 0.0, "t_end": 1.0}, "dt"),
+        ({"dt": 0.1, "t_end": -1.0}, "t_end"),
+        ({"dt": 0.1, "t_end": 1.0, "scheme": "bdf3"}, "scheme"),
+        ({"dt": 0.1, "t_end": 1.0, "fabric_method": "rk45"}, "fabric_method"),
+        ({"dt": float("nan"), "t_end": 1.0}, "dt"),
+    ],
+)
+def test_bad_time_stepping_is_refused(kwargs, match):
+    pytest.importorskip("dolfinx")
+    from granular_fem.fem.transient import TimeStepping
+
+    with pytest.raises(ValueError, match=match):
+        TimeStepping(**kwargs)
+
+
+@pytest.mark.fem
+def test_scene_errors_come_before_any_solve():
+    pytest.importorskip("dolfinx")
+    from granular_fem.fem import NormalStress
+    from granular_fem.scenes.shear_channel import ShearChannel
+
+    with pytest.raises(ValueError, match="P"):
+        NormalStress("top", -0.1)
+    with pytest.raises(ValueError, match="P_wall"):
+        ShearChannel(P_wall=0.0)
+    with pytest.raises(ValueError, match="phi and eta"):
+        ShearChannel(r_g=0.3)
+
+
+@pytest.mark.fem
+def test_nan_initial_fields_are_refused():
+    pytest.importorskip("dolfinx")
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    flow = build_shear_channel(ShearChannel(ny=2, nx=1), TimeStepping(dt=0.1, t_end=0.2))
+    with pytest.raises(ValueError, match="NaN"):
+        flow.set_initial(velocity=lambda x: np.vstack([np.full(x.shape[1], np.nan), 0 * x[0]]))
+    with pytest.raises(ValueError, match="NaN"):
+        flow.set_initial(fabric=np.array([[np.nan, 0], [0, 0.5]]))
+
+
+@pytest.mark.fem
+def test_anisotropic_law_without_shape_is_refused():
+    pytest.importorskip("dolfinx")
+    from mpi4py import MPI
+
+    from granular_fem.fem import SteadyFlow, Velocity, rectangle
+
+    dom = rectangle(MPI.COMM_SELF, 1, 1, 1, 1)
+    law = StressLaw.thesis_2d(ConstantFriction(0.4), 2.0, -0.2)
+    with pytest.raises(ValueError, match="shape"):
+        SteadyFlow(dom, law, [Velocity("bottom", (0.0, 0.0))])
+
+
+_KILL_SCRIPT = textwrap.dedent(
+    """
+    import sys, ufl
+    from granular_fem.fem.output import XDMFSeries, FIELD_NAMES
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+    flow = build_shear_channel(ShearChannel(r_g=0.5, ny=4, nx=1), TimeStepping(dt=0.05, t_end=100.0))
+    v, p = ufl.split(flow.w)
+    out = XDMFSeries(sys.argv[1], flow.domain.mesh, {FIELD_NAMES["velocity"]: v, FIELD_NAMES["fabric"]: flow.fabric.A})
+    def write(f, info):
+        out.write(f.t)
+        print("written", out.steps_written, flush=True)
+    flow.run(callback=write)
+    """
+)
+
+
+@pytest.mark.fem
+def test_a_killed_run_keeps_every_finished_step(tmp_path):
+    pytest.importorskip("dolfinx")
+    h5py = pytest.importorskip("h5py")
+    script = tmp_path / "run.py"
+    script.write_text(_KILL_SCRIPT)
+    target = tmp_path / "out.xdmf"
+    proc = subprocess.Popen([sys.executable, str(script), str(target)], stdout=subprocess.PIPE, text=True)
+    written = 0
+    deadline = time.time() + 120
+    try:
+        for line in proc.stdout:
+            if line.startswith("written"):
+                written = int(line.split()[1])
+            if written >= 4 or time.time() > deadline:
+                break
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert written >= 4
+    text = target.read_text()
+    times = text.count('<Time Value="')
+    # every step reported as written is in the file (one Time per field per step)
+    assert times >= 2 * written
+    with h5py.File(target.with_suffix(".h5"), "r") as h5:
+        steps = list(h5["Function"][FIELD("fabric")].keys())
+        assert len(steps) >= written
+        data = h5["Function"][FIELD("fabric")][steps[written - 1]][()]
+    assert np.all(np.isfinite(data))
+    # XDMF pads 2-D tensors to 3 x 3 (9 columns) on some versions, or stores 2 x 2 (4)
+    trace = data[:, 0] + (data[:, 4] if data.shape[1] == 9 else data[:, 3])
+    assert math.isclose(float(np.mean(trace)), 1.0, abs_tol=1e-12)  # tr A = 1
+
+
+def FIELD(name):
+    from granular_fem.fem.output import FIELD_NAMES
+
+    return FIELD_NAMES[name]
