@@ -61,6 +61,7 @@ __all__ = [
     "basix_cell",
     "collapse",
     "atan2",
+    "cell_sizes",
     "versions",
 ]
 
@@ -187,6 +188,22 @@ def eval_expression(e: fem.Expression, mesh, cells: np.ndarray) -> np.ndarray:
     else:
         values = e.eval(mesh, cells)
     return np.asarray(values).reshape(len(cells), -1)
+
+
+def cell_sizes(mesh) -> np.ndarray:
+    """The size h (largest vertex distance) of every local cell (owned and ghost).
+
+    ``dolfinx.cpp.mesh.h(mesh, dim, cells)`` on 0.5, the method ``mesh.h`` after;
+    unlike UFL's CellDiameter it works on curved (higher-order) geometry.
+    """
+    tdim = mesh.topology.dim
+    im = mesh.topology.index_map(tdim)
+    cells = np.arange(im.size_local + im.num_ghosts, dtype=np.int32)
+    if _V < (0, 7):
+        import dolfinx.cpp
+
+        return np.asarray(dolfinx.cpp.mesh.h(getattr(mesh, "_mesh", mesh), tdim, cells))
+    return np.asarray(mesh.h(tdim, cells))
 
 
 def atan2(y, x):

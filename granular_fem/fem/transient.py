@@ -83,6 +83,10 @@ class TimeStepping:
         max_halvings: step halvings allowed when a step fails.
         on_ill_posed: "stop" (raise IllPosedError) or "warn" when the law is
             ill-posed for the state reached.
+        advect_fabric: transport A with the flow, (v·grad)A (upwind DG,
+            Strang-split with the pointwise source: fem.advection); off where
+            it vanishes (plane shear), and not with periodic sides.
+        advection_scheme: "sdirk2" (default, 2nd order, L-stable), "cn" or "bdf1".
     """
 
     dt: float
@@ -96,6 +100,8 @@ class TimeStepping:
     coupling_max_it: int = 30
     max_halvings: int = 6
     on_ill_posed: str = "stop"
+    advect_fabric: bool = False
+    advection_scheme: str = "sdirk2"
 
     def __post_init__(self) -> None:
         for name in ("dt", "t_end", "coupling_tol"):
@@ -110,6 +116,10 @@ class TimeStepping:
             )
         if self.coupling not in ("implicit", "lagged"):
             raise ValueError(f"TimeStepping: coupling = {self.coupling!r}; use 'implicit' or 'lagged'")
+        if self.advection_scheme not in ("sdirk2", "cn", "bdf1"):
+            raise ValueError(
+                f"TimeStepping: advection_scheme = {self.advection_scheme!r}; use 'sdirk2', 'cn' or 'bdf1'"
+            )
         if self.on_ill_posed not in ("stop", "warn"):
             raise ValueError(f"TimeStepping: on_ill_posed = {self.on_ill_posed!r}; use 'stop' or 'warn'")
         for name in ("fabric_substeps", "coupling_max_it"):
@@ -173,6 +183,8 @@ class TransientFlow:
         body_force: g (m/s²) or None.
         options: spatial discretisation and solver options.
         periodic: optional (slave, master, translation), as for SteadyFlow.
+        inflow_fabric: the fabric entering through inflow boundaries when
+            ``stepping.advect_fabric`` (a (d, d) array; default isotropic).
     """
 
     def __init__(
@@ -186,8 +198,14 @@ class TransientFlow:
         body_force: Sequence[float] | None = None,
         options: SolverOptions | None = None,
         periodic: tuple[str, str, Sequence[float]] | None = None,
+        inflow_fabric=None,
     ):
         options = options or SolverOptions()
+        if stepping.advect_fabric and periodic is not None:
+            raise ValueError(
+                "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
+                "be fed the inflow fabric); switch advect_fabric off where (v·grad)A = 0, as in plane shear"
+            )
         if not np.isfinite(density) or density <= 0:
             raise ValueError(f"TransientFlow: density = {density!r} must be positive")
         if law.needs_fabric and (shape is None or shape.is_sphere):
@@ -226,6 +244,13 @@ class TransientFlow:
             self.fabric = FabricField(msh, options.fabric_degree)
             self.fabric.bind_velocity(0.5 * (v + v_n))
             A = self.fabric.A
+        self.advection = None
+        if self.has_fabric and stepping.advect_fabric:
+            from .advection import FabricAdvection
+
+            self.advection = FabricAdvection(
+                self.fabric, 0.5 * (v + v_n), self.dt, scheme=stepping.advection_scheme, inflow=inflow_fabric
+            )
         self.boundary = build_boundary_data(domain, W, conditions, w_test)
         T = forms.cauchy_stress(law, v, p, A, self.delta, self.p_min)
         self.stress = T
@@ -318,9 +343,23 @@ class TransientFlow:
             c.value = value
         self.dt.value = dt
 
+    def _predict(self, dt: float) -> None:
+        """Newton's first guess: linear extrapolation w_n + (dt/dt_n)(w_n - w_{n-1}).
+
+        Second-order accurate, so Newton starts O(dt²) from the answer (after
+        the first step, w_n itself).
+        """
+        if self._dt_prev is None:
+            self.w.x.array[:] = self.w_n.x.array
+        else:
+            omega = dt / self._dt_prev
+            self.w.x.array[:] = (1 + omega) * self.w_n.x.array - omega * self.w_nm1.x.array
+        self.w.x.scatter_forward()
+
     def _attempt(self, dt: float, A_n: np.ndarray | None) -> tuple[int, int]:
         """One step of size dt from the saved state; returns (Newton its, coupling passes)."""
         self._set_bdf(dt)
+        self._predict(dt)
         st = self.stepping
         newton = 0
         if not self.has_fabric:
@@ -331,16 +370,29 @@ class TransientFlow:
         n_own = self.fabric.num_owned
         for it in range(1, passes + 1):
             newton += self.solver.solve()
-            A_new = advance_fabric(
-                A_n,
-                self.fabric.velocity_gradient(),
-                dt,
-                lam,
-                psi,
-                method=st.fabric_method,
-                substeps=st.fabric_substeps,
-            )
-            change = float(np.max(np.abs(A_new - self.fabric.values())[:n_own], initial=0.0))
+            A_prev = self.fabric.values()
+            L_mid = self.fabric.velocity_gradient()
+            if self.advection is None:
+                A_new = advance_fabric(
+                    A_n, L_mid, dt, lam, psi, method=st.fabric_method, substeps=st.fabric_substeps
+                )
+            else:
+                from .advection import strang_step
+
+                self.fabric.set(A_n)
+                self.advection.update_velocity()
+                strang_step(
+                    self.advection,
+                    self.fabric,
+                    L_mid,
+                    dt,
+                    lam,
+                    psi,
+                    method=st.fabric_method,
+                    substeps=st.fabric_substeps,
+                )
+                A_new = self.fabric.values()
+            change = float(np.max(np.abs(A_new - A_prev)[:n_own], initial=0.0))
             change = comm.allreduce(change, op=MPI.MAX)
             self.fabric.set(A_new)
             if st.coupling == "lagged" or change < st.coupling_tol:
@@ -598,7 +650,8 @@ class _NodalDiagnostics:
         # grid-scale roughness: the jump of the velocity gradient across interior
         # facets relative to the gradient itself, R = sqrt(Σ_F ∫_F h [[∇v]]² dS / ∫ |∇v|² dx);
         # O(h^k)-small for a resolved flow, O(1) for a grid-scale mode
-        h = ufl.CellDiameter(msh)
+        h = fem.Function(C.functionspace(msh, C.element("DG", msh, 0, ())))
+        h.x.array[:] = C.cell_sizes(msh)  # (CellDiameter is not available on curved cells)
         jump = ufl.jump(ufl.grad(v))
         self._rough_num = C.form(ufl.avg(h) * ufl.inner(jump, jump) * ufl.dS)
         self._rough_den = C.form(ufl.inner(ufl.grad(v), ufl.grad(v)) * ufl.dx)
