@@ -113,7 +113,8 @@ _KILL_SCRIPT = textwrap.dedent(
     from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
     flow = build_shear_channel(ShearChannel(r_g=0.5, ny=4, nx=1), TimeStepping(dt=0.05, t_end=100.0))
     v, p = ufl.split(flow.w)
-    out = XDMFSeries(sys.argv[1], flow.domain.mesh, {FIELD_NAMES["velocity"]: v, FIELD_NAMES["fabric"]: flow.fabric.A})
+    fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["fabric"]: flow.fabric.A}
+    out = XDMFSeries(sys.argv[1], flow.domain.mesh, fields)
     def write(f, info):
         out.write(f.t)
         print("written", out.steps_written, flush=True)
@@ -161,3 +162,43 @@ def FIELD(name):
     from granular_fem.fem.output import FIELD_NAMES
 
     return FIELD_NAMES[name]
+
+
+_FAULT_SCRIPT = textwrap.dedent(
+    """
+    from mpi4py import MPI
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+    comm = MPI.COMM_WORLD
+    flow = build_shear_channel(ShearChannel(ny=4, nx=1), TimeStepping(dt=0.1, t_end=10.0))
+    def fault(f, info):
+        if comm.rank == 1 and f.step_count == 2:
+            raise RuntimeError("injected fault on rank 1")
+    flow.run(callback=fault)
+    """
+)
+
+
+@pytest.mark.fem
+def test_an_exception_on_one_rank_aborts_all_ranks(tmp_path):
+    """Under `python -m mpi4py` a fault on one rank ends the job, with its message, without a hang."""
+    pytest.importorskip("dolfinx")
+    import shutil
+
+    mpiexec = os.environ.get("GRANULAR_FEM_MPIEXEC") or shutil.which("mpirun")
+    if not mpiexec:
+        pytest.skip("no MPI launcher")
+    script = tmp_path / "fault.py"
+    script.write_text(_FAULT_SCRIPT)
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    t0 = time.time()
+    proc = subprocess.run(
+        [mpiexec, "-n", "2", sys.executable, "-m", "mpi4py", str(script)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert proc.returncode != 0
+    assert "injected fault on rank 1" in proc.stdout + proc.stderr
+    assert time.time() - t0 < 300

@@ -3,7 +3,9 @@
 Everything here imports dolfinx (through :mod:`granular_fem._compat`).
 """
 
-from mpi4py import MPI  # noqa: F401  (first: the PyPI wheel loads libmpi through mpi4py.MPI)
+import sys as _sys
+
+from mpi4py import MPI  # first: the PyPI wheel loads libmpi through mpi4py.MPI
 
 from .boundary import FreeSlip, NormalStress, Traction, Velocity
 from .domain import Domain, box, load_gmsh, rectangle
@@ -31,3 +33,22 @@ __all__ = [
     "SteadyFlow",
     "SteadyResult",
 ]
+
+
+def _abort_on_uncaught_exception(exc_type, exc, tb) -> None:
+    """Print the failing rank's traceback once, then abort every rank.
+
+    Without this, an exception on one rank leaves the others waiting in a
+    collective, and PETSc's finalisation at exit (itself collective) hangs the
+    failing rank too; ``python -m mpi4py`` alone does not help, since it
+    aborts only at interpreter exit, after that finalisation.
+    """
+    _previous_excepthook(exc_type, exc, tb)
+    _sys.stderr.flush()
+    _sys.stdout.flush()
+    MPI.COMM_WORLD.Abort(1)
+
+
+if MPI.COMM_WORLD.size > 1 and _sys.excepthook is _sys.__excepthook__:
+    _previous_excepthook = _sys.excepthook
+    _sys.excepthook = _abort_on_uncaught_exception
