@@ -33,7 +33,7 @@ def u_exact(y):
     return 2.0 / 3.0 * I_THETA / D_G * math.sqrt(G * math.cos(THETA)) * (H**1.5 - (H - y) ** 1.5)
 
 
-def solve_bagnold(ny: int, comm=None):
+def solve_bagnold(ny: int, comm=None, delta: float = 1e-4, initial_velocity: bool = True):
     import ufl
     from dolfinx import fem
     from mpi4py import MPI
@@ -45,7 +45,7 @@ def solve_bagnold(ny: int, comm=None):
 
     comm = comm or MPI.COMM_WORLD
     dom = rectangle(comm, 0.25, H, 2, ny)
-    law = StressLaw.isotropic(JopFriction(MU_S, MU_2, I_0), d_g=D_G, rho_s=1.0, delta=1e-4)
+    law = StressLaw.isotropic(JopFriction(MU_S, MU_2, I_0), d_g=D_G, rho_s=1.0, delta=delta)
     pg = G * math.cos(THETA)
 
     def t_right(x):
@@ -65,7 +65,7 @@ def solve_bagnold(ny: int, comm=None):
         options=SolverOptions(p_min=1e-8),
     )
     problem.set_initial(
-        velocity=lambda x: np.vstack([u_exact(x[1]) * 0.5, 0 * x[0]]),
+        velocity=(lambda x: np.vstack([u_exact(x[1]) * 0.5, 0 * x[0]])) if initial_velocity else None,
         pressure=0.5 * pg,
     )
     res = problem.solve()
@@ -100,3 +100,11 @@ def test_bagnold_converges_in_h():
     rates = np.diff(-np.log(errors)) / np.log(2.0)
     # the (h - y)^{3/2} surface singularity limits P2 (best case 3) to about 2
     assert np.all(rates[1:] > 1.7), (errors, rates)
+
+
+def test_delta_continuation_rescues_a_failed_direct_solve():
+    """From rest at δ = 1e-8 Newton fails; continuation from 1e4 δ reaches the same profile."""
+    rel, u_top, res = solve_bagnold(16, delta=1e-8, initial_velocity=False)
+    assert len(res.delta_path) > 2 and res.delta_path[0] > res.delta_path[-1] == 1e-8
+    assert all(a > b for a, b in zip(res.delta_path, res.delta_path[1:]))
+    assert rel < 2e-3

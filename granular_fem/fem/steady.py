@@ -206,7 +206,26 @@ class SteadyFlow:
             # the Jacobian itself (its velocity block is the consistent tangent, which
             # is rank-deficient along N for a rate-independent law, so a Picard
             # viscous operator preconditions it poorly) plus the scaled pressure mass
-            P = ufl.derivative(F, self.w) + (1.0 / eta_eff) * dp * q * dx
+            import os
+
+            mode = os.environ.get("GF_PFORM", "jac")
+            eps = float(os.environ.get("GF_PEPS", "1.0"))
+            lap = 2 * eta_eff * ufl.inner(ufl.grad(du), ufl.grad(w_test)) * dx
+            symg = 2 * eta_eff * ufl.inner(ufl.sym(ufl.grad(du)), ufl.sym(ufl.grad(w_test))) * dx
+            Jf = ufl.derivative(F, self.w)
+            Pp = (1.0 / eta_eff) * dp * q * dx
+            if mode == "jac":
+                P = Jf + Pp
+            elif mode == "lap":
+                P = lap + Pp
+            elif mode == "sym":
+                P = symg + Pp
+            elif mode == "jaclap":
+                P = Jf + eps * lap + Pp
+            elif mode == "negp":
+                P = Jf - Pp
+            elif mode == "lapneg":
+                P = lap - Pp
             split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
         self.constraint = None
         if periodic is not None:
@@ -282,7 +301,9 @@ class SteadyFlow:
             path.append(delta)
             if delta <= target:
                 break
-            delta = max(delta / self.options.continuation_factor, target)
+            delta = delta / self.options.continuation_factor
+            if delta < target * (1 + 1e-9):
+                delta = target
         result.delta_path.extend(path)
 
     def solve(self) -> SteadyResult:
