@@ -68,11 +68,8 @@ for start in ("linear", "rest"):
         summary[label] = summarise(run) | {"wall_time_s": time.perf_counter() - t0, "ny": ny, "dt": dt}
         if comm.rank == 0:
             s = summary[label]
-            print(
-                f"{label:24s} {s['status'][:60]:60s} T12/P steady {s.get('steady_wall_T12_over_P', float('nan')):+.4f}"
-                f" ({summary[label]['wall_time_s']:.1f} s)",
-                flush=True,
-            )
+            t12 = s.get("steady_wall_T12_over_P", float("nan"))
+            print(f"{label:24s} {s['status'][:60]:60s} T12/P {t12:+.4f} ({s['wall_time_s']:.1f} s)", flush=True)
 
 # %% outputs
 if comm.rank == 0:

@@ -106,5 +106,5 @@ def test_delta_continuation_rescues_a_failed_direct_solve():
     """From rest at δ = 1e-8 Newton fails; continuation from 1e4 δ reaches the same profile."""
     rel, u_top, res = solve_bagnold(16, delta=1e-8, initial_velocity=False)
     assert len(res.delta_path) > 2 and res.delta_path[0] > res.delta_path[-1] == 1e-8
-    assert all(a > b for a, b in zip(res.delta_path, res.delta_path[1:]))
+    assert all(a > b for a, b in zip(res.delta_path, res.delta_path[1:], strict=False))
     assert rel < 2e-3
