@@ -69,7 +69,7 @@ for start in ("linear", "rest"):
         if comm.rank == 0:
             s = summary[label]
             t12 = s.get("steady_wall_T12_over_P", float("nan"))
-            print(f"{label:24s} {s['status'][:60]:60s} T12/P {t12:+.4f} ({s['wall_time_s']:.1f} s)", flush=True)
+            print(f"{label:24s} {s['status'][:60]:60s} T12/P {t12:+.4f} {s['wall_time_s']:.1f} s", flush=True)
 
 # %% outputs
 if comm.rank == 0:
