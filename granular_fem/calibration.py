@@ -1,0 +1,607 @@
+"""Steady calibration of the stress law: fit φ, η (optionally ν) to DEM stresses (thesis 2.3, 3.2).
+
+For each DEM state (steady simple shear of grains of shape r_g) the model is:
+
+1. the fabric: the measured one if the data give it, else the steady fabric of
+   simple shear ``v = ±γ̇ x2 e1`` (thesis eq. 2.30, solved directly by
+   :func:`granular_fem.fabric.steady_fabric` with Nadler's λ(r_g), ψ(r_g));
+   the shear direction is the sign of the data's T12;
+2. the stress T/p of the law (:mod:`granular_fem.stress`, ``MODEL.md``
+   section 3), with μ = μ(I) of the law's friction at the state's inertial
+   number (I = 0, the quasi-static limit, when the data give none);
+3. **normalisation**: the model stress is divided by its own |T22|, so that the
+   model has ``T22 = -1`` exactly like the data (which are normalised by
+   ``|T22| = P_applied``). Model and data are then compared at the same
+   confining stress, as in the experiment; the thesis instead compared the
+   model at p = 1 (its Table 3.1 lists a model T22 of -0.80).
+
+The parameters minimise the thesis's cost (2.34), summed over the states::
+
+    C = α (T12_m - T12_e)² + β (T11_m - T11_e)² + κ (T33_m - T33_e)²,   α = 3, β = κ = 1,
+
+without the T33 term for 2-D data. ν follows the thesis unless fitted: ν = 0
+in 3-D (eq. 2.29), ν = η in 2-D (eq. 3.11).
+
+Since τ/p = φ [S0 + η S1 + ν S2] with S0, S1, S2 the stresses of the law at
+(φ, η, ν) = (1, 0, 0), (1, 1, 0) - S0, (1, 0, 1) - S0 (evaluated once per state
+with :func:`granular_fem.stress.deviatoric_stress`), the fit needs no further
+calls of the law; the result is re-evaluated with the full law at the end.
+
+DEM data (CSV)
+--------------
+One row per steady state; lines starting with ``#`` are comments (give the
+source there). Columns (header names exact; ``[...]`` optional, empty cells
+allowed)::
+
+    dim            2 or 3
+    r_g            shape ratio (l - d)/(l + d); or give aspect_ratio Q = l/d only
+    [aspect_ratio] Q = l/d; checked against r_g when both are given
+    [mu_p]         interparticle friction coefficient (metadata)
+    [I]            inertial number of the state (μ(I) is evaluated there)
+    T11, T12, T22  stresses normalised by |T22| (T22 = -1; rescaled if not)
+    [T33]          3-D only
+    [A11, A12, A22, A33, A13, A23]  measured fabric (A13 = A23 = 0 if absent)
+
+Instead of T11, T12, T22, T33 a row may give ``mu`` (= T12/|T22|, thesis 2.31
+with the sign of the shear), ``N1_over_P`` = (T11 - T22)/|T22| and
+``N2_over_P`` = (T22 - T33)/|T22| (thesis 2.32-2.33; 2.32 prints T12 where T11
+is meant: N1 = T11 - T22); the stresses are rebuilt with T22 = -1.
+
+The shipped data set ``data/trulsson2018_thesis_table31.csv`` is the one DEM
+state the thesis quotes (its Table 3.1: Trulsson 2018, 2-D ellipses, Q = 3).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .fabric import check_fabric, steady_fabric
+from .friction import ConstantFriction, FrictionLaw
+from .shape import GrainShape
+from .stress import NonDissipativeWarning, StressLaw, cauchy_stress, deviatoric_stress, dissipation_density
+
+__all__ = [
+    "DemState",
+    "FitResult",
+    "DATA_DIR",
+    "TRULSSON_2018",
+    "load_dem_csv",
+    "stresses_from_ratios",
+    "model_stress",
+    "fit_parameters",
+    "fit_by_shape",
+]
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+"""Directory of the data files shipped with the package."""
+
+TRULSSON_2018 = DATA_DIR / "trulsson2018_thesis_table31.csv"
+"""The thesis's Table 3.1 DEM state (Trulsson 2018, 2-D ellipses, r_g = 0.5)."""
+
+_COLUMNS = {
+    "dim",
+    "r_g",
+    "aspect_ratio",
+    "mu_p",
+    "I",
+    "T11",
+    "T12",
+    "T22",
+    "T33",
+    "mu",
+    "N1_over_P",
+    "N2_over_P",
+    "A11",
+    "A12",
+    "A22",
+    "A33",
+    "A13",
+    "A23",
+}
+
+
+def stresses_from_ratios(mu: float, N1_over_P: float, N2_over_P: float | None = None) -> dict[str, float]:
+    """DEM stresses from the ratios papers report (thesis 2.31-2.33), with T22 = -1.
+
+    ``T12 = mu`` (its sign is the shear direction), ``T11 = T22 + N1/P``,
+    ``T33 = T22 - N2/P``, where P = |T22| (2.32 prints T12 for T11: N1 = T11 - T22).
+
+    Args:
+        mu: T12/|T22|.
+        N1_over_P: (T11 - T22)/|T22|.
+        N2_over_P: (T22 - T33)/|T22| (3-D), or None.
+
+    Returns:
+        ``{"T11", "T12", "T22"[, "T33"]}``.
+    """
+    out = {"T11": -1.0 + N1_over_P, "T12": float(mu), "T22": -1.0}
+    if N2_over_P is not None:
+        out["T33"] = -1.0 - N2_over_P
+    return out
+
+
+@dataclass(frozen=True)
+class DemState:
+    """One steady simple-shear state measured by DEM, normalised so that T22 = -1.
+
+    Attributes:
+        dim: 2 or 3.
+        r_g: shape ratio in (-1, 1).
+        T11, T12, T22: stresses / |T22| (T22 becomes -1; others rescaled on construction).
+        T33: stress / |T22| (3-D), or None.
+        aspect_ratio: Q = l/d, or None.
+        mu_p: interparticle friction (metadata), or None.
+        I: inertial number, or None (quasi-static).
+        A: measured fabric ((dim, dim), tr = 1, PSD), or None.
+        pressure_scale: the |T22| the given stresses were divided by.
+    """
+
+    dim: int
+    r_g: float
+    T11: float
+    T12: float
+    T22: float
+    T33: float | None = None
+    aspect_ratio: float | None = None
+    mu_p: float | None = None
+    I: float | None = None
+    A: np.ndarray | None = field(default=None, compare=False)
+    pressure_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.dim not in (2, 3):
+            raise ValueError(f"DemState: dim = {self.dim!r}; must be 2 or 3")
+        GrainShape(self.r_g)  # validates r_g
+        vals = [self.T11, self.T12, self.T22] + ([self.T33] if self.T33 is not None else [])
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            raise ValueError(f"DemState: stresses {vals} must be finite numbers")
+        if not self.T22 < 0.0:
+            raise ValueError(f"DemState: T22 = {self.T22!r} must be negative (compressive, T22 = -P_applied)")
+        if self.dim == 2 and self.T33 is not None:
+            raise ValueError("DemState: a 2-D state has no T33")
+        if self.I is not None and not (math.isfinite(self.I) and self.I >= 0.0):
+            raise ValueError(f"DemState: I = {self.I!r} must be >= 0")
+        scale = -float(self.T22)
+        if scale != 1.0:
+            for name in ("T11", "T12", "T22", "T33"):
+                v = getattr(self, name)
+                if v is not None:
+                    object.__setattr__(self, name, float(v) / scale)
+            object.__setattr__(self, "pressure_scale", self.pressure_scale * scale)
+        if self.A is not None:
+            A = np.array(self.A, dtype=float)
+            if A.shape != (self.dim, self.dim):
+                raise ValueError(f"DemState: A has shape {A.shape}; expected ({self.dim}, {self.dim})")
+            check_fabric(A, tol=1e-6)
+            A.setflags(write=False)
+            object.__setattr__(self, "A", A)
+
+    @property
+    def shear_sign(self) -> float:
+        """+1 if T12 ≥ 0 (∂v1/∂x2 > 0), else -1."""
+        return 1.0 if self.T12 >= 0.0 else -1.0
+
+    @property
+    def stress(self) -> np.ndarray:
+        """The normalised Cauchy stress, (dim, dim); T13 = T23 = 0 in simple shear."""
+        T = np.zeros((self.dim, self.dim))
+        T[0, 0], T[0, 1], T[1, 0], T[1, 1] = self.T11, self.T12, self.T12, self.T22
+        if self.dim == 3:
+            T[2, 2] = np.nan if self.T33 is None else self.T33
+        return T
+
+
+def _cell(row: dict, name: str) -> float | None:
+    v = row.get(name)
+    if v is None or str(v).strip() == "":
+        return None
+    try:
+        return float(v)
+    except ValueError:
+        raise ValueError(f"load_dem_csv: column {name!r} holds {v!r}, not a number") from None
+
+
+def load_dem_csv(path: str | Path) -> list[DemState]:
+    """Read DEM steady states from a CSV file (schema in the module docstring).
+
+    Args:
+        path: the file.
+
+    Returns:
+        One :class:`DemState` per data row.
+
+    Raises:
+        ValueError: an unknown column, a missing required value, or an
+            inconsistent r_g / aspect_ratio pair.
+    """
+    path = Path(path)
+    with path.open(newline="") as fh:
+        lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+    reader = csv.DictReader(lines)
+    cols = set(reader.fieldnames or ())
+    unknown = cols - _COLUMNS
+    if unknown:
+        raise ValueError(
+            f"load_dem_csv({path.name}): unknown column(s) {sorted(unknown)}; allowed: {sorted(_COLUMNS)}"
+        )
+    states = []
+    for k, row in enumerate(reader):
+        where = f"load_dem_csv({path.name}), data row {k + 1}"
+        dim = _cell(row, "dim")
+        if dim is None:
+            raise ValueError(f"{where}: dim is missing")
+        r_g, Q = _cell(row, "r_g"), _cell(row, "aspect_ratio")
+        if r_g is None and Q is None:
+            raise ValueError(f"{where}: give r_g or aspect_ratio")
+        if r_g is None:
+            r_g = (Q - 1.0) / (Q + 1.0)
+        elif Q is not None and abs((Q - 1.0) / (Q + 1.0) - r_g) > 1e-3:
+            raise ValueError(
+                f"{where}: r_g = {r_g} and aspect_ratio = {Q} disagree "
+                f"((Q-1)/(Q+1) = {(Q - 1) / (Q + 1):.4f})"
+            )
+        T = {n: _cell(row, n) for n in ("T11", "T12", "T22", "T33")}
+        if T["T11"] is None and T["T12"] is None:
+            mu, n1, n2 = _cell(row, "mu"), _cell(row, "N1_over_P"), _cell(row, "N2_over_P")
+            if mu is None or n1 is None:
+                raise ValueError(f"{where}: give T11, T12, T22 (normalised) or mu and N1_over_P")
+            T.update(stresses_from_ratios(mu, n1, n2))
+        missing = [n for n in ("T11", "T12", "T22") if T[n] is None]
+        if missing:
+            raise ValueError(f"{where}: missing {missing}")
+        A = None
+        if _cell(row, "A11") is not None:
+            d = int(dim)
+            A = np.zeros((d, d))
+            for n, (i, j) in (
+                ("A11", (0, 0)),
+                ("A12", (0, 1)),
+                ("A22", (1, 1)),
+                ("A33", (2, 2)),
+                ("A13", (0, 2)),
+                ("A23", (1, 2)),
+            ):
+                if max(i, j) < d:
+                    v = _cell(row, n)
+                    if v is None and n in ("A12", "A22") or (v is None and n == "A33" and d == 3):
+                        raise ValueError(f"{where}: fabric column {n} is missing")
+                    A[i, j] = A[j, i] = 0.0 if v is None else v
+        states.append(
+            DemState(
+                dim=int(dim),
+                r_g=float(r_g),
+                T11=T["T11"],
+                T12=T["T12"],
+                T22=T["T22"],
+                T33=T["T33"] if int(dim) == 3 else None,
+                aspect_ratio=Q,
+                mu_p=_cell(row, "mu_p"),
+                I=_cell(row, "I"),
+                A=A,
+            )
+        )
+    if not states:
+        raise ValueError(f"load_dem_csv({path.name}): no data rows")
+    return states
+
+
+# ----------------------------------------------------------------------------
+# Model
+# ----------------------------------------------------------------------------
+
+
+def _quiet_replace(law: StressLaw, **changes) -> StressLaw:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NonDissipativeWarning)
+        return replace(law, **changes)
+
+
+def _state_flow(state: DemState, gamma_dot: float) -> np.ndarray:
+    L = np.zeros((state.dim, state.dim))
+    L[0, 1] = state.shear_sign * abs(gamma_dot)
+    return L
+
+
+def _state_fabric(state: DemState, L: np.ndarray, shape: GrainShape | None) -> np.ndarray:
+    if state.A is not None:
+        return np.array(state.A)
+    s = shape if shape is not None else GrainShape(state.r_g)
+    return steady_fabric(L, s.lam, s.psi)
+
+
+def model_stress(
+    law: StressLaw,
+    state: DemState,
+    gamma_dot: float = 1.0,
+    shape: GrainShape | None = None,
+    normalisation: str = "T22",
+) -> np.ndarray:
+    """The law's steady simple-shear stress for a DEM state, normalised like the data.
+
+    Args:
+        law: the stress law (its friction is evaluated at ``state.I``, or I = 0).
+        state: the DEM state (dimension, r_g, shear direction, optional fabric).
+        gamma_dot: |∂v1/∂x2| of the model flow (1/s); matters only for the
+            ``"rate"`` weight of the ν-term (w = |D|/γ̇_ref = γ̇/(sqrt(2) γ̇_ref)).
+        shape: λ, ψ of the fabric equation; default Nadler's for ``state.r_g``.
+        normalisation: ``"T22"`` (default): T/|T22| of the model, so that the
+            model's T22 = -1 like the data's; ``"p"``: T/p, the model at
+            p = |T22_DEM| (the thesis's Table 3.1 convention, model T22 ≠ -1).
+
+    Returns:
+        (dim, dim) array, ``T/|T22|`` or ``T/p``.
+
+    Raises:
+        ValueError: the model's T22 is not compressive (τ22/p ≥ 1).
+    """
+    _check_normalisation(normalisation)
+    L = _state_flow(state, gamma_dot)
+    A = _state_fabric(state, L, shape)
+    return _law_stress(law, state, L, A, normalisation)
+
+
+def _check_normalisation(normalisation: str) -> None:
+    if normalisation not in ("T22", "p"):
+        raise ValueError(
+            f"normalisation = {normalisation!r}; use 'T22' (model T22 = -1) or 'p' (model at p = |T22|)"
+        )
+
+
+def _law_at_state(law: StressLaw, state: DemState) -> StressLaw:
+    """The law with μ frozen at μ(I) of the state (I = 0 if not given)."""
+    mu = float(law.friction.mu(0.0 if state.I is None else state.I))
+    return _quiet_replace(law, friction=ConstantFriction(mu))
+
+
+def _law_stress(
+    law: StressLaw, state: DemState, L: np.ndarray, A: np.ndarray, normalisation: str = "T22"
+) -> np.ndarray:
+    T = cauchy_stress(_law_at_state(law, state), L, A, 1.0)
+    if normalisation == "p":
+        return T
+    if not T[1, 1] < 0.0:
+        raise ValueError(
+            f"model_stress: the model's T22/p = {T[1, 1]:.3g} is not compressive; it cannot be normalised"
+        )
+    return T / -T[1, 1]
+
+
+def _basis(law: StressLaw, state: DemState, L: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """(3, d, d): τ/p for (φ, η, ν) = (1, 0, 0); and the η and ν parts at unit coefficient."""
+    base = _quiet_replace(_law_at_state(law, state), phi=1.0, eta=0.0, nu=0.0)
+    S0 = deviatoric_stress(base, L, A, 1.0)
+    S1 = deviatoric_stress(_quiet_replace(base, eta=1.0), L, A, 1.0) - S0
+    S2 = deviatoric_stress(_quiet_replace(base, nu=1.0), L, A, 1.0) - S0
+    return np.stack([S0, S1, S2])
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Result of :func:`fit_parameters`.
+
+    Attributes:
+        phi: φ (library convention; ``phi_thesis = c φ``).
+        eta: η.
+        nu: ν (= η in 2-D and 0 in 3-D unless fitted).
+        cost: the thesis's cost (2.34) summed over the states.
+        residuals: (n, 3) model - data for (T11, T12, T33), normalised by |T22|
+            (NaN where the data have no such component).
+        relative_errors: (n, 3) |model - data| / |data| for (T11, T12, T33).
+        model: (n, d, d) normalised model stresses.
+        law: the fitted :class:`~granular_fem.stress.StressLaw`.
+        fabric: (n, d, d) the fabrics used (measured or steady).
+        weights: (α, β, κ).
+        nu_weight: "unit" or "rate".
+        fit_nu: whether ν was a free parameter.
+        normalisation: "T22" or "p" (see :func:`model_stress`).
+        dissipative: φ ≥ 0, η ≥ -1/2 and T:D ≥ 0 at every fitted state.
+        success: the optimiser's flag.
+        message: the optimiser's message.
+    """
+
+    phi: float
+    eta: float
+    nu: float
+    cost: float
+    residuals: np.ndarray
+    relative_errors: np.ndarray
+    model: np.ndarray
+    law: StressLaw
+    fabric: np.ndarray
+    weights: tuple[float, float, float]
+    nu_weight: str
+    fit_nu: bool
+    normalisation: str
+    dissipative: bool
+    success: bool
+    message: str
+
+    @property
+    def phi_thesis(self) -> float:
+        """φ in the thesis's convention, c φ (= sqrt(2) φ by default)."""
+        return self.law.c * self.phi
+
+
+def fit_parameters(
+    rows: list[DemState],
+    law_template: StressLaw | FrictionLaw | None = None,
+    nu_weight: str | None = None,
+    fit_nu: bool = False,
+    weights: tuple[float, float, float] = (3.0, 1.0, 1.0),
+    *,
+    friction: FrictionLaw | None = None,
+    gamma_dot: float = 1.0,
+    shape: GrainShape | None = None,
+    x0: tuple[float, ...] | None = None,
+    normalisation: str = "T22",
+) -> FitResult:
+    """Fit φ, η (and optionally ν) of the stress law to DEM states by minimising (2.34).
+
+    All rows share one set of parameters (fit one shape ratio at a time, or use
+    :func:`fit_by_shape`). See the module docstring for the model and the
+    normalisation (model T22 = -1).
+
+    Args:
+        rows: DEM states, all of one dimension.
+        law_template: a :class:`StressLaw` whose other settings (friction, c,
+            ν weight, γ̇_ref, δ, ...) are kept, or a friction law.
+        nu_weight: "unit" or "rate"; overrides the template's.
+        fit_nu: fit ν as a third parameter (else ν = η in 2-D, 0 in 3-D). In
+            2-D simple shear the η-term equals η N for every fabric (2-D
+            identity N A + A N = (N:A) 1 + N for traceless N and tr A = 1), so
+            only φ(1 + η) and φν are identifiable (thesis section 3.2): with
+            ``fit_nu`` a 2-D fit returns one point of a line of equal cost.
+        weights: (α, β, κ) of the cost (2.34).
+        friction: alternative to ``law_template``.
+        gamma_dot: |γ̇| of the model shear (1/s), for the "rate" weight.
+        shape: λ, ψ for the steady fabric (default Nadler's of each row's r_g).
+        x0: starting point (φ, η[, ν]); default: several starts.
+        normalisation: ``"T22"`` (default, model T22 = -1) or ``"p"`` (model at
+            p = |T22_DEM|, the thesis's convention); see :func:`model_stress`.
+
+    Returns:
+        A :class:`FitResult`.
+    """
+    rows = list(rows)
+    if not rows:
+        raise ValueError("fit_parameters: no DEM states given")
+    dims = {r.dim for r in rows}
+    if len(dims) != 1:
+        raise ValueError(
+            f"fit_parameters: the states mix dimensions {sorted(dims)}; fit each dimension separately"
+        )
+    d = dims.pop()
+    if isinstance(law_template, StressLaw):
+        template = law_template
+    else:
+        fr = law_template if law_template is not None else friction
+        if fr is None:
+            raise ValueError("fit_parameters: give law_template (a StressLaw or a friction law) or friction")
+        template = StressLaw(fr)
+    if nu_weight is not None:
+        template = _quiet_replace(template, nu_weight=nu_weight)
+    _check_normalisation(normalisation)
+    a_w, b_w, k_w = (float(w) for w in weights)
+    if min(a_w, b_w, k_w) < 0.0:
+        raise ValueError(f"fit_parameters: weights {weights} must be >= 0")
+
+    fabrics, bases, data = [], [], []
+    for r in rows:
+        L = _state_flow(r, gamma_dot)
+        A = _state_fabric(r, L, shape)
+        fabrics.append(A)
+        bases.append(_basis(template, r, L, A))
+        data.append((r.T11, r.T12, np.nan if r.T33 is None else r.T33))
+    data = np.array(data)
+    sw = np.sqrt([b_w, a_w, k_w])
+
+    def params(x):
+        phi, eta = x[0], x[1]
+        nu = x[2] if fit_nu else (eta if d == 2 else 0.0)
+        return phi, eta, nu
+
+    def residual(x):
+        phi, eta, nu = params(x)
+        out = []
+        for S, (t11, t12, t33) in zip(bases, data, strict=True):
+            d_ = S.shape[-1]
+            T = -np.eye(d_) + phi * (S[0] + eta * S[1] + nu * S[2])
+            if normalisation == "T22":
+                T = T / -min(T[1, 1], -1e-3)  # (kept finite where T22 >= 0)
+            out += [sw[0] * (T[0, 0] - t11), sw[1] * (T[0, 1] - t12)]
+            if d_ == 3 and not math.isnan(t33):
+                out.append(sw[2] * (T[2, 2] - t33))
+        return np.array(out)
+
+    nx = 3 if fit_nu else 2
+    lo = [0.0, -5.0, -10.0][:nx]
+    hi = [1e3, 5.0, 10.0][:nx]
+    starts = (
+        [tuple(x0)]
+        if x0 is not None
+        else [s[:nx] for s in ((1.0, 0.0, 0.0), (2.0, -0.3, -0.3), (3.0, 0.3, 0.3), (0.5, -0.6, 0.5))]
+    )
+    best = None
+    for s in starts:
+        sol = least_squares(
+            residual,
+            np.array(s, dtype=float),
+            bounds=(lo, hi),
+            method="trf",
+            x_scale="jac",
+            ftol=1e-15,
+            xtol=1e-15,
+            gtol=1e-15,
+            max_nfev=2000,
+        )
+        if best is None or sol.cost < best.cost:
+            best = sol
+    phi, eta, nu = params(best.x)
+    law = _quiet_replace(
+        template,
+        phi=float(phi),
+        eta=float(eta),
+        nu=float(nu),
+        allow_non_dissipative=bool(template.allow_non_dissipative or eta < -0.5),
+    )
+
+    models, res, rel, diss = [], [], [], []
+    for r, A, (t11, t12, t33) in zip(rows, fabrics, data, strict=True):
+        L = _state_flow(r, gamma_dot)
+        T = _law_stress(law, r, L, A, normalisation)  # the full law, not the basis
+        diss.append(float(dissipation_density(_law_at_state(law, r), L, A, 1.0)))
+        models.append(T)
+        m = np.array([T[0, 0], T[0, 1], T[2, 2] if r.dim == 3 else np.nan])
+        e = np.array([t11, t12, t33])
+        res.append(m - e)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel.append(np.abs(m - e) / np.abs(e))
+    res = np.array(res)
+    cost = float(np.nansum(np.array([b_w, a_w, k_w]) * res**2))
+    if not math.isclose(cost, 2.0 * best.cost, rel_tol=1e-8, abs_tol=1e-14):
+        raise RuntimeError(
+            f"fit_parameters: the law re-evaluated at the optimum gives cost {cost:.6g}, the fit "
+            f"{2 * best.cost:.6g}: the stress law is not linear in (φ, φη, φν) as assumed"
+        )
+    dissipative = bool(phi >= 0.0 and eta >= -0.5 and min(diss) >= 0.0)
+    return FitResult(
+        phi=float(phi),
+        eta=float(eta),
+        nu=float(nu),
+        cost=cost,
+        residuals=res,
+        relative_errors=np.array(rel),
+        model=np.array(models),
+        law=law,
+        fabric=np.array(fabrics),
+        weights=(a_w, b_w, k_w),
+        nu_weight=law.nu_weight,
+        fit_nu=fit_nu,
+        normalisation=normalisation,
+        dissipative=dissipative,
+        success=bool(best.success),
+        message=str(best.message),
+    )
+
+
+def fit_by_shape(
+    rows: list[DemState], law_template: StressLaw | FrictionLaw | None = None, **kwargs
+) -> dict[float, FitResult]:
+    """Fit φ, η per shape ratio (the thesis's procedure, section 2.3): {r_g: FitResult}.
+
+    Args:
+        rows: DEM states (one dimension).
+        law_template: as in :func:`fit_parameters`.
+        **kwargs: passed to :func:`fit_parameters`.
+    """
+    groups: dict[float, list[DemState]] = {}
+    for r in rows:
+        groups.setdefault(float(r.r_g), []).append(r)
+    return {rg: fit_parameters(g, law_template, **kwargs) for rg, g in sorted(groups.items())}
