@@ -202,3 +202,21 @@ def test_an_exception_on_one_rank_aborts_all_ranks(tmp_path):
     assert proc.returncode != 0
     assert "injected fault on rank 1" in proc.stdout + proc.stderr
     assert time.time() - t0 < 300
+
+
+@pytest.mark.fem
+def test_many_problems_in_one_process():
+    """PETSc's options database holds 512 entries: problems must not leave theirs behind."""
+    pytest.importorskip("dolfinx")
+    from petsc4py import PETSc
+
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    before = len(PETSc.Options().getAll())
+    flows = [
+        build_shear_channel(ShearChannel(ny=2, nx=1), TimeStepping(dt=0.1, t_end=0.1)) for _ in range(60)
+    ]
+    flows[0].run()
+    flows[-1].run()
+    assert len(PETSc.Options().getAll()) == before

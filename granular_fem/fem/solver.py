@@ -150,9 +150,7 @@ class NonlinearSolver:
 
         snes = PETSc.SNES().create(comm)
         snes.setOptionsPrefix(self.prefix)
-        opts = PETSc.Options()
-        for key, value in self.options.items():
-            opts[self.prefix + key] = value
+        self._set_options()
         if constraint is None:
             snes.setFunction(self._residual, self.b)
             snes.setJacobian(self._jacobian, self.A, self.Pmat if self.Pmat is not None else self.A)
@@ -166,6 +164,7 @@ class NonlinearSolver:
                 *[(name, PETSc.IS().createGeneral(idx, comm=comm)) for name, idx in fieldsplit.items()]
             )
         snes.setFromOptions()
+        self._clear_options()
         self.snes = snes
         self.history: list[float] = []
         snes.setMonitor(lambda s, it, norm: self.history.append(float(norm)))
@@ -206,8 +205,28 @@ class NonlinearSolver:
         """Krylov iterations summed over the last solve."""
         return self.snes.getLinearSolveIterations()
 
+    def _set_options(self) -> None:
+        opts = PETSc.Options()
+        for key, value in self.options.items():
+            opts[self.prefix + key] = value
+
+    def _clear_options(self) -> None:
+        # PETSc's options database holds at most 512 entries: a problem's options
+        # live there only while it reads them (set-up and solves), so any number
+        # of problems can exist in one process
+        opts = PETSc.Options()
+        for key in self.options:
+            opts.delValue(self.prefix + key)
+
     def solve(self) -> int:
         """Solve from the current ``u``; return Newton iterations or raise SolveError."""
+        self._set_options()
+        try:
+            return self._solve()
+        finally:
+            self._clear_options()
+
+    def _solve(self) -> int:
         self.history.clear()
         C.petsc_vec(self.u).copy(self.x)
         if self.constraint is None:
@@ -233,10 +252,7 @@ class NonlinearSolver:
         return its
 
     def destroy(self) -> None:
-        """Free the PETSc objects and this problem's options."""
-        opts = PETSc.Options()
-        for key in self.options:
-            opts.delValue(self.prefix + key)
+        """Free the PETSc objects."""
         extra = (self.b_red, self.x_red, self.A_red) if self.constraint is not None else ()
         for obj in (self.snes, self.A, self.Pmat, self.b, self.x, *extra):
             if obj is not None:
