@@ -93,7 +93,7 @@ def versions() -> dict[str, str]:
 def basix_cell(mesh) -> basix.CellType:
     """The basix cell type of a mesh's cells."""
     name = dolfinx.mesh.to_string(mesh.topology.cell_type)
-    return basix.cell.string_to_type(name)
+    return getattr(basix.CellType, name)  # basix.cell.string_to_type is gone in 0.11
 
 
 def _cellname(mesh) -> str:

@@ -153,8 +153,9 @@ def test_a_killed_run_keeps_every_finished_step(tmp_path):
         assert len(steps) >= written
         data = h5["Function"][FIELD("fabric")][steps[written - 1]][()]
     assert np.all(np.isfinite(data))
-    # XDMF pads 2-D tensors to 3 x 3 (9 columns) on some versions, or stores 2 x 2 (4)
-    trace = data[:, 0] + (data[:, 4] if data.shape[1] == 9 else data[:, 3])
+    # 2-D tensors are written as 3 x 3 (XDMFSeries pads them the same way on every version)
+    assert data.shape[1] == 9
+    trace = data[:, 0] + data[:, 4]
     assert math.isclose(float(np.mean(trace)), 1.0, abs_tol=1e-12)  # tr A = 1
 
 

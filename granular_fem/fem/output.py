@@ -4,7 +4,8 @@ Continuous fields are written at the mesh vertices (velocity and pressure
 interpolated into P1: XDMF stores one value per geometry node; dolfinx 0.9+
 refuses P2 and 0.5 silently takes vertex values, so both are made explicit
 here); tensors and pointwise fields (fabric, stress, dissipation density,
-inertial number) as cell values (DG0). The file is closed and reopened in
+inertial number) as cell values (DG0), 2-D tensors as 3 x 3 with a zero third
+row and column (the layout ParaView reads, the same on every dolfinx). The file is closed and reopened in
 append mode after every written step, so a run killed mid-way leaves a file
 that holds every finished step.
 """
@@ -54,6 +55,12 @@ class XDMFSeries:
         comm.barrier()
         self._out = []
         for name, source in fields.items():
+            if source.ufl_shape == (2, 2):
+                # written as 3 x 3 (zero third row and column): dolfinx pads 2-D tensors
+                # differently by version (0.5 per row, 0.11 at the end), ParaView wants 3 x 3
+                source = ufl.as_matrix(
+                    [[source[0, 0], source[0, 1], 0.0], [source[1, 0], source[1, 1], 0.0], [0.0, 0.0, 0.0]]
+                )
             shape = source.ufl_shape
             continuous = name.startswith(("velocity", "pressure"))
             family, degree = ("Lagrange", 1) if continuous else ("DG", 0)
