@@ -15,9 +15,10 @@
 # results/shear_channel_2d/: XDMF per case, the charts (thesis Figs.
 # 3.5-3.10), summary.json.
 #
-# r_g = 0.2 has no published 2-D parameters. The stand-in used here (see
-# docs/validation.md) interpolates φ and η linearly in r_g between spheres
-# (φ = 1, η = 0) and the thesis's r_g = 0.5 values: φ = 1.734, η = -0.104.
+# r_g = 0.2 has no published 2-D parameters. The stand-in used here
+# (granular_fem.channel1d.channel_parameters, docs/validation.md) interpolates
+# φ and η linearly in r_g between spheres (φ = 1, η = 0) and the thesis's
+# r_g = 0.5 values: φ = 1.734, η = -0.104.
 #
 # Run: `.venv/bin/python demos/shear_channel_2d.py [--quick]`, or in parallel
 # `mpirun -n 2 .venv/bin/python demos/shear_channel_2d.py`.
@@ -34,7 +35,6 @@ from mpi4py import MPI
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.plots import channel_figure
 from granular_fem.scenes.shear_channel import ShearChannel, run_channel, summarise
-from granular_fem.stress import phi_from_thesis
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
@@ -47,8 +47,6 @@ out = pathlib.Path(args.out)
 # %% parameters
 ny, dt = (8, 0.1) if quick else (16, 0.05)
 forward, total = (2.0, 3.0) if quick else (5.0, 10.0)
-phi_r02 = 1.0 + 0.2 / 0.5 * (phi_from_thesis(4.01) - 1.0)
-eta_r02 = 0.2 / 0.5 * -0.26
 cases = [(0.0, "unit")] + [(r, w) for r in (0.2, 0.5) for w in ("unit", "rate")]
 
 # %% runs
@@ -56,8 +54,7 @@ summary, runs = {}, {}
 for start in ("linear", "rest"):
     runs[start] = {}
     for r_g, weight in cases:
-        params = {"phi": phi_r02, "eta": eta_r02} if r_g == 0.2 else {}
-        cfg = ShearChannel(r_g=r_g, nu_weight=weight, start=start, ny=ny, reversal_strain=forward, **params)
+        cfg = ShearChannel(r_g=r_g, nu_weight=weight, start=start, ny=ny, reversal_strain=forward)
         # the homogeneous linear start hides the rate weight's ill-posedness: continue and report it
         stepping = TimeStepping(dt=dt, t_end=1.0, on_ill_posed="warn" if start == "linear" else "stop")
         label = f"r_g={r_g} {weight} {start}" if r_g else f"r_g=0 {start}"

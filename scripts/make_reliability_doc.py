@@ -68,7 +68,7 @@ CASES = [
     ("unknown fabric integrator", lambda: TimeStepping(dt=0.1, t_end=1.0, fabric_method="rk45")),
     ("confining stress negative", lambda: NormalStress("top", -0.1)),
     ("P_wall = 0", lambda: ShearChannel(P_wall=0.0)),
-    ("r_g without parameters", lambda: ShearChannel(r_g=0.3)),
+    ("r_g without parameters", lambda: ShearChannel(r_g=0.7)),
     (
         "NaN initial velocity",
         lambda: _channel().set_initial(velocity=lambda x: np.full((2, x.shape[1]), np.nan)),

@@ -76,7 +76,7 @@ def test_scene_errors_come_before_any_solve():
     with pytest.raises(ValueError, match="P_wall"):
         ShearChannel(P_wall=0.0)
     with pytest.raises(ValueError, match="phi and eta"):
-        ShearChannel(r_g=0.3)
+        ShearChannel(r_g=0.7)
 
 
 @pytest.mark.fem

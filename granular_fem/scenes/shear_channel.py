@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from mpi4py import MPI
 
+from ..channel1d import channel_parameters
 from ..fem import NormalStress, SolverOptions, Velocity, rectangle
 from ..fem.domain import Domain
 from ..fem.transient import TimeStepping, TransientFlow
 from ..friction import ConstantFriction
 from ..shape import GrainShape
-from ..stress import StressLaw, phi_from_thesis
+from ..stress import StressLaw
 
 __all__ = [
     "ShearChannel",
@@ -53,8 +54,9 @@ class ShearChannel:
 
     Attributes:
         r_g: shape ratio (0 spheres).
-        phi: φ in the library's normalisation; None takes the thesis's for r_g = 0.5
-            and 1 for spheres (required for other r_g).
+        phi: φ in the library's normalisation; None takes
+            :func:`granular_fem.channel1d.channel_parameters` (the thesis's at
+            r_g = 0.5, 1 for spheres, a stated stand-in between).
         eta: η (= ν, thesis 3.11); None as for phi.
         nu_weight: "unit" (default) or "rate" (the thesis's |D| A^dev form).
         start: "linear" (the thesis's linear profile) or "rest".
@@ -106,10 +108,10 @@ class ShearChannel:
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f"ShearChannel: {name} = {v!r} must be positive")
-        if self.r_g not in (0.0, 0.5) and (self.phi is None or self.eta is None):
+        if not 0.0 <= self.r_g <= 0.5 and (self.phi is None or self.eta is None):
             raise ValueError(
-                f"ShearChannel: r_g = {self.r_g} has no built-in parameters; pass phi and eta "
-                "(e.g. from the calibration)"
+                f"ShearChannel: r_g = {self.r_g} has no built-in parameters (those cover 0 <= r_g <= 0.5); "
+                "pass phi and eta (e.g. from the calibration)"
             )
 
     @property
@@ -129,7 +131,7 @@ def channel_law(cfg: ShearChannel) -> tuple[StressLaw, GrainShape]:
     if cfg.r_g == 0.0 and cfg.phi is None:
         return StressLaw.isotropic(friction, delta=cfg.delta), shape
     if cfg.phi is None:
-        phi, eta = phi_from_thesis(THESIS_R05[0]), THESIS_R05[1]
+        phi, eta = channel_parameters(cfg.r_g)
     else:
         phi, eta = cfg.phi, cfg.eta
     return StressLaw.thesis_2d(friction, phi, eta, nu_weight=cfg.nu_weight, delta=cfg.delta), shape

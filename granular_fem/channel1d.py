@@ -1,0 +1,779 @@
+"""Independent 1-D reference for the 2-D shear channel (``MODEL.md`` 6.2, thesis chapter 3).
+
+The scene: grains between two walls, y = 0 moving at ``V_bottom`` (+1) and y = H
+moving at ``V_top`` (-1), no slip; the walls press with the normal stress
+``e2·T e2 = -P_wall``; no gravity; bulk density ρ. Nothing depends on x, so the
+exact equations are one-dimensional. With ``v = v1(y, t) e1`` (mass balance
+div v = 0 holds identically) and ``L = grad v = (∂v1/∂y) e1⊗e2``:
+
+* y-momentum, ``ρ ∂v2/∂t = ∂T22/∂y = 0``: T22 is uniform and equal to its wall
+  value, so at every point the pressure p solves the algebraic equation::
+
+      -p + τ22(p; L, A) = -P_wall                                   (1)
+
+  (the thesis's eq. 3.30 integrated from the wall, with its boundary condition
+  3.40 read with the sign of ``MODEL.md``). With τ = p μ(I(p)) S(L, A) and S
+  independent of p (:mod:`granular_fem.stress`), (1) is
+  ``p (1 - μ(I(p)) S22) = P_wall``: linear in p for constant μ, a vectorised
+  scalar Newton iteration otherwise (:func:`wall_pressure`).
+* x-momentum::
+
+      ρ ∂v1/∂t = ∂T12/∂y,    T12 = τ12(L, A, p)                      (2)
+
+* fabric, pointwise (no advection: v·grad A = v1 ∂A/∂x = 0)::
+
+      ∂A/∂t = W A - A W + λ (D A + A D - 2 (A:D) A) - ψ |D| (A - 1/2)   (3)
+
+  (:func:`granular_fem.fabric.fabric_rhs`, thesis 2.9/3.32).
+
+In simple shear the law gives ``S22 = c φ ν w (A22 - 1/2)`` (the η-term has no
+22 component there) and ``S12 = c φ [n (1 + η (A11 + A22)) + ν w A12]`` with
+``n = (γ̇/2)/|D|_δ``; the code does not use these closed forms, it calls
+:func:`granular_fem.stress.deviatoric_stress` on the (N, 2, 2) batch.
+
+Discretisation (method of lines). N equal cells of width h = H/N; the
+velocity lives at the nodes ``y_i = i h`` (the two wall nodes carry the
+prescribed wall velocities), and L, A, p and the stress at the cell centres
+``y_{j+1/2}``. This staggered finite-volume layout is the natural one for (2):
+
+* ``L_j = (v_{j+1} - v_j)/h`` is a compact second-order gradient; (1) and (3)
+  are solved exactly at the centres, where L, A and p are co-located;
+* the node balance ``ρ h dv_i/dt = T12_{i+1/2} - T12_{i-1/2}`` is conservative
+  (the total momentum changes only by the wall tractions) and its diffusion
+  stencil is compact (no odd-even decoupling, unlike central differences of
+  collocated nodal values, which is what the thesis's scheme does;
+  :mod:`benchmarks.thesis_fd`);
+* the wall shear stress is the stress of the wall cell: the half control
+  volume at a wall gives ``T12(wall) = T12_{1/2} - (h/2) ρ ∂v/∂t(wall) + O(h²)``
+  and the wall velocity is constant, so this is second-order accurate.
+
+The semi-discrete system (N - 1 velocities and 2 N fabric components; A22 =
+1 - A11, so tr A = 1 holds exactly) is stored interleaved,
+``[A11_0, A12_0, v_1, A11_1, A12_1, v_2, ...]``, so that its Jacobian is a band
+of half-width 3 (each node couples to its two cells and its neighbouring nodes,
+each cell to its two nodes). It is integrated by ``scipy.integrate.solve_ivp``
+at tight tolerances with a stiff method and a structured finite-difference
+Jacobian: LSODA (default: it switches between Adams and BDF by itself and uses
+the banded Jacobian), or Radau / BDF with a sparse Jacobian built from 7 grouped
+evaluations on the exact pattern (Curtis-Powell-Reid colouring) and sparse LU.
+The stiffness is real: at rest the regularised law is a viscous fluid of
+viscosity ~ c p μ φ (1 + η)/(2δ), and a μ(I) law adds the rate diffusion
+κ = ∂T12/∂γ̇ whose grid eigenvalues grow like 4κ/(ρh²).
+
+Starts: ``"linear"`` (v1 = V_bottom + (V_top - V_bottom) y/H, the thesis's; the
+flow is then homogeneous and equals the 0-D model) or ``"rest"`` (v1 = 0 inside,
+an impulsive start of the walls). Shear reversal at ``t_reversal``: the wall
+velocities change sign (``reversal_mode="walls"``, the physical experiment) or
+the whole velocity field does (``"field"``: a homogeneous flow stays
+homogeneous, the 0-D model's reversal).
+
+What the equations do (measured with this module; ``tests/test_channel1d.py``):
+
+* linear start: the flow stays homogeneous and equals the 0-D model
+  (:mod:`granular_fem.homogeneous`) to the integrator's tolerance;
+* constant μ, start from rest: τ12 is rate-independent while flowing, so the
+  problem is degenerate. The wall velocity jump stays in the wall cell (one
+  cell per wall, a band of width 2h that shrinks with the grid), the interior
+  stays at rest up to a creep set by δ, and any monotone profile with the same
+  fabric is a steady state: the velocity field is not unique and does not
+  converge under refinement; the wall stress does (it is the yield value);
+* the "rate" weight with ν = η < 0 (``MODEL.md`` 7): at fixed -T22 the law has
+  ∂τ12/∂γ̇ < 0 for strains between about 0.3 and 2.2 of the homogeneous path,
+  so grid-scale noise grows (backward diffusion), and the confined pressure
+  ``p = P_wall/(1 - μ S22)`` ceases to exist above the shear rate where
+  ``μ c φ |ν| (|γ̇|/(sqrt(2) γ̇_ref)) (1/2 - A22) = 1`` (≈ 10.4 γ̇_ref at the
+  steady fabric of r_g = 0.5): a start from rest breaks down in the wall cell
+  (:class:`ChannelBreakdownError`);
+* the "unit" weight with constant μ: fabric softening (strains 0 to ~0.86 at
+  r_g = 0.5) with a rate-independent τ12 makes layered perturbations grow at
+  a rate ∝ their wavenumber: on fine grids round-off-sized noise becomes visible.
+
+No dolfinx: this module is the mesh-free reference the FE solver is checked against.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import sparse
+from scipy.integrate import solve_ivp
+
+from .fabric import fabric_rhs
+from .friction import ConstantFriction, FrictionLaw
+from .shape import GrainShape
+from .stress import (
+    NonDissipativeWarning,
+    StressLaw,
+    deviatoric_stress,
+    dissipation_density,
+    inertial_number_of,
+    phi_from_thesis,
+)
+
+__all__ = [
+    "STARTS",
+    "REVERSAL_MODES",
+    "INTEGRATORS",
+    "THESIS_PHI",
+    "THESIS_ETA",
+    "THESIS_MU_S",
+    "ChannelConfig",
+    "ChannelResult",
+    "ChannelBreakdownError",
+    "thesis_channel_law",
+    "wall_pressure",
+    "channel_stress",
+    "run_channel",
+    "band_width",
+]
+
+STARTS = ("linear", "rest")
+REVERSAL_MODES = ("walls", "field")
+INTEGRATORS = ("LSODA", "Radau", "BDF")
+
+THESIS_PHI = 4.01
+"""φ of the thesis's 2-D fit (Table 3.2), thesis units; the library's φ is THESIS_PHI/sqrt(2)."""
+THESIS_ETA = -0.26
+"""η (= ν, thesis eq. 3.11) of the thesis's 2-D fit (Table 3.2)."""
+THESIS_MU_S = 0.4
+"""μ_s of chapter 3 (thesis eq. 3.16)."""
+
+
+def channel_parameters(r_g: float) -> tuple[float, float]:
+    """(φ, η) of the channel's 2-D law for shape ratio 0 <= r_g <= 0.5, library normalisation.
+
+    r_g = 0: spheres (φ = 1, η = 0); r_g = 0.5: the thesis's Table 3.2
+    (φ = 4.01/sqrt(2), η = -0.26), its only 2-D fit. In between (the thesis
+    runs r_g = 0.2 but prints no parameters, and no 2-D DEM data exist for it)
+    a stated stand-in: φ and η linear in r_g between those two,
+    φ(0.2) = 1.734, η(0.2) = -0.104. Not a calibration.
+    """
+    if not 0.0 <= r_g <= 0.5:
+        raise ValueError(
+            f"channel_parameters: r_g = {r_g!r}; the stand-in covers 0 <= r_g <= 0.5, pass phi and eta otherwise"
+        )
+    s = r_g / 0.5
+    return 1.0 + s * (phi_from_thesis(THESIS_PHI) - 1.0), s * THESIS_ETA
+
+
+def thesis_channel_law(
+    r_g: float,
+    nu_weight: str = "unit",
+    friction: FrictionLaw | None = None,
+    **kw,
+) -> tuple[StressLaw, GrainShape]:
+    """Stress law and grain shape of the thesis's channel runs (chapter 3) for a shape ratio.
+
+    r_g = 0: the isotropic μ(I) law (φ = 1, η = ν = 0). r_g ≠ 0: the thesis's 2-D
+    law (eq. 3.12, ν = η) with φ, η from :func:`channel_parameters` (the
+    thesis's Table 3.2 at r_g = 0.5, a stated stand-in at other r_g).
+
+    Args:
+        r_g: shape ratio.
+        nu_weight: ``"unit"`` or ``"rate"`` (:class:`~granular_fem.stress.StressLaw`).
+        friction: μ(I); default ``ConstantFriction(0.4)`` (thesis 3.16).
+        **kw: further :class:`~granular_fem.stress.StressLaw` fields (delta, d_g, rho_s, ...).
+
+    Returns:
+        (law, shape).
+    """
+    shape = GrainShape(r_g)
+    friction = ConstantFriction(THESIS_MU_S) if friction is None else friction
+    if r_g == 0.0:
+        return StressLaw.isotropic(friction, nu_weight=nu_weight, **kw), shape
+    phi, eta = channel_parameters(r_g)
+    law = StressLaw.thesis_2d(friction, phi, eta, nu_weight=nu_weight, **kw)
+    return law, shape
+
+
+# ---------------------------------------------------------------------------
+# Configuration
+# ---------------------------------------------------------------------------
+
+
+def _positive(owner: str, name: str, value, allow_inf: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{owner}: {name} = {value!r} must be a real number")
+    value = float(value)
+    if math.isnan(value) or value <= 0.0 or (math.isinf(value) and not allow_inf):
+        raise ValueError(f"{owner}: {name} = {value!r} must be positive and finite")
+    return value
+
+
+def _finite(owner: str, name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{owner}: {name} = {value!r} must be a real number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{owner}: {name} = {value!r} must be finite")
+    return value
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """Settings of one 1-D channel run (``MODEL.md`` 6.2). Units: any consistent set.
+
+    Attributes:
+        law: the stress law (:class:`~granular_fem.stress.StressLaw`).
+        shape: the grain shape; gives Nadler's λ, ψ (:class:`~granular_fem.shape.GrainShape`).
+        t_end: final time, > 0 (strain = |V_top - V_bottom| t/H).
+        n_cells: number of cells N, ≥ 2 (velocity at N + 1 nodes, fabric at N centres).
+        height: channel height H, > 0.
+        v_bottom: velocity of the wall y = 0 (default +1).
+        v_top: velocity of the wall y = H (default -1).
+        p_wall: confining normal stress P_wall > 0 (e2·T e2 = -P_wall), Pa.
+        rho: bulk density ρ > 0 (default 1).
+        start: ``"linear"`` (v1 = V_bottom + (V_top - V_bottom) y/H) or ``"rest"`` (v1 = 0 inside).
+        A0: initial fabric, a (2, 2) array with tr = 1 (default: isotropic 1/2).
+        t_reversal: time of the shear reversal, in (0, t_end), or None (no reversal).
+        reversal_mode: ``"walls"`` (only the wall velocities change sign) or
+            ``"field"`` (the whole velocity field does).
+        perturbation: amplitude of a deterministic velocity perturbation added to the
+            start (pseudo-random node values, seed 0, times this number), ≥ 0; for
+            instability studies; default 0.
+        n_output: number of equally spaced output times in [0, t_end] (≥ 2); the
+            reversal time is added.
+        method: stiff integrator: ``"LSODA"`` (default; switches between Adams and
+            BDF by itself, banded finite-difference Jacobian), ``"Radau"`` or ``"BDF"``
+            (sparse finite-difference Jacobian on the exact pattern).
+        rtol: relative tolerance of the integrator (> 0).
+        atol: absolute tolerance (> 0).
+        max_step: largest step of the integrator (> 0, default inf).
+    """
+
+    law: StressLaw
+    shape: GrainShape
+    t_end: float
+    n_cells: int = 200
+    height: float = 1.0
+    v_bottom: float = 1.0
+    v_top: float = -1.0
+    p_wall: float = 0.1
+    rho: float = 1.0
+    start: str = "linear"
+    A0: np.ndarray | None = field(default=None, compare=False)
+    t_reversal: float | None = None
+    reversal_mode: str = "walls"
+    perturbation: float = 0.0
+    n_output: int = 301
+    method: str = "LSODA"
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    max_step: float = math.inf
+
+    def __post_init__(self) -> None:
+        owner = "ChannelConfig"
+        if not isinstance(self.law, StressLaw):
+            raise ValueError(f"{owner}: law = {self.law!r} must be a granular_fem.stress.StressLaw")
+        if not isinstance(self.shape, GrainShape):
+            raise ValueError(f"{owner}: shape = {self.shape!r} must be a granular_fem.shape.GrainShape")
+        for name in ("t_end", "height", "p_wall", "rho", "rtol", "atol"):
+            object.__setattr__(self, name, _positive(owner, name, getattr(self, name)))
+        object.__setattr__(self, "max_step", _positive(owner, "max_step", self.max_step, allow_inf=True))
+        for name in ("v_bottom", "v_top"):
+            object.__setattr__(self, name, _finite(owner, name, getattr(self, name)))
+        for name, low in (("n_cells", 2), ("n_output", 2)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"{owner}: {name} = {v!r} must be an integer >= {low}")
+            object.__setattr__(self, name, int(v))
+        if self.start not in STARTS:
+            raise ValueError(
+                f"{owner}: start = {self.start!r} is unknown; valid: {', '.join(map(repr, STARTS))}"
+            )
+        if self.reversal_mode not in REVERSAL_MODES:
+            raise ValueError(
+                f"{owner}: reversal_mode = {self.reversal_mode!r} is unknown; "
+                f"valid: {', '.join(map(repr, REVERSAL_MODES))}"
+            )
+        if self.method not in INTEGRATORS:
+            raise ValueError(
+                f"{owner}: method = {self.method!r} is unknown; valid: {', '.join(map(repr, INTEGRATORS))}"
+            )
+        if self.t_reversal is not None:
+            tr = _positive(owner, "t_reversal", self.t_reversal)
+            if not tr < self.t_end:
+                raise ValueError(f"{owner}: t_reversal = {tr!r} must lie in (0, t_end = {self.t_end!r})")
+            object.__setattr__(self, "t_reversal", tr)
+        pert = _finite(owner, "perturbation", self.perturbation)
+        if pert < 0.0:
+            raise ValueError(f"{owner}: perturbation = {pert!r} must be >= 0")
+        object.__setattr__(self, "perturbation", pert)
+        if self.A0 is not None:
+            A0 = np.array(self.A0, dtype=float)
+            if A0.shape != (2, 2) or not np.all(np.isfinite(A0)):
+                raise ValueError(f"{owner}: A0 must be a finite (2, 2) array, got shape {A0.shape}")
+            if abs(A0[0, 1] - A0[1, 0]) > 1e-12 or abs(np.trace(A0) - 1.0) > 1e-12:
+                raise ValueError(f"{owner}: A0 must be symmetric with tr A0 = 1")
+            if np.linalg.eigvalsh(A0)[0] < -1e-12:
+                raise ValueError(f"{owner}: A0 must be positive semi-definite")
+            A0.setflags(write=False)
+            object.__setattr__(self, "A0", A0)
+
+    @property
+    def h(self) -> float:
+        """Cell width H/N."""
+        return self.height / self.n_cells
+
+    @property
+    def strain_rate(self) -> float:
+        """Nominal shear rate (V_top - V_bottom)/H (negative for the thesis's walls)."""
+        return (self.v_top - self.v_bottom) / self.height
+
+
+class ChannelBreakdownError(RuntimeError):
+    """The channel equations have no solution somewhere (no confined pressure), or the integrator failed."""
+
+
+# ---------------------------------------------------------------------------
+# Pointwise constitutive solve
+# ---------------------------------------------------------------------------
+
+
+def _unit_friction_law(law: StressLaw) -> StressLaw:
+    """The same law with μ ≡ 1: its τ at p = 1 is S(L, A) = τ/(p μ), independent of p."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NonDissipativeWarning)  # already warned when law was built
+        return dataclasses.replace(law, friction=ConstantFriction(1.0), allow_non_dissipative=True)
+
+
+def wall_pressure(
+    law: StressLaw,
+    L: np.ndarray,
+    A: np.ndarray | None,
+    p_wall: float,
+    *,
+    S: np.ndarray | None = None,
+    p0: np.ndarray | None = None,
+    tol: float = 1e-14,
+    max_iter: int = 50,
+) -> np.ndarray:
+    """Pressure p with -p + τ22(p; L, A) = -P_wall at every point (eq. (1) of the module).
+
+    τ = p μ(I(p)) S with ``S = τ/(p μ)`` independent of p, so the equation is
+    ``g(p) = p (1 - μ(I(p)) S22) - P_wall = 0``. For constant μ it is linear,
+    ``p = P_wall/(1 - μ S22)``; otherwise Newton's method, vectorised, with
+    ``g'(p) = 1 - S22 (μ - I μ'(I)/2)`` (because ``dI/dp = -I/(2p)``), started
+    from p0 (default P_wall) and kept positive by step halving.
+
+    Args:
+        law: the stress law.
+        L: (n, 2, 2) (or (n, 3, 3)) velocity gradients; e2 is the wall normal.
+        A: fabrics of the same shape (None if the law does not need them).
+        p_wall: P_wall > 0.
+        S: τ/(p μ) if already known (from the same law with μ ≡ 1), same shape as L.
+        p0: initial guess (n,), for the Newton iteration.
+        tol: relative tolerance on the Newton step.
+        max_iter: iteration limit.
+
+    Returns:
+        p, shape (n,).
+
+    Raises:
+        ValueError: no positive pressure exists (1 - μ S22 ≤ 0, or g' ≤ 0), or
+            Newton did not converge.
+    """
+    if S is None:
+        S = deviatoric_stress(_unit_friction_law(law), L, A, 1.0)
+    s22 = S[..., 1, 1]
+    f = law.friction
+    if isinstance(f, ConstantFriction):
+        den = 1.0 - f.mu_s * s22
+        if np.any(den <= 0.0):
+            k = int(np.argmin(den))
+            raise ValueError(
+                f"wall_pressure: 1 - μ S22 = {den.flat[k]:.3g} <= 0 at {int(np.count_nonzero(den <= 0))} "
+                f"point(s) (worst: {k}, ∂v1/∂y = {np.asarray(L)[..., 0, 1].flat[k]:.4g}): no positive "
+                "pressure gives -T22 = P_wall (the normal stress of the ν-term outgrows p)"
+            )
+        return p_wall / den
+    p = np.full(s22.shape, float(p_wall)) if p0 is None else np.array(p0, dtype=float)
+    for _ in range(max_iter):
+        I = inertial_number_of(law, L, p)
+        mu = f.mu(I)
+        dmu = f.dmu_dI(I)
+        Imu = np.where(np.isfinite(dmu), I * dmu, 0.0)  # I μ'(I) → 0 where μ' is singular at I = 0
+        g = p * (1.0 - mu * s22) - p_wall
+        slope = 1.0 - s22 * (mu - 0.5 * Imu)
+        if np.any(slope <= 0.0):
+            raise ValueError(
+                "wall_pressure: d(-T22)/dp <= 0 at some point: the confined pressure is not unique"
+            )
+        step = g / slope
+        new = p - step
+        while np.any(new <= 0.0):
+            step = np.where(new <= 0.0, 0.5 * step, step)
+            new = p - step
+        p = new
+        if np.all(np.abs(step) <= tol * p):
+            return p
+    raise ValueError(f"wall_pressure: Newton did not converge in {max_iter} iterations")
+
+
+def channel_stress(
+    law: StressLaw, L: np.ndarray, A: np.ndarray | None, p_wall: float, p0: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pressure and shear stress of a batch of points confined at -T22 = P_wall.
+
+    Args:
+        law: the stress law.
+        L: (n, 2, 2) velocity gradients.
+        A: (n, 2, 2) fabrics (or None for a fabric-free law).
+        p_wall: P_wall > 0.
+        p0: Newton initial guess for p (non-constant μ only).
+
+    Returns:
+        (p, T12), each of shape (n,); T12 = p μ(I(p)) S12 = τ12(L, A, p).
+    """
+    S = deviatoric_stress(_unit_friction_law(law), L, A, 1.0)
+    p = wall_pressure(law, L, A, p_wall, S=S, p0=p0)
+    mu = law.friction.mu(inertial_number_of(law, L, p))
+    return p, p * mu * S[..., 0, 1]
+
+
+# ---------------------------------------------------------------------------
+# The semi-discrete system
+# ---------------------------------------------------------------------------
+
+
+class _Semidiscrete:
+    """Method-of-lines right-hand side on the interleaved state (banded Jacobian, bandwidth 3).
+
+    ``y = [A11_0, A12_0, v_1, A11_1, A12_1, v_2, ..., v_{N-1}, A11_{N-1}, A12_{N-1}]``:
+    cell j holds entries 3j and 3j + 1, interior node i the entry 3i - 1.
+    """
+
+    BAND = 3  # lower = upper bandwidth of the Jacobian in this ordering
+
+    def __init__(self, cfg: ChannelConfig):
+        self.cfg = cfg
+        self.N = cfg.n_cells
+        self.h = cfg.h
+        self.law = cfg.law
+        self.unit_law = _unit_friction_law(cfg.law)
+        self.lam = float(cfg.shape.lam)
+        self.psi = float(cfg.shape.psi)
+        self.constant_mu = isinstance(cfg.law.friction, ConstantFriction)
+        self.p_guess = np.full(self.N, cfg.p_wall)
+        self.walls = (cfg.v_bottom, cfg.v_top)
+        self.size = 3 * self.N - 1
+        self._pattern = None
+        self.nfev = 0
+
+    def pack(self, v_inner: np.ndarray, a11: np.ndarray, a12: np.ndarray) -> np.ndarray:
+        y = np.empty(self.size)
+        y[0::3], y[1::3], y[2::3] = a11, a12, v_inner
+        return y
+
+    def fields(self, y: np.ndarray):
+        """Node velocities (with the walls), gradients and fabrics at the centres."""
+        v = np.empty(self.N + 1)
+        v[0], v[-1] = self.walls
+        v[1:-1] = y[2::3]
+        L = np.zeros((self.N, 2, 2))
+        L[:, 0, 1] = np.diff(v) / self.h
+        A = np.empty((self.N, 2, 2))
+        A[:, 0, 0] = y[0::3]
+        A[:, 1, 1] = 1.0 - y[0::3]
+        A[:, 0, 1] = A[:, 1, 0] = y[1::3]
+        return v, L, A
+
+    def stress(self, L: np.ndarray, A: np.ndarray):
+        S = deviatoric_stress(self.unit_law, L, A, 1.0)
+        p = wall_pressure(self.law, L, A, self.cfg.p_wall, S=S, p0=None if self.constant_mu else self.p_guess)
+        if not self.constant_mu:
+            self.p_guess = p
+        mu = self.law.friction.mu(inertial_number_of(self.law, L, p))
+        return p, p * mu * S[:, 0, 1]
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self.nfev += 1
+        _, L, A = self.fields(y)
+        try:
+            _, T12 = self.stress(L, A)
+        except ValueError as err:
+            raise ChannelBreakdownError(f"run_channel: at t = {t:.6g}: {err}") from err
+        dA = fabric_rhs(A, L, self.lam, self.psi)
+        out = np.empty(self.size)
+        out[0::3] = dA[:, 0, 0]
+        out[1::3] = dA[:, 0, 1]
+        out[2::3] = np.diff(T12) / (self.cfg.rho * self.h)
+        return out
+
+    def jacobian(self, t: float, y: np.ndarray) -> sparse.csc_matrix:
+        """Finite-difference Jacobian on the band, by 2·BAND + 1 grouped evaluations.
+
+        Columns k ≡ c (mod 7) never share a row of the band, so one evaluation
+        per colour gives them all (Curtis, Powell & Reid 1974). Forward
+        differences with the step 1e-8 max(|y_k|, 1e-3).
+        """
+        if self._pattern is None:
+            P = self.sparsity().tocoo()
+            self._pattern = (P.row, P.col)
+        rows, cols = self._pattern
+        f0 = self(t, y)
+        step = 1e-8 * np.maximum(np.abs(y), 1e-3)
+        width = 2 * self.BAND + 1
+        vals = np.empty(rows.size)
+        for c in range(width):
+            yk = y.copy()
+            yk[c::width] += step[c::width]
+            df = self(t, yk) - f0
+            sel = cols % width == c
+            vals[sel] = df[rows[sel]] / step[cols[sel]]
+        return sparse.csc_matrix((vals, (rows, cols)), shape=(self.size, self.size))
+
+    def sparsity(self) -> sparse.csr_matrix:
+        """Jacobian pattern: node i ↔ nodes i±1 and cells i-1, i; cell j ↔ nodes j, j+1 and itself."""
+        N = self.N
+        rows, cols = [], []
+
+        def cell(j):
+            return [3 * j, 3 * j + 1]
+
+        def node(i):  # interior node entry, none for a wall
+            return [3 * i - 1] if 1 <= i <= N - 1 else []
+
+        for i in range(1, N):
+            for c in node(i - 1) + node(i) + node(i + 1) + cell(i - 1) + cell(i):
+                rows.append(3 * i - 1)
+                cols.append(c)
+        for j in range(N):
+            for r in cell(j):
+                for c in node(j) + node(j + 1) + cell(j):
+                    rows.append(r)
+                    cols.append(c)
+        return sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.size, self.size))
+
+
+# ---------------------------------------------------------------------------
+# Results
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ChannelResult:
+    """Output of :func:`run_channel` at the output times.
+
+    Attributes:
+        config: the run's configuration.
+        t: (nt,) output times.
+        strain: (nt,) accumulated strain ∫ |V_top - V_bottom|/H dt.
+        y_nodes: (N + 1,) node positions (velocity).
+        y_cells: (N,) cell-centre positions (L, A, p, stress).
+        v: (nt, N + 1) velocity v1 at the nodes (walls included).
+        A: (nt, N, 2, 2) fabric at the cell centres.
+        p: (nt, N) pressure at the cell centres.
+        T12: (nt, N) shear stress at the cell centres.
+        T12_bottom: (nt,) wall shear stress at y = 0 (T12 of the wall cell, second order).
+        T12_top: (nt,) wall shear stress at y = H.
+        T12_wall: (nt,) their mean.
+        dissipation_min: (nt,) smallest dissipation density T:D over the cells.
+        nfev: right-hand-side evaluations, those of the finite-difference Jacobians included.
+        njev: Jacobian evaluations.
+        nlu: LU factorisations.
+        wall_time: seconds spent in the integrator.
+    """
+
+    config: ChannelConfig
+    t: np.ndarray
+    strain: np.ndarray
+    y_nodes: np.ndarray
+    y_cells: np.ndarray
+    v: np.ndarray
+    A: np.ndarray
+    p: np.ndarray
+    T12: np.ndarray
+    T12_bottom: np.ndarray
+    T12_top: np.ndarray
+    T12_wall: np.ndarray
+    dissipation_min: np.ndarray
+    nfev: int
+    njev: int
+    nlu: int
+    wall_time: float
+
+    @property
+    def gamma_dot(self) -> np.ndarray:
+        """(nt, N) shear rate ∂v1/∂y at the cell centres."""
+        return np.diff(self.v, axis=1) / self.config.h
+
+    @property
+    def wall_stress_ratio(self) -> np.ndarray:
+        """(nt,) |T12_wall|/P_wall, the thesis's normalised wall shear stress (figure 3.5)."""
+        return np.abs(self.T12_wall) / self.config.p_wall
+
+    @property
+    def fabric_spread(self) -> np.ndarray:
+        """(nt,) max over cells and components of |A - mean_cells A|: 0 for homogeneous flow."""
+        return np.abs(self.A - self.A.mean(axis=1, keepdims=True)).max(axis=(1, 2, 3))
+
+    def minimum_wall_stress(self, t_max: float | None = None) -> tuple[float, float]:
+        """Smallest |T12_wall|/P_wall up to t_max (default: the reversal, else t_end), and its strain.
+
+        The value is refined by a parabola through the three output points around the
+        discrete minimum.
+        """
+        if t_max is None:
+            t_max = self.config.t_reversal if self.config.t_reversal is not None else self.config.t_end
+        keep = self.t <= t_max + 1e-12
+        r, s = self.wall_stress_ratio[keep], self.strain[keep]
+        k = int(np.argmin(r))
+        if 0 < k < r.size - 1:
+            x, f = s[k - 1 : k + 2], r[k - 1 : k + 2]
+            den = (x[0] - x[1]) * (x[0] - x[2]) * (x[1] - x[2])
+            a = (x[2] * (f[1] - f[0]) + x[1] * (f[0] - f[2]) + x[0] * (f[2] - f[1])) / den
+            b = (x[2] ** 2 * (f[0] - f[1]) + x[1] ** 2 * (f[2] - f[0]) + x[0] ** 2 * (f[1] - f[2])) / den
+            if a > 0:
+                xm = -b / (2 * a)
+                c = f[1] - a * x[1] ** 2 - b * x[1]
+                return float(a * xm * xm + b * xm + c), float(xm)
+        return float(r[k]), float(s[k])
+
+
+def band_width(result: ChannelResult, index: int = -1, threshold: float = 0.1) -> float:
+    """Total thickness of the sheared region: the cells with |γ̇| ≥ threshold · max |γ̇|.
+
+    H for a homogeneous (linear) profile; about 2h when the shear is localised in
+    the two wall cells.
+
+    Args:
+        result: a channel result.
+        index: output index.
+        threshold: fraction of the largest shear rate, in (0, 1).
+
+    Returns:
+        The thickness (same unit as H).
+    """
+    if not 0.0 < threshold < 1.0:
+        raise ValueError(f"band_width: threshold = {threshold!r} must lie in (0, 1)")
+    g = np.abs(result.gamma_dot[index])
+    return float(result.config.h * np.count_nonzero(g >= threshold * g.max()))
+
+
+# ---------------------------------------------------------------------------
+# Driver
+# ---------------------------------------------------------------------------
+
+
+def _initial_state(cfg: ChannelConfig, model: _Semidiscrete, y_nodes: np.ndarray) -> np.ndarray:
+    N = cfg.n_cells
+    if cfg.start == "linear":
+        v = cfg.v_bottom + (cfg.v_top - cfg.v_bottom) * y_nodes / cfg.height
+    else:
+        v = np.zeros(N + 1)
+    vi = v[1:-1].copy()
+    if cfg.perturbation > 0.0:
+        vi += cfg.perturbation * np.random.default_rng(0).uniform(-1.0, 1.0, N - 1)
+    A0 = np.eye(2) / 2 if cfg.A0 is None else cfg.A0
+    return model.pack(vi, np.full(N, A0[0, 0]), np.full(N, A0[0, 1]))
+
+
+def run_channel(cfg: ChannelConfig) -> ChannelResult:
+    """Integrate the 1-D channel equations (module docstring) from t = 0 to t_end.
+
+    Args:
+        cfg: the run's configuration.
+
+    Returns:
+        The fields and the wall stress at the output times.
+
+    Raises:
+        ChannelBreakdownError: the integrator failed (its message is included), or
+            the confined pressure does not exist somewhere (e.g. the thesis's "rate"
+            weight at shear rates above the critical one, see the module docstring).
+    """
+    N, h = cfg.n_cells, cfg.h
+    y_nodes = np.linspace(0.0, cfg.height, N + 1)
+    y_cells = 0.5 * (y_nodes[1:] + y_nodes[:-1])
+    model = _Semidiscrete(cfg)
+    if cfg.method == "LSODA":
+        jac_kw = {"lband": model.BAND, "uband": model.BAND}
+    else:
+        jac_kw = {"jac": model.jacobian}
+    t_out = np.linspace(0.0, cfg.t_end, cfg.n_output)
+    segments = [(0.0, cfg.t_end)]
+    if cfg.t_reversal is not None:
+        t_out = np.union1d(t_out, [cfg.t_reversal])
+        segments = [(0.0, cfg.t_reversal), (cfg.t_reversal, cfg.t_end)]
+
+    y0 = _initial_state(cfg, model, y_nodes)
+    states, times, wall_sets = [], [], []
+    stats = {"njev": 0, "nlu": 0}
+    clock = time.perf_counter()
+    for k, (ta, tb) in enumerate(segments):
+        sign = 1.0 if k == 0 else -1.0
+        model.walls = (sign * cfg.v_bottom, sign * cfg.v_top)
+        if k == 1 and cfg.reversal_mode == "field":
+            y0 = y0.copy()
+            y0[2::3] *= -1.0
+        if k == 0:
+            te = t_out[t_out <= tb]
+        else:
+            te = t_out[t_out > ta]
+        sol = solve_ivp(
+            model,
+            (ta, tb),
+            y0,
+            method=cfg.method,
+            t_eval=te,
+            rtol=cfg.rtol,
+            atol=cfg.atol,
+            max_step=cfg.max_step,
+            **jac_kw,
+        )
+        if sol.status != 0:
+            raise ChannelBreakdownError(
+                f"run_channel: the integrator failed on [{ta:g}, {tb:g}]: {sol.message}"
+            )
+        for key in stats:
+            stats[key] += int(getattr(sol, key))
+        states.append(sol.y.T)
+        times.append(sol.t)
+        wall_sets.append(np.repeat([model.walls], sol.t.size, axis=0))
+        y0 = sol.y[:, -1]
+    wall_time = time.perf_counter() - clock
+
+    Y = np.concatenate(states)
+    t = np.concatenate(times)
+    walls = np.concatenate(wall_sets)
+    nt = t.size
+    v = np.empty((nt, N + 1))
+    v[:, 0], v[:, -1] = walls[:, 0], walls[:, 1]
+    v[:, 1:-1] = Y[:, 2::3]
+    L = np.zeros((nt * N, 2, 2))
+    L[:, 0, 1] = (np.diff(v, axis=1) / h).ravel()
+    A = np.empty((nt, N, 2, 2))
+    A[..., 0, 0] = Y[:, 0::3]
+    A[..., 1, 1] = 1.0 - A[..., 0, 0]
+    A[..., 0, 1] = A[..., 1, 0] = Y[:, 1::3]
+    Af = A.reshape(nt * N, 2, 2)
+    p_flat, T12_flat = channel_stress(cfg.law, L, Af, cfg.p_wall)
+    p = p_flat.reshape(nt, N)
+    T12 = T12_flat.reshape(nt, N)
+    dmin = dissipation_density(cfg.law, L, Af, p_flat).reshape(nt, N).min(axis=1)
+    strain = abs(cfg.v_top - cfg.v_bottom) / cfg.height * t
+    return ChannelResult(
+        config=cfg,
+        t=t,
+        strain=strain,
+        y_nodes=y_nodes,
+        y_cells=y_cells,
+        v=v,
+        A=A,
+        p=p,
+        T12=T12,
+        T12_bottom=T12[:, 0].copy(),
+        T12_top=T12[:, -1].copy(),
+        T12_wall=0.5 * (T12[:, 0] + T12[:, -1]),
+        dissipation_min=dmin,
+        nfev=model.nfev,
+        njev=stats["njev"],
+        nlu=stats["nlu"],
+        wall_time=wall_time,
+    )
