@@ -155,7 +155,8 @@ def channel_parameters(r_g: float) -> tuple[float, float]:
     """
     if not 0.0 <= r_g <= 0.5:
         raise ValueError(
-            f"channel_parameters: r_g = {r_g!r}; the stand-in covers 0 <= r_g <= 0.5, pass phi and eta otherwise"
+            f"channel_parameters: r_g = {r_g!r}; the stand-in covers 0 <= r_g <= 0.5, "
+            "pass phi and eta otherwise"
         )
     s = r_g / 0.5
     return 1.0 + s * (phi_from_thesis(THESIS_PHI) - 1.0), s * THESIS_ETA

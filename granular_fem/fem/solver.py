@@ -38,6 +38,10 @@ DIRECT_OPTIONS: dict[str, object] = {
 #: Krylov with a Schur-complement block preconditioner: AMG on velocity, the
 #: viscosity-scaled pressure mass matrix for the Schur complement (the
 #: preconditioning matrix's pressure block; see forms.schur_preconditioner).
+#: SOR smoothing on the AMG levels (instead of Jacobi) halves the Krylov
+#: iterations on the anisotropic consistent tangent of the μ(I) law; the
+#: restart of 100 bounds the Krylov memory (2 x 100 vectors for FGMRES) at 1e6
+#: unknowns. Measurements: docs/steady_3d_scaling.md.
 ITERATIVE_OPTIONS: dict[str, object] = {
     "snes_type": "newtonls",
     "snes_linesearch_type": "bt",
@@ -48,8 +52,8 @@ ITERATIVE_OPTIONS: dict[str, object] = {
     "ksp_type": "fgmres",
     "ksp_rtol": 1e-7,
     "ksp_atol": 1e-14,
-    "ksp_max_it": 500,
-    "ksp_gmres_restart": 200,
+    "ksp_max_it": 1000,
+    "ksp_gmres_restart": 100,
     "pc_type": "fieldsplit",
     "pc_fieldsplit_type": "schur",
     "pc_fieldsplit_schur_fact_type": "upper",
@@ -58,7 +62,7 @@ ITERATIVE_OPTIONS: dict[str, object] = {
     "fieldsplit_u_pc_type": "gamg",
     "fieldsplit_u_pc_gamg_esteig_ksp_type": "cg",
     "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
-    "fieldsplit_u_mg_levels_pc_type": "jacobi",
+    "fieldsplit_u_mg_levels_pc_type": "sor",
     "fieldsplit_p_ksp_type": "preonly",
     "fieldsplit_p_pc_type": "jacobi",
 }

@@ -205,27 +205,11 @@ class SteadyFlow:
             eta_eff = law.c * forms.positive_pressure(p, self.p_min) * law.friction.mu_s * law.phi / (2 * Dd)
             # the Jacobian itself (its velocity block is the consistent tangent, which
             # is rank-deficient along N for a rate-independent law, so a Picard
-            # viscous operator preconditions it poorly) plus the scaled pressure mass
-            import os
-
-            mode = os.environ.get("GF_PFORM", "jac")
-            eps = float(os.environ.get("GF_PEPS", "1.0"))
-            lap = 2 * eta_eff * ufl.inner(ufl.grad(du), ufl.grad(w_test)) * dx
-            symg = 2 * eta_eff * ufl.inner(ufl.sym(ufl.grad(du)), ufl.sym(ufl.grad(w_test))) * dx
-            Jf = ufl.derivative(F, self.w)
-            Pp = (1.0 / eta_eff) * dp * q * dx
-            if mode == "jac":
-                P = Jf + Pp
-            elif mode == "lap":
-                P = lap + Pp
-            elif mode == "sym":
-                P = symg + Pp
-            elif mode == "jaclap":
-                P = Jf + eps * lap + Pp
-            elif mode == "negp":
-                P = Jf - Pp
-            elif mode == "lapneg":
-                P = lap - Pp
+            # viscous operator preconditions it poorly) minus the scaled pressure
+            # mass: the Schur complement -B A⁻¹ Bᵀ ≈ -M_p/η_eff is negative, and the
+            # matching sign keeps the preconditioned spectrum on one side of 0
+            # (half the Krylov iterations of +M_p/η_eff; docs/steady_3d_scaling.md)
+            P = ufl.derivative(F, self.w) - (1.0 / eta_eff) * dp * q * dx
             split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
         self.constraint = None
         if periodic is not None:
