@@ -179,3 +179,39 @@ def test_parallel_history_equals_serial():
         flow = build_shear_channel(cfg, TimeStepping(dt=0.1, t_end=cfg.time_of_strain(1.0)), comm=comm)
         runs.append(_history(flow)[:, :3])
     assert np.abs(runs[0] - runs[1]).max() < 1e-10
+
+
+def test_negative_dissipation_is_reported_with_its_location():
+    """A law with eta < -1/2 (allowed explicitly) dissipates negatively: the run says so."""
+    import warnings
+
+    from mpi4py import MPI
+
+    from granular_fem.fem import NormalStress, Velocity, rectangle
+    from granular_fem.fem.transient import TimeStepping, TransientFlow
+    from granular_fem.friction import ConstantFriction
+    from granular_fem.shape import GrainShape
+    from granular_fem.stress import StressLaw
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        law = StressLaw.thesis_2d(ConstantFriction(0.4), 1.0, -0.9, delta=1e-3, allow_non_dissipative=True)
+    dom = rectangle(MPI.COMM_WORLD, 0.25, 2.0, 1, 4)
+    flow = TransientFlow(
+        dom,
+        law,
+        [
+            Velocity("bottom", (1.0,), (0,)),
+            Velocity("top", (-1.0,), (0,)),
+            NormalStress("bottom", 0.1),
+            NormalStress("top", 0.1),
+        ],
+        TimeStepping(dt=0.2, t_end=3.0),
+        shape=GrainShape(0.5),
+        periodic=("right", "left", (-0.25, 0.0)),
+    )
+    flow.set_initial(velocity=lambda x: np.vstack([1 - x[1], 0 * x[0]]), pressure=0.1)
+    with pytest.warns(RuntimeWarning, match="negative dissipation"):
+        flow.run()
+    assert min(h.min_dissipation for h in flow.history) < 0
+    assert len(flow.history[-1].min_dissipation_at) == 2

@@ -438,6 +438,14 @@ class TransientFlow:
         self.t += dt
         self.step_count += 1
         dmin, where, frac = self._diag.evaluate()
+        if dmin < 0 and not any(h.min_dissipation < 0 for h in self.history):
+            warnings.warn(
+                f"negative dissipation density T:D = {dmin:.3e} W/m³ at x = {np.round(where, 4).tolist()}, "
+                f"t = {self.t:.4g}: the law does negative work there (thesis 3.14 fails; MODEL.md section 3). "
+                "StepInfo.min_dissipation reports it every step.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         rough = self._diag.roughness()
         if self._diag.first_roughness is None:
             self._diag.first_roughness = rough
