@@ -256,12 +256,17 @@ def assemble_vector(b: PETSc.Vec, L) -> None:
 
 def gmsh_model_to_mesh(model, comm, rank: int, gdim: int):
     """Mesh, cell tags and facet tags from a gmsh model (built on ``rank``)."""
+    # 0.6+ create gmsh meshes without ghost cells unless told; interior-facet (DG
+    # upwind) integrals need ghosts, so ask for the built-in meshes' shared_facet
+    kwargs = {}
+    if _V >= (0, 6):
+        kwargs["partitioner"] = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet)
     if _V < (0, 10):
         from dolfinx.io import gmshio
 
-        m, ct, ft = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+        m, ct, ft = gmshio.model_to_mesh(model, comm, rank, gdim=gdim, **kwargs)
         return m, ct, ft
     from dolfinx.io import gmsh as gmshio
 
-    data = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    data = gmshio.model_to_mesh(model, comm, rank, gdim=gdim, **kwargs)
     return data.mesh, data.cell_tags, data.facet_tags

@@ -441,7 +441,7 @@ class TransientFlow:
         if dmin < 0 and not any(h.min_dissipation < 0 for h in self.history):
             warnings.warn(
                 f"negative dissipation density T:D = {dmin:.3e} W/m³ at x = {np.round(where, 4).tolist()}, "
-                f"t = {self.t:.4g}: the law does negative work there (thesis 3.14 fails; MODEL.md section 3). "
+                f"t = {self.t:.4g}: the law does negative work there (thesis 3.14 fails; MODEL.md 3). "
                 "StepInfo.min_dissipation reports it every step.",
                 RuntimeWarning,
                 stacklevel=2,
