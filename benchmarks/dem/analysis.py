@@ -1,0 +1,370 @@
+"""Steady-state averages of the Yade shear runs and the DEM CSV files of granular_fem/data.
+
+    python3 benchmarks/dem/analysis.py            # tables of the finished cases, written to granular_fem/data
+    python3 benchmarks/dem/analysis.py --print    # print only
+
+Per case, the samples of shear_cell.py past the transient are cut into consecutive
+blocks of equal strain; every quantity is computed per block (ratios of the block
+means) and reported as the mean over blocks with the standard error
+std(block values, ddof=1)/sqrt(n_blocks). The stress is the contact (Love-Weber,
+clump-centre branch vectors) plus the kinetic stress, compression negative.
+
+Quantities (P = |T22|):  mu = T12/P, N1/P = (T11 - T22)/P, N2/P = (T22 - T33)/P,
+phi (solid fraction, the union volume of each clump's spheres), I = gdot d_v sqrt(rho/P)
+(d_v the volume-equivalent diameter), A = <p p> over the grains (p the clump's long
+axis), its eigenvalues, the alignment angle theta = atan2(2 A12, A11 - A22)/2 of its
+principal axis with the flow direction in the shear plane, and the order parameter
+S = (3 lambda_1 - 1)/2 (largest eigenvalue of the nematic tensor (3 A - 1)/2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent.parent
+DATA_DIR = REPO / "granular_fem" / "data"
+CSV_NAME = "dem_yade_clumps3d.csv"
+STATS_NAME = "dem_yade_clumps3d_stats.csv"
+N_BLOCKS = 5
+
+SCHEMA_COLS = [
+    "dim",
+    "r_g",
+    "aspect_ratio",
+    "mu_p",
+    "I",
+    "T11",
+    "T12",
+    "T22",
+    "T33",
+    "A11",
+    "A12",
+    "A22",
+    "A33",
+    "A13",
+    "A23",
+]
+QUANTITIES = [
+    "I",
+    "mu",
+    "N1_over_P",
+    "N2_over_P",
+    "T11",
+    "T12",
+    "T33",
+    "phi",
+    "P",
+    "A11",
+    "A12",
+    "A22",
+    "A33",
+    "A13",
+    "A23",
+    "A_eig1",
+    "A_eig2",
+    "A_eig3",
+    "theta_deg",
+    "S",
+]
+
+
+def load_samples(path: str | Path) -> dict[str, np.ndarray]:
+    """The columns of a samples.csv written by shear_cell.py."""
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    head, body = rows[0], np.array(rows[1:], dtype=float).reshape(-1, len(rows[0]))
+    return {h: body[:, k] for k, h in enumerate(head)}
+
+
+def _tensor(s: dict, prefix: str) -> np.ndarray:
+    return np.stack([np.stack([s[f"{prefix}{i}{j}"] for j in (1, 2, 3)], -1) for i in (1, 2, 3)], -2)
+
+
+def derived(T: np.ndarray, A: np.ndarray, phi: float, gdot: float, d_v: float, grains: bool) -> dict:
+    """Every reported quantity from a (block-)mean stress T, fabric A and solid fraction."""
+    P = -T[1, 1]
+    out = {
+        "P": P,
+        "I": gdot * d_v / math.sqrt(P),
+        "mu": T[0, 1] / P,
+        "N1_over_P": (T[0, 0] - T[1, 1]) / P,
+        "N2_over_P": (T[1, 1] - T[2, 2]) / P,
+        "T11": T[0, 0] / P,
+        "T12": T[0, 1] / P,
+        "T33": T[2, 2] / P,
+        "phi": phi,
+    }
+    if grains:
+        A = 0.5 * (A + A.T)
+        w = np.sort(np.linalg.eigvalsh(A))[::-1]
+        out.update({f"A{i + 1}{j + 1}": A[i, j] for i, j in ((0, 0), (0, 1), (1, 1), (2, 2), (0, 2), (1, 2))})
+        out.update(
+            {
+                "A_eig1": w[0],
+                "A_eig2": w[1],
+                "A_eig3": w[2],
+                "theta_deg": 0.5 * math.degrees(math.atan2(2 * A[0, 1], A[0, 0] - A[1, 1])),
+                "S": 1.5 * w[0] - 0.5,
+            }
+        )
+    return out
+
+
+def steady_state(case_dir: str | Path, n_blocks: int = N_BLOCKS) -> dict:
+    """Block-averaged steady state of one finished case: {name: (mean, stderr)} plus metadata."""
+    case_dir = Path(case_dir)
+    case = json.loads((case_dir / "case.json").read_text())
+    done = json.loads((case_dir / "done.json").read_text())
+    s = load_samples(case_dir / "samples.csv")
+    g0 = case["strain_transient"]
+    keep = s["strain"] > g0 + 1e-9
+    g1 = float(s["strain"][keep].max())
+    T = _tensor(s, "S") + _tensor(s, "K")
+    A = _tensor(s, "A")
+    grains = case["Q"] > 1.0
+    edges = np.linspace(g0, g1, n_blocks + 1)
+    blocks = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        m = keep & (s["strain"] > a + 1e-9) & (s["strain"] <= b + 1e-9)
+        blocks.append(
+            derived(T[m].mean(0), A[m].mean(0), float(s["phi"][m].mean()), done["gdot"], done["d_v"], grains)
+        )
+    res = {}
+    for q in blocks[0]:
+        v = np.array([bl[q] for bl in blocks])
+        res[q] = (float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))))
+    # trend: least-squares slope per unit strain over the window of the per-sample values; the
+    # block errors assume a stationary window, a slope times the window length comparable with
+    # (or larger than) the error says the state was still evolving
+    x = s["strain"][keep]
+    per_sample = {"mu": T[keep][:, 0, 1] / -T[keep][:, 1, 1], "phi": s["phi"][keep], "A11": A[keep][:, 0, 0]}
+    for q, y in per_sample.items():
+        if q in res:
+            res[f"slope_{q}"] = float(np.polyfit(x, y, 1)[0])
+    res["meta"] = {
+        "case": case,
+        "done": done,
+        "strain_window": (g0, g1),
+        "n_samples": int(keep.sum()),
+        "n_blocks": n_blocks,
+    }
+    return res
+
+
+def finished_cases(run_dir: Path, keys: list[str]) -> list[Path]:
+    return [run_dir / k for k in keys if (run_dir / k / "done.json").exists()]
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, Path]:
+    """The calibration CSV (schema of granular_fem.calibration) and the full table with errors."""
+    results = sorted(
+        results, key=lambda r: (r["meta"]["case"]["mu_p"], r["meta"]["case"]["Q"], -r["meta"]["case"]["I"])
+    )
+    c0, d0 = results[0]["meta"]["case"], results[0]["meta"]["done"]
+    windows = "; ".join(
+        f"Q={r['meta']['case']['Q']:g} mu_p={r['meta']['case']['mu_p']:g} I*={r['meta']['case']['I']:g}: "
+        f"gamma {r['meta']['strain_window'][0]:.2f}-{r['meta']['strain_window'][1]:.2f}"
+        + (
+            f" (from {r['meta']['case']['parent'].rsplit('/', 1)[-1]})"
+            if r["meta"]["case"].get("parent")
+            else ""
+        )
+        for r in results
+    )
+    header = [
+        "# DEM reference data for the steady 3-D calibration, produced for granular_fem (not from a paper).",
+        f"# Yade {d0['yade']} (Debian package yade), script benchmarks/dem/shear_cell.py driven by "
+        "benchmarks/dem/run_cases.py, averaged by benchmarks/dem/analysis.py",
+        "# 3-D simple shear v = gdot x2 e1 in a periodic cell (O.cell.velGrad), constant normal stress "
+        "-T22 = P held by a controller on velGrad[1,1]; no gravity",
+        f"# grains: clumps of overlapping spheres (diameter d) on a line, tip-to-tip length Q d, centre "
+        f"spacing <= d/{1 / c0['spacing_max']:.0f}, approximating spherocylinders; r_g = (Q-1)/(Q+1); "
+        f"Q = 1 is single spheres",
+        f"# N = {c0['n_clumps']} grains per case; seed {c0['seed']} (one seed per (Q, mu_p) ladder: the "
+        "highest I starts from a random dilute packing, each lower I continues from the final state above)",
+        f"# contact: Hertz-Mindlin (Ip2_FrictMat_FrictMat_MindlinPhys, Law2_ScGeom_MindlinPhys_Mindlin), "
+        f"pair modulus E* = {c0['E_star']:g} P (overlap ~1e-3 d at a force P d^2), "
+        f"poisson {c0['poisson']:g}, "
+        f"viscous damping for restitution e_n = e_s = {c0['e_n']:g}, Coulomb friction mu_p (0 = frictionless "
+        "as Nagy et al. 2017); NewtonIntegrator(damping=0); dt = 0.1 of the binary contact time",
+        "# I = gdot d_v sqrt(rho/P), d_v the volume-equivalent diameter of the grain; stresses = contact "
+        "(Love-Weber, clump-centre branches) + kinetic, normalised by |T22| (T22 = -1)",
+        f"# steady state: samples every {c0['sample_strain']:g} strain past the transient, "
+        f"{N_BLOCKS} blocks; "
+        f"standard errors in {STATS_NAME}",
+        f"# strain windows averaged: {windows}",
+        f"# written {datetime.date.today().isoformat()}",
+    ]
+    data_dir.mkdir(parents=True, exist_ok=True)
+    main_path, stats_path = data_dir / CSV_NAME, data_dir / STATS_NAME
+    with main_path.open("w", newline="") as fh:
+        fh.write("\n".join(header) + "\n")
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(SCHEMA_COLS)
+        for r in results:
+            c = r["meta"]["case"]
+            grains = c["Q"] > 1.0
+            row = [
+                3,
+                _fmt((c["Q"] - 1) / (c["Q"] + 1)),
+                _fmt(c["Q"]),
+                _fmt(c["mu_p"]),
+                _fmt(r["I"][0]),
+                _fmt(r["T11"][0]),
+                _fmt(r["T12"][0]),
+                "-1",
+                _fmt(r["T33"][0]),
+            ]
+            # A to 1e-9, renormalised so that tr A = 1 survives the rounding (the loader checks 1e-6)
+            tr = r["A11"][0] + r["A22"][0] + r["A33"][0] if grains else 1.0
+            row += [
+                f"{r[a][0] / tr:.9f}" if grains else "" for a in ("A11", "A12", "A22", "A33", "A13", "A23")
+            ]
+            w.writerow(row)
+    meta_cols = [
+        "aspect_ratio",
+        "r_g",
+        "mu_p",
+        "I_target",
+        "n_grains",
+        "n_members",
+        "strain_from",
+        "strain_to",
+        "n_samples",
+        "cpu_s",
+    ]
+    cols = (
+        meta_cols
+        + [f"{q}{sfx}" for q in QUANTITIES for sfx in ("", "_se")]
+        + ["slope_mu", "slope_phi", "slope_A11"]
+    )
+    with stats_path.open("w", newline="") as fh:
+        fh.write(
+            "\n".join(header[:8]) + "\n# NOT in the calibration schema: means and standard errors (_se) "
+            "of every quantity; slope_* = least-squares d/d(strain) over the averaging window\n"
+        )
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(cols)
+        for r in results:
+            c, d = r["meta"]["case"], r["meta"]["done"]
+            row = [
+                _fmt(c["Q"]),
+                _fmt((c["Q"] - 1) / (c["Q"] + 1)),
+                _fmt(c["mu_p"]),
+                _fmt(c["I"]),
+                d["n_grains"],
+                d["n_members"],
+                _fmt(r["meta"]["strain_window"][0]),
+                _fmt(r["meta"]["strain_window"][1]),
+                r["meta"]["n_samples"],
+                _fmt(d["cpu_s"]),
+            ]
+            for q in QUANTITIES:
+                row += [_fmt(r[q][0]), _fmt(r[q][1])] if q in r else ["", ""]
+            row += [_fmt(r[q]) if q in r else "" for q in ("slope_mu", "slope_phi", "slope_A11")]
+            w.writerow(row)
+    return main_path, stats_path
+
+
+def table(results: list[dict]) -> str:
+    """A plain-text table of the main numbers (value ± standard error)."""
+    out = []
+    for r in sorted(results, key=lambda r: (r["meta"]["case"]["mu_p"], r["meta"]["case"]["Q"], -r["I"][0])):
+        c = r["meta"]["case"]
+
+        def pm(q, nd=3, r=r):
+            return f"{r[q][0]:.{nd}f}±{r[q][1]:.{nd}f}" if q in r else "-"
+
+        out.append(
+            f"Q={c['Q']:<3g} mu_p={c['mu_p']:<3g} I={r['I'][0]:.4f} mu={pm('mu')} N1={pm('N1_over_P')} "
+            f"N2={pm('N2_over_P')} phi={pm('phi')} eig={pm('A_eig1')}/{pm('A_eig2')}/{pm('A_eig3')} "
+            f"theta={pm('theta_deg', 1)} S={pm('S')} slope(mu,phi,A11)="
+            f"{r.get('slope_mu', float('nan')):+.3f},{r.get('slope_phi', float('nan')):+.4f},"
+            f"{r.get('slope_A11', float('nan')):+.3f}"
+        )
+    return "\n".join(out)
+
+
+def markdown(results: list[dict]) -> str:
+    """Markdown tables (value ± standard error) for docs/dem.md."""
+
+    def pm(r, q, nd=3):
+        return f"{r[q][0]:.{nd}f} ± {r[q][1]:.{nd}f}" if q in r else "–"
+
+    rows = sorted(
+        results, key=lambda r: (r["meta"]["case"]["mu_p"], -r["meta"]["case"]["I"], r["meta"]["case"]["Q"])
+    )
+    out = [
+        "| μ_p | I* | Q | r_g | I | μ = T12/P | N1/P | N2/P | φ_s | window | dμ/dγ | dφ/dγ | dA11/dγ |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        c = r["meta"]["case"]
+        g0, g1 = r["meta"]["strain_window"]
+        out.append(
+            f"| {c['mu_p']:g} | {c['I']:g} | {c['Q']:g} | {(c['Q'] - 1) / (c['Q'] + 1):.3f} | "
+            f"{pm(r, 'I', 4)} | {pm(r, 'mu')} | {pm(r, 'N1_over_P')} | {pm(r, 'N2_over_P')} | "
+            f"{pm(r, 'phi')} | {g0:.1f}–{g1:.1f} | "
+            + " | ".join(
+                f"{r[k]:+.{nd}f}" if k in r else "–"
+                for k, nd in (("slope_mu", 3), ("slope_phi", 4), ("slope_A11", 3))
+            )
+            + " |"
+        )
+    out += [
+        "",
+        "| μ_p | I* | Q | A11 | A12 | A22 | A33 | λ1 | λ2 | λ3 | θ (deg) | S |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        c = r["meta"]["case"]
+        if c["Q"] == 1.0:
+            continue
+        out.append(
+            f"| {c['mu_p']:g} | {c['I']:g} | {c['Q']:g} | "
+            + " | ".join(pm(r, q) for q in ("A11", "A12", "A22", "A33", "A_eig1", "A_eig2", "A_eig3"))
+            + f" | {pm(r, 'theta_deg', 1)} | {pm(r, 'S')} |"
+        )
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    sys.path.insert(0, str(HERE))
+    import run_cases
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run-dir", type=Path, default=run_cases.RUN_DIR)
+    ap.add_argument("--data-dir", type=Path, default=DATA_DIR)
+    ap.add_argument("--print", action="store_true", help="print the table only")
+    ap.add_argument("--markdown", action="store_true", help="print Markdown tables only")
+    args = ap.parse_args(argv)
+    dirs = finished_cases(args.run_dir, [run_cases.key(c) for c in run_cases.production_cases()])
+    results = [steady_state(d) for d in dirs]
+    if not results:
+        print("no finished case")
+        return 1
+    if args.markdown:
+        print(markdown(results))
+        return 0
+    print(table(results))
+    if not args.print:
+        for p in write_tables(results, args.data_dir):
+            print("wrote", p)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,237 @@
+"""Run the Yade simple-shear cases (shear_cell.py) that the DEM reference data need.
+
+Each case is one steady state: a shape Q, an interparticle friction mu_p, a target
+inertial number I. The cases of one (Q, mu_p) series form a ladder: the highest I
+starts from a dilute random packing made from the series' seed, and each lower I
+continues from the final state of the one above it (the fabric is already close to
+steady, so the transient is short). A case's results live in RUN_DIR/<key>/ and are
+a cache: a finished case (done.json, with the same case.json) is not run again, an
+unfinished one resumes from its checkpoint.
+
+    python3 benchmarks/dem/run_cases.py --list
+    python3 benchmarks/dem/run_cases.py --smoke                 # tiny case, < 1 min
+    python3 benchmarks/dem/run_cases.py --mu 0 --I 0.1 --jobs 2
+    python3 benchmarks/dem/run_cases.py --cpu-budget 1800       # stop starting cases past this
+
+Every Yade process runs under ``nice -n 19`` on one thread. RUN_DIR defaults to
+$DEM_RUN_DIR or /work/dem-scratch/runs (outside the repository).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SCRIPT = HERE / "shear_cell.py"
+RUN_DIR = Path(os.environ.get("DEM_RUN_DIR", "/work/dem-scratch/runs"))
+
+SHAPES = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
+FRICTIONS = (0.0, 0.5)
+LADDER = (0.1, 0.03, 0.01)
+
+# Physical and numerical parameters shared by every production case (units d = rho = P = 1).
+BASE = {
+    "n_clumps": 300,
+    "seed": 2024,
+    "E_star": 5.0e4,  # Hertz pair modulus E* / P: overlap 1e-3 d at a force P d^2
+    "poisson": 0.3,  # sets the Mindlin tangential stiffness
+    "e_n": 0.5,  # normal restitution (and the tangential damping ratio of Mindlin's es)
+    "spacing_max": 1.0 / 3.0,  # largest centre spacing of the clump's spheres, in d
+    "phi_initial": 0.2,
+    "control_every": 5,  # steps between updates of velGrad[1,1]
+    "control_tau": 20.0,  # compression: relaxation time of the stress error above P, in time steps
+    "control_gain": 0.5,  # shear: velGrad[1,1] = gain * gdot * (stress error / P)
+    "flip_at": 0.55,  # flip the cell (O.cell.flipCell) when |hSize[0,1]/hSize[1,1]| exceeds this
+    "compress_rate": 0.1,
+    "max_dilation_rate": 0.5,  # |velGrad[1,1]| <= this * gdot
+    "sample_strain": 0.02,
+    "checkpoint_strain": 1.0,
+    "max_cpu_s": 900.0,
+}
+# strain sheared per case: (transient discarded, averaged); the first rung starts isotropic
+STRAIN_FIRST = (2.0, 2.0)
+STRAIN_CONTINUED = {0.03: (0.5, 1.0), 0.01: (0.5, 1.0)}
+
+SMOKE = dict(
+    BASE,
+    Q=2.0,
+    mu_p=0.0,
+    I=0.1,
+    n_clumps=150,
+    seed=7,
+    strain_transient=0.3,
+    strain_average=0.3,
+    max_cpu_s=60.0,
+    sample_strain=0.02,
+    checkpoint_strain=0.3,
+)
+
+
+def key(case: dict) -> str:
+    return f"Q{case['Q']:g}_mu{case['mu_p']:g}_I{case['I']:g}_N{case['n_clumps']}_s{case['seed']}"
+
+
+def production_cases() -> list[dict]:
+    cases = []
+    for mu_p in FRICTIONS:
+        for Q in SHAPES:
+            parent = None
+            for I in LADDER:
+                tr, av = STRAIN_FIRST if parent is None else STRAIN_CONTINUED[I]
+                c = dict(BASE, Q=Q, mu_p=mu_p, I=I, strain_transient=tr, strain_average=av, parent=parent)
+                cases.append(c)
+                parent = key(c)
+    return cases
+
+
+def case_dir(case: dict, run_dir: Path) -> Path:
+    return run_dir / key(case)
+
+
+def materialise(case: dict, run_dir: Path) -> dict:
+    """The case as shear_cell.py reads it: absolute directories."""
+    c = dict(case)
+    c["out_dir"] = str(case_dir(case, run_dir))
+    c["parent"] = str(run_dir / case["parent"]) if case.get("parent") else None
+    return c
+
+
+RUN_CONTROL = ("max_cpu_s",)  # may change between attempts without invalidating the cache
+
+
+def same_case(a: dict, b: dict) -> bool:
+    return {k: v for k, v in a.items() if k not in RUN_CONTROL} == {
+        k: v for k, v in b.items() if k not in RUN_CONTROL
+    }
+
+
+def is_done(case: dict, run_dir: Path) -> bool:
+    d = case_dir(case, run_dir)
+    if not (d / "done.json").exists():
+        return False
+    return same_case(json.loads((d / "case.json").read_text()), materialise(case, run_dir))
+
+
+def yade_executable() -> str | None:
+    return shutil.which("yade")
+
+
+def run_case(case: dict, run_dir: Path, log=print) -> dict:
+    """Run (or resume) one case to completion or to its CPU limit; returns its status."""
+    d = case_dir(case, run_dir)
+    c = materialise(case, run_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    old = d / "case.json"
+    if old.exists() and not same_case(json.loads(old.read_text()), c):
+        # a changed case invalidates its cache: start afresh
+        for f in d.iterdir():
+            f.unlink()
+    old.write_text(json.dumps(c, indent=1, sort_keys=True))
+    if (d / "done.json").exists():
+        return {"key": key(case), "status": "cached", "cpu_s": 0.0}
+    if c["parent"] and not (Path(c["parent"]) / "done.json").exists():
+        return {"key": key(case), "status": "parent missing", "cpu_s": 0.0}
+    exe = yade_executable()
+    if exe is None:
+        raise FileNotFoundError("yade is not installed (Debian package 'yade')")
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    t0 = time.time()
+    with open(d / "yade.log", "a") as fh:
+        proc = subprocess.Popen(
+            ["nice", "-n", "19", exe, "-n", "-j1", "-x", str(SCRIPT), str(old)],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            cwd=d,
+            env=env,
+        )
+        _, status, usage = os.wait4(proc.pid, 0)
+    rc = os.waitstatus_to_exitcode(status)
+    cpu = usage.ru_utime + usage.ru_stime
+    res = {
+        "key": key(case),
+        "status": {0: "done", 3: "cpu limit (resumable)"}.get(rc, f"failed rc={rc}"),
+        "cpu_s": cpu,
+        "wall_s": time.time() - t0,
+    }
+    log(f"[run_cases] {res['key']}: {res['status']}, cpu {cpu:.0f} s, wall {res['wall_s']:.0f} s")
+    return res
+
+
+def run_series(cases: list[dict], run_dir: Path, budget: dict, log=print) -> list[dict]:
+    """Run the rungs of one ladder in order, stopping at a failure or when the budget is spent."""
+    out = []
+    for c in cases:
+        if is_done(c, run_dir):
+            out.append({"key": key(c), "status": "cached", "cpu_s": 0.0})
+            continue
+        if budget["used"] >= budget["limit"]:
+            out.append({"key": key(c), "status": "skipped (cpu budget)", "cpu_s": 0.0})
+            continue
+        r = run_case(c, run_dir, log)
+        budget["used"] += r["cpu_s"]
+        out.append(r)
+        if r["status"] != "done":
+            break
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run-dir", type=Path, default=RUN_DIR)
+    ap.add_argument("--smoke", action="store_true", help="run the tiny CI case only")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--Q", type=float, nargs="*")
+    ap.add_argument("--mu", type=float, nargs="*")
+    ap.add_argument("--I", type=float, nargs="*")
+    ap.add_argument("--jobs", type=int, default=1, help="series run side by side")
+    ap.add_argument(
+        "--cpu-budget", type=float, default=float("inf"), help="CPU seconds; no case starts past it"
+    )
+    args = ap.parse_args(argv)
+    if args.smoke:
+        r = run_case(SMOKE, args.run_dir)
+        return 0 if r["status"] in ("done", "cached") else 1
+    cases = [
+        c
+        for c in production_cases()
+        if (not args.Q or c["Q"] in args.Q)
+        and (not args.mu or c["mu_p"] in args.mu)
+        and (not args.I or c["I"] in args.I)
+    ]
+    if args.list:
+        for c in cases:
+            print(key(c), "done" if is_done(c, args.run_dir) else "")
+        return 0
+    series: dict[tuple, list] = {}
+    for c in cases:
+        series.setdefault((c["mu_p"], c["Q"]), []).append(c)
+    # a rung needs its parent: include the missing upper rungs of each ladder
+    for (mu_p, Q), cs in series.items():
+        full = [c for c in production_cases() if c["mu_p"] == mu_p and c["Q"] == Q]
+        last = max(full.index(c) for c in cs)
+        series[(mu_p, Q)] = full[: last + 1]
+    budget = {"used": 0.0, "limit": args.cpu_budget}
+    # the most expensive ladders first so that two jobs finish together
+    order = sorted(series.values(), key=lambda cs: -cs[0]["Q"])
+    with ThreadPoolExecutor(max_workers=args.jobs) as ex:
+        results = [r for rs in ex.map(lambda cs: run_series(cs, args.run_dir, budget), order) for r in rs]
+    total = sum(r["cpu_s"] for r in results)
+    print(
+        f"[run_cases] {len(results)} cases, cpu {total:.0f} s, children cpu "
+        f"{resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime:.0f} s"
+    )
+    return 0 if all(r["status"] in ("done", "cached", "skipped (cpu budget)") for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,164 @@
+"""The project's own DEM reference data (benchmarks/dem, Yade): schema, sanity, and a smoke run.
+
+The shipped values are checked for what physics and the schema demand (T22 = -1,
+0 < μ < 1, tr A = 1, A positive semi-definite, compressive normal stresses, a solid
+fraction of a dense flow); they are not compared with an independent reference here
+(there is none in reach; docs/dem.md compares them with the literature).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granular_fem.calibration import DATA_DIR, load_dem_csv
+
+REPO = Path(__file__).resolve().parent.parent
+DEM_DIR = REPO / "benchmarks" / "dem"
+MAIN_CSV = DATA_DIR / "dem_yade_clumps3d.csv"
+STATS_CSV = DATA_DIR / "dem_yade_clumps3d_stats.csv"
+
+
+def _module(name: str):
+    spec = importlib.util.spec_from_file_location(f"dem_{name}", DEM_DIR / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _stats_rows():
+    lines = [ln for ln in STATS_CSV.read_text().splitlines() if ln and not ln.startswith("#")]
+    head = lines[0].split(",")
+    return [dict(zip(head, ln.split(","), strict=True)) for ln in lines[1:]]
+
+
+def test_shipped_csv_loads_with_the_calibration_schema():
+    states = load_dem_csv(MAIN_CSV)
+    assert len(states) >= 6
+    for s in states:
+        assert s.dim == 3
+        assert s.T22 == -1.0 and s.pressure_scale == 1.0  # written normalised
+        assert s.aspect_ratio is not None and math.isclose(
+            s.r_g, (s.aspect_ratio - 1) / (s.aspect_ratio + 1), abs_tol=1e-5
+        )
+        assert s.mu_p in (0.0, 0.5)
+        assert 0.0 < s.T12 < 1.0, "mu = T12/|T22| of a positive shear rate"
+        assert s.T11 < 0.0 and s.T33 < 0.0, "all normal stresses compressive"
+        assert 1e-3 <= s.I <= 0.2
+        if s.aspect_ratio == 1.0:
+            assert s.A is None  # spheres have no axis
+        else:
+            assert s.A is not None
+            assert np.trace(s.A) == pytest.approx(1.0, abs=1e-5)
+            assert np.linalg.eigvalsh(s.A).min() >= 0.0
+            assert s.A[0, 1] > 0.0, "grains tilt towards the extension axis of v = gdot x2 e1"
+
+
+def test_shipped_csv_has_provenance_and_covers_the_shapes():
+    text = MAIN_CSV.read_text()
+    for needed in (
+        "Yade 2023",
+        "shear_cell.py",
+        "seed",
+        "N = ",
+        "Hertz-Mindlin",
+        "e_n",
+        "strain windows",
+        "r_g = (Q-1)/(Q+1)",
+    ):
+        assert needed in text, needed
+    frictionless = {s.aspect_ratio for s in load_dem_csv(MAIN_CSV) if s.mu_p == 0.0}
+    assert frictionless == {1.0, 1.5, 2.0, 3.0, 4.0, 5.0}
+
+
+def test_stats_table_matches_the_calibration_table():
+    states = load_dem_csv(MAIN_CSV)
+    rows = _stats_rows()
+    assert len(rows) == len(states)
+    for s, r in zip(states, rows, strict=True):
+        assert float(r["aspect_ratio"]) == s.aspect_ratio and float(r["mu_p"]) == s.mu_p
+        assert float(r["mu"]) == pytest.approx(s.T12, rel=1e-4)
+        assert float(r["N1_over_P"]) == pytest.approx(s.T11 - s.T22, rel=1e-4, abs=1e-5)
+        assert float(r["N2_over_P"]) == pytest.approx(s.T22 - s.T33, rel=1e-4, abs=1e-5)
+        for q in ("mu", "N1_over_P", "N2_over_P", "phi", "I"):
+            assert 0.0 < float(r[f"{q}_se"]) < 0.2, (q, r[f"{q}_se"])
+        assert 0.4 < float(r["phi"]) < 0.75
+        if s.A is not None:
+            eig = [float(r[f"A_eig{k}"]) for k in (1, 2, 3)]
+            assert sum(eig) == pytest.approx(1.0, abs=1e-5) and eig[0] >= eig[1] >= eig[2] >= 0.0
+            assert 0.0 < float(r["theta_deg"]) < 50.0
+            assert 0.0 < float(r["S"]) < 1.0
+
+
+def test_block_average_standard_error():
+    """Regression check of the block averaging on synthetic white noise: SE ≈ σ/sqrt(n)."""
+    analysis = _module("analysis")
+    rng = np.random.default_rng(3)
+    n = 2000
+    T = np.zeros((n, 3, 3))
+    T[:, 1, 1] = -1.0
+    T[:, 0, 1] = T[:, 1, 0] = 0.3 + 0.05 * rng.normal(size=n)
+    A = np.tile(np.diag([0.5, 0.3, 0.2]), (n, 1, 1))
+    blocks = [analysis.derived(T[k::5].mean(0), A[k::5].mean(0), 0.6, 0.1, 1.0, True)["mu"] for k in range(5)]
+    se = np.std(blocks, ddof=1) / math.sqrt(5)
+    assert 0.3 * 0.05 / math.sqrt(n) < se < 3.0 * 0.05 / math.sqrt(n)
+    d = analysis.derived(T.mean(0), A.mean(0), 0.6, 0.1, 1.0, True)
+    assert (
+        d["A_eig1"] == pytest.approx(0.5)
+        and d["S"] == pytest.approx(0.25)
+        and d["theta_deg"] == pytest.approx(0.0)
+    )
+
+
+NO_YADE = pytest.mark.skipif(
+    shutil.which("yade") is None, reason="the yade executable is not installed (Debian package 'yade')"
+)
+
+
+@NO_YADE
+def test_contact_law_is_consistent_across_the_sheared_periodic_boundary():
+    """The production law (Mindlin) gives one force inside and across the boundary (ViscEl does not)."""
+    out = subprocess.run(
+        ["nice", "-n", "19", "yade", "-n", "-j1", "-x", str(DEM_DIR / "check_periodic_law.py")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    lines = {
+        ln.split(":")[0].split()[-1]: ln for ln in out.stdout.splitlines() if ln.startswith("[check_periodic")
+    }
+    assert set(lines) == {"mindlin", "cundall", "viscel"}
+
+
+@pytest.mark.slow
+@NO_YADE
+def test_smoke_case_runs_through_yade(tmp_path):
+    """The tiny CI case (150 grains Q = 2, strain 0.6, ~5 s CPU) runs, stops, resumes, flows densely."""
+    run_cases = _module("run_cases")
+    analysis = _module("analysis")
+    d = tmp_path / run_cases.key(run_cases.SMOKE)
+    # a CPU limit below the cost of the compression stops the run at its first sample, with a checkpoint
+    first = run_cases.run_case(dict(run_cases.SMOKE, max_cpu_s=0.5), tmp_path)
+    assert first["status"] == "cpu limit (resumable)", (d / "yade.log").read_text()[-2000:]
+    assert (d / "state.yade.gz").exists() and not (d / "done.json").exists()
+    res = run_cases.run_case(run_cases.SMOKE, tmp_path)
+    assert res["status"] == "done", (d / "yade.log").read_text()[-2000:]
+    assert "resumed" in (d / "yade.log").read_text()
+    assert json.loads((d / "done.json").read_text())["yade"].startswith("20")
+    assert run_cases.run_case(run_cases.SMOKE, tmp_path)["status"] == "cached"
+    r = analysis.steady_state(d, n_blocks=3)
+    assert 0.55 < r["phi"][0] < 0.75
+    assert 0.03 < r["I"][0] < 0.2
+    assert 0.0 < r["mu"][0] < 0.6
+    assert r["A_eig1"][0] + r["A_eig2"][0] + r["A_eig3"][0] == pytest.approx(1.0, abs=1e-6)
