@@ -120,6 +120,9 @@ class StressLaw:
         c: normalisation, dimensionless, > 0; sqrt(2) makes φ = 1, η = ν = 0 Jop's law.
         allow_non_dissipative: accept η < -1/2 with a :class:`NonDissipativeWarning`
             instead of an error (the thesis's 3-D fit has η < -1/2 for long grains).
+        dim: the spatial dimension the law was made for (2 or 3), or None for
+            either; :meth:`thesis_2d` sets 2, :meth:`thesis_3d` 3, and the FE
+            problems refuse a law made for the other dimension.
     """
 
     friction: FrictionLaw
@@ -133,6 +136,7 @@ class StressLaw:
     rho_s: float = 1.0
     c: float = SQRT2
     allow_non_dissipative: bool = False
+    dim: int | None = None
 
     def __post_init__(self) -> None:
         f = self.friction
@@ -165,6 +169,8 @@ class StressLaw:
             warnings.warn(
                 message + "; accepted (allow_non_dissipative=True)", NonDissipativeWarning, stacklevel=3
             )
+        if self.dim not in (None, 2, 3):
+            raise ValueError(f"StressLaw: dim = {self.dim!r}; use 2, 3 or None")
         if self.nu_weight not in NU_WEIGHTS:
             raise ValueError(
                 f"StressLaw: nu_weight = {self.nu_weight!r} is unknown; "
@@ -181,6 +187,7 @@ class StressLaw:
     def thesis_3d(cls, friction: FrictionLaw, phi: float, eta: float, **kw) -> StressLaw:
         """The thesis's 3-D law (eq. 2.29): ν = 0; φ in library units (φ_thesis/sqrt(2))."""
         _no_overrides("thesis_3d", kw, ("nu",))
+        kw.setdefault("dim", 3)
         return cls(friction, phi=phi, eta=eta, nu=0.0, **kw)
 
     @classmethod
@@ -193,7 +200,17 @@ class StressLaw:
         literally; the default ``"unit"`` is the dimensionless weight of ``MODEL.md``.
         """
         _no_overrides("thesis_2d", kw, ("nu",))
+        kw.setdefault("dim", 2)
         return cls(friction, phi=phi, eta=eta, nu=eta, nu_weight=nu_weight, **kw)
+
+    def check_dimension(self, d: int) -> None:
+        """Raise if the law was made for another spatial dimension than d."""
+        if self.dim is not None and self.dim != d:
+            raise ValueError(
+                f"StressLaw: this law was made for {self.dim}-D (thesis_{self.dim}d) and the mesh is {d}-D; "
+                f"build it with StressLaw.thesis_{d}d (the 2-D law has ν = η, the 3-D law ν = 0), or set "
+                "dim=None to use it anyway"
+            )
 
     @property
     def is_isotropic(self) -> bool:

@@ -12,7 +12,7 @@ import warnings
 import numpy as np
 from mpi4py import MPI
 
-from granular_fem.fem import NormalStress, SteadyFlow, Traction, Velocity, rectangle
+from granular_fem.fem import NormalStress, SteadyFlow, Traction, Velocity, box, rectangle
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.friction import ConstantFriction, JopFriction, PowerLawFriction
 from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
@@ -81,6 +81,12 @@ CASES = [
             StressLaw.thesis_2d(ConstantFriction(0.4), 2.0, -0.2),
             [Velocity("bottom", (0.0, 0.0))],
         ),
+    ),
+    (
+        "a 2-D law on a 3-D mesh",
+        lambda: SteadyFlow(box(MPI.COMM_SELF, (1.0, 1.0, 1.0), (1, 1, 1)),
+                           StressLaw.thesis_2d(ConstantFriction(0.4), 2.0, -0.2),
+                           [Velocity("bottom", (0.0, 0.0, 0.0))], shape=GrainShape(0.5)),
     ),
     ("boundary name the mesh lacks", lambda: rectangle(MPI.COMM_SELF, 1, 1, 1, 1).require(["inlet"])),
     ("steady state with the grains in tension", _tension),

@@ -221,3 +221,16 @@ def test_many_problems_in_one_process():
     flows[0].run()
     flows[-1].run()
     assert len(PETSc.Options().getAll()) == before
+
+
+@pytest.mark.fem
+def test_a_2d_law_on_a_3d_mesh_is_refused():
+    pytest.importorskip("dolfinx")
+    from mpi4py import MPI
+
+    from granular_fem.fem import SteadyFlow, Velocity, box
+
+    dom = box(MPI.COMM_SELF, (1.0, 1.0, 1.0), (1, 1, 1))
+    law = StressLaw.thesis_2d(ConstantFriction(0.4), 2.0, -0.2)
+    with pytest.raises(ValueError, match="made for 2-D"):
+        SteadyFlow(dom, law, [Velocity("bottom", (0.0, 0.0, 0.0))], shape=GrainShape(0.5))

@@ -154,6 +154,7 @@ class SteadyFlow:
         periodic: tuple[str, str, Sequence[float]] | None = None,
     ):
         options = options or SolverOptions()
+        law.check_dimension(domain.dim)
         self.domain, self.law, self.shape, self.options = domain, law, shape, options
         msh = domain.mesh
         d = domain.dim

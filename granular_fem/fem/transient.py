@@ -201,6 +201,7 @@ class TransientFlow:
         inflow_fabric=None,
     ):
         options = options or SolverOptions()
+        law.check_dimension(domain.dim)
         if stepping.advect_fabric and periodic is not None:
             raise ValueError(
                 "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
