@@ -133,6 +133,7 @@ def main() -> None:
         "| the run is killed (SIGKILL) | the XDMF file holds every step written before the kill (each step closes the file) | `test_reliability.py::test_a_killed_run_keeps_every_finished_step` |",
         "| restart | `save_checkpoint` / `load_checkpoint` (atomic per-rank files) continue to the uninterrupted answer to 1e-12; a missing or foreign checkpoint is a clear error | `test_restart.py` |",
         "| an exception on one MPI rank | granular_fem.fem installs an excepthook that prints the traceback once and aborts every rank (PETSc's collective finalisation would otherwise hang) | `test_reliability.py::test_an_exception_on_one_rank_aborts_all_ranks` |",
+        "| output written on 2 ranks | equals the serial output (values sorted by position, to 1e-10) | `test_reliability.py::test_output_written_in_parallel_equals_serial_output` |",
         "| periodic boundaries that do not match | `ValueError` on every rank, no hang | `test_periodic.py` |",
         "| negative dissipation density | reported every step with its minimum and location (`StepInfo.min_dissipation`, `min_dissipation_at`) | `test_transient_channel.py` |",
     ]

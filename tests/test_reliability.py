@@ -234,3 +234,43 @@ def test_a_2d_law_on_a_3d_mesh_is_refused():
     law = StressLaw.thesis_2d(ConstantFriction(0.4), 2.0, -0.2)
     with pytest.raises(ValueError, match="made for 2-D"):
         SteadyFlow(dom, law, [Velocity("bottom", (0.0, 0.0, 0.0))], shape=GrainShape(0.5))
+
+
+@pytest.mark.fem
+@pytest.mark.mpi
+def test_output_written_in_parallel_equals_serial_output(mpi_tmp_path):
+    """The XDMF of a run on all ranks holds the same values as the serial run's (sorted by position)."""
+    pytest.importorskip("dolfinx")
+    h5py = pytest.importorskip("h5py")
+    import ufl
+    from mpi4py import MPI
+
+    from granular_fem.fem.output import FIELD_NAMES, XDMFSeries
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    def run(comm, name):
+        flow = build_shear_channel(
+            ShearChannel(r_g=0.5, ny=6, nx=2), TimeStepping(dt=0.1, t_end=0.3), comm=comm
+        )
+        v, _ = ufl.split(flow.w)
+        out = XDMFSeries(mpi_tmp_path / name, flow.domain.mesh, {FIELD_NAMES["velocity"]: v})
+        flow.run(callback=lambda f, i: out.write(f.t))
+
+    world = MPI.COMM_WORLD
+    run(world, "parallel.xdmf")
+    if world.rank == 0:
+        run(MPI.COMM_SELF, "serial.xdmf")
+    world.barrier()
+    if world.rank == 0:
+        rows = []
+        for name in ("parallel.h5", "serial.h5"):
+            with h5py.File(mpi_tmp_path / name, "r") as h5:
+                x = h5["Mesh/mesh/geometry"][()]
+                steps = sorted(h5["Function"][FIELD_NAMES["velocity"]].keys())
+                u = h5["Function"][FIELD_NAMES["velocity"]][steps[-1]][()]
+            order = np.lexsort((x[:, 1], x[:, 0]))
+            rows.append((x[order], u[order]))
+        (xp, up), (xs, us) = rows
+        assert xp.shape == xs.shape and np.allclose(xp, xs)
+        assert np.abs(up - us).max() < 1e-10
