@@ -259,7 +259,9 @@ def gmsh_model_to_mesh(model, comm, rank: int, gdim: int):
     # 0.6+ create gmsh meshes without ghost cells unless told; interior-facet (DG
     # upwind) integrals need ghosts, so ask for the built-in meshes' shared_facet
     kwargs = {}
-    if _V >= (0, 6):
+    if _V >= (0, 11):  # 0.11 also asks for the facet-to-cell bound (2: a manifold mesh)
+        kwargs["partitioner"] = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet, 2)
+    elif _V >= (0, 6):
         kwargs["partitioner"] = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet)
     if _V < (0, 10):
         from dolfinx.io import gmshio

@@ -43,9 +43,15 @@ def _abort_on_uncaught_exception(exc_type, exc, tb) -> None:
     failing rank too; ``python -m mpi4py`` alone does not help, since it
     aborts only at interpreter exit, after that finalisation.
     """
+    import time
+
+    # the one-line cause first: a launcher may drop the tail of a killed rank's output
+    _sys.stderr.write(f"granular_fem: rank {MPI.COMM_WORLD.rank} failed: {exc_type.__name__}: {exc}\n")
+    _sys.stderr.flush()
     _previous_excepthook(exc_type, exc, tb)
     _sys.stderr.flush()
     _sys.stdout.flush()
+    time.sleep(0.5)  # let the launcher forward the output before the job is killed
     MPI.COMM_WORLD.Abort(1)
 
 
