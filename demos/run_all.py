@@ -15,7 +15,7 @@ import time
 HERE = pathlib.Path(__file__).resolve().parent
 
 # the reference scenes, in the order of the thesis, as they exist today
-SCENES = ["shear_channel_2d.py"]
+SCENES = ["calibrate_3d.py", "shear_channel_2d.py"]
 
 
 def main(argv: list[str]) -> int:

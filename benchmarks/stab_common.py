@@ -1,0 +1,121 @@
+"""Shared pieces of the stability benchmark (benchmarks/stability.py): paths, JSON, charts, laws.
+
+The JSON writer never writes NaN or Infinity (``allow_nan=False``): ±inf (a
+legitimate value: no confined pressure, an unbounded growth rate) becomes the
+string "inf"/"-inf", and an undefined number (no fit possible) becomes ``null``.
+Solver states are checked for finiteness where they are produced.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pathlib
+import time
+import warnings
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results" / "benchmarks"
+FIGURES = ROOT / "docs" / "figures"
+DOC = ROOT / "docs" / "stability.md"
+
+#: Thesis 2-D values (Table 3.2) in the library's normalisation, at r_g = 0.5.
+PHI_05 = 4.01 / math.sqrt(2.0)
+ETA_05 = -0.26
+
+
+def scaled_parameters(r_g: float) -> tuple[float, float]:
+    """φ, η = ν of the anisotropic 2-D law scaled linearly in r_g (demos/shear_channel_2d.py).
+
+    φ = 1 + (r_g/0.5)(2.836 - 1), η = ν = -0.26 r_g/0.5: spheres at r_g = 0, the
+    thesis's Table 3.2 at r_g = 0.5 (an interpolation below, an extrapolation above).
+    """
+    return 1.0 + r_g / 0.5 * (PHI_05 - 1.0), ETA_05 * r_g / 0.5
+
+
+def finite_or_none(x):
+    """A float, or None where it is not finite (for JSON)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        x = float(obj)
+        if math.isinf(x):  # a legitimate infinity (no confined pressure, unbounded growth): a string
+            return "inf" if x > 0 else "-inf"
+        return None if math.isnan(x) else x  # NaN only where a quantity is undefined (e.g. no fit)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    return obj
+
+
+def write_json(name: str, data: dict, quick: bool) -> pathlib.Path:
+    """Write results/benchmarks/stability_<name>[_quick].json (NaN refused)."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"stability_{name}{'_quick' if quick else ''}.json"
+    data = {"benchmark": f"stability_{name}", "quick": quick, **data}
+    path.write_text(json.dumps(_clean(data), indent=1, allow_nan=False) + "\n")
+    return path
+
+
+def plt():
+    """Matplotlib with the Agg backend (no display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as pyplot
+
+    return pyplot
+
+
+class Timer:
+    """Wall-clock timer of a named part, with the load average (the machine is shared)."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+        self.load0 = os.getloadavg()[0]
+        return self
+
+    def __exit__(self, *exc):
+        self.seconds = time.perf_counter() - self.t0
+        self.load1 = os.getloadavg()[0]
+        return False
+
+    def record(self) -> dict:
+        """Wall time and load averages, for the JSON."""
+        return {"wall_time_s": round(self.seconds, 2), "load_average": [self.load0, self.load1]}
+
+
+def quiet():
+    """A context that silences the solver's RuntimeWarnings (the results record them instead)."""
+    ctx = warnings.catch_warnings()
+    ctx.__enter__()
+    warnings.simplefilter("ignore")
+    return ctx
+
+
+def growth_rate(t, y, window=None) -> float | None:
+    """Least-squares slope of ln y against t (over window = (t0, t1)), or None with too few points."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    keep = np.isfinite(y) & (y > 0)
+    if window is not None:
+        keep &= (t >= window[0]) & (t <= window[1])
+    if keep.sum() < 3:
+        return None
+    return float(np.polyfit(t[keep], np.log(y[keep]), 1)[0])

@@ -1,0 +1,146 @@
+"""Stability where the theory says ill-posed, and methods pushed past their limits (issue items 8-10).
+
+8. Well-posedness maps (mesh-free, ``granular_fem.wellposed``): Barker et al.'s
+   C(I) for the isotropic μ(I) laws, and maps over (I, r_g) of the anisotropic
+   2-D law for both ν weights, Jop's μ(I) with and without the Barker–Gray
+   regularisation (``stab_maps.py``).
+9. The FE channel under mesh refinement where the theory says ill-posed: the
+   "rate" weight (from rest and from the linear start), the "unit" weight from
+   rest (wall stress and band width vs h), and the growth of the homogeneous
+   "unit" state: FE vs nx, ny (``stab_mesh.py``), the linearised 1-D equations and
+   the independent 1-D code ``granular_fem.channel1d`` (``stab_homogeneous.py``).
+10. Methods failing: explicit Euler beyond its step limit, Newton without δ
+    continuation, BDF1/BDF2 at large Δt, and the NaN guard of the writer
+    (``stab_methods.py``).
+
+Writes ``results/benchmarks/stability_{maps,homogeneous,mesh,methods,summary}.json``,
+the charts ``docs/figures/stab_*.png`` and ``docs/stability.md``. ``--quick`` (under a
+minute) runs reduced versions and writes ``results/benchmarks/stability_*_quick.json``;
+its charts and report go to a temporary folder so that the full report is not
+overwritten. ``--doc-only`` rebuilds docs/stability.md from the full JSON files.
+
+Run: ``.venv/bin/python benchmarks/stability.py [--quick | --doc-only]``;
+``main(quick=...)`` is what ``benchmarks/run_all.py`` calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import tempfile
+import time
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+import stab_common as common  # noqa: E402
+import stab_doc  # noqa: E402
+
+
+def _round_trip(data: dict) -> dict:
+    """The JSON form of the results (lists, no NaN), the same object the report is built from."""
+    return json.loads(json.dumps(common._clean(data), allow_nan=False))
+
+
+def compute(quick: bool, figures: pathlib.Path) -> dict:
+    """Run items 8-10; return their results (JSON form) and timings."""
+    import logging
+
+    logging.getLogger().setLevel(logging.WARNING)  # the form compiler's INFO lines
+    import stab_homogeneous
+    import stab_maps
+    import stab_mesh
+    import stab_methods
+
+    figures.mkdir(parents=True, exist_ok=True)
+    out, timings = {}, {}
+    with common.Timer("maps") as t:
+        out["maps"] = stab_maps.run(quick, figures)
+    timings["maps"] = t.record()
+    with common.Timer("homogeneous") as t:
+        out["homogeneous"] = stab_homogeneous.run(quick, figures)
+    timings["homogeneous"] = t.record()
+    with common.Timer("mesh") as t:
+        mesh = stab_mesh.run(quick)
+        lay = mesh["D"]["layered_mode_fe"]
+        law, shape = stab_homogeneous.channel_law("unit")
+        N = 256
+        end = float(lay["mode_strain"][-1])
+        c1 = stab_homogeneous._mode_run(law, shape, lay["mode"], N, 1.0, 0.1, end, stab_homogeneous.EPS)
+        import math
+
+        k = lay["mode"] * math.pi / stab_homogeneous.H_CH
+        k_eff = 2 * N / stab_homogeneous.H_CH * math.sin(0.5 * k * stab_homogeneous.H_CH / N)
+        lin = stab_homogeneous.linear_response(law, shape, k_eff, 1.0, 0.1, end)
+        mesh["D"]["channel1d_mode"] = {
+            "n_cells": N,
+            "strain": c1["strain"],
+            "amp_v": c1["amp_v"],
+            "linear_amp_v": lin["amp_v"][: len(c1["strain"])],
+        }
+        stab_mesh.figures(mesh, figures)
+        out["mesh"] = mesh
+    timings["mesh"] = t.record()
+    with common.Timer("methods") as t:
+        out["methods"] = stab_methods.run(quick, figures)
+    timings["methods"] = t.record()
+    out = {k: _round_trip(v) for k, v in out.items()}
+    out["timings"] = timings
+    return out
+
+
+def main(quick: bool = False) -> dict:
+    """Run the stability benchmark; write the JSON files, charts and (full runs) docs/stability.md.
+
+    Returns:
+        The summary (headline numbers, verdicts, wall times).
+    """
+    t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
+    figures = pathlib.Path(tempfile.mkdtemp(prefix="stab_quick_")) if quick else common.FIGURES
+    res = compute(quick, figures)
+    summary = stab_doc.summarise(res)
+    summary["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    summary["load_average_start_end"] = [load0, os.getloadavg()[0]]
+    summary["timings"] = res["timings"]
+    for name in ("maps", "homogeneous", "mesh", "methods"):
+        common.write_json(name, res[name], quick)
+    common.write_json("summary", summary, quick)
+    doc = figures / "stability.md" if quick else common.DOC
+    doc.write_text(stab_doc.report(res, summary, figures_rel="figures" if not quick else str(figures)))
+    summary["report"] = str(doc)
+    return summary
+
+
+def doc_only() -> None:
+    """Rebuild docs/stability.md from the full JSON files (no computation)."""
+    res = {}
+    for name in ("maps", "homogeneous", "mesh", "methods", "summary"):
+        res[name] = json.loads((common.RESULTS / f"stability_{name}.json").read_text())
+    summary = stab_doc.summarise(res)
+    summary.update({k: res["summary"][k] for k in ("wall_time_s", "load_average_start_end", "timings")})
+    common.write_json("summary", summary, False)
+    common.DOC.write_text(stab_doc.report(res, summary, figures_rel="figures"))
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--quick", action="store_true", help="reduced runs (< 1 minute); report to a temporary folder"
+    )
+    ap.add_argument("--doc-only", action="store_true", help="rebuild docs/stability.md from the JSON files")
+    args = ap.parse_args()
+    if args.doc_only:
+        doc_only()
+        print(f"wrote {common.DOC}")
+    else:
+        s = main(quick=args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1")
+        print(json.dumps(s.get("verdicts", {}), indent=1))
+        print(f"wall time {s['wall_time_s']} s; report {s['report']}")

@@ -1,0 +1,536 @@
+"""Scaling of the steady 3-D solver: the sheared box from ~1e4 to ~1e6 unknowns, direct and iterative.
+
+The case: the sheared 3-D box of the calibration scene
+(granular_fem/scenes/sheared_layer.py): v = γ̇ y e1 between a resting bottom and a
+top wall moving at γ̇ H with the confining stress e2·T e2 = -P_wall, the exact
+velocity on the x-faces (the iterative option cannot take periodic faces),
+free-slip z-faces; Taylor-Hood P2/P1 on n x n x n cubes of 6 tetrahedra; the
+thesis's 3-D law (2.29) with the synthetic data's r_g = 0.5 parameters
+(φ = 1.5, η = -0.407, μ = 0.1 + 0.6 I^0.4, d_g = 0.01, so I ≈ 0.01; δ = 1e-6)
+and the local-equilibrium fabric fixed point. Newton starts from the perturbed
+profile v = (y + 0.3 sin πx sin πy sin πz, 0.1 sin πx sin πy, 0) and uniform
+p = P_wall, so it has real work to do.
+
+Each (solver, n) runs in a fresh ``mpirun -n RANKS`` process (peak memory =
+getrusage's maxrss, summed and maximised over the ranks; wall time of build and
+solve; Newton iterations of every momentum solve; Krylov iterations summed).
+A solver's ladder stops when the next rung is projected (from the last one, time
+∝ N^1.5, memory ∝ N^1.3) beyond --budget seconds or --memory GB, or a rung fails.
+
+Studies of the iterative option (small meshes): ``--delta-study`` (Krylov
+iterations against δ, from the perturbed start and from rest) and
+``--options-study`` (Krylov iterations against the mesh for the old and new
+defaults and alternatives).
+
+    .venv/bin/python benchmarks/steady_3d_scaling.py --quick          # n = 7 only (~1e4 unknowns)
+    .venv/bin/python benchmarks/steady_3d_scaling.py                  # the ladder, both solvers
+    .venv/bin/python benchmarks/steady_3d_scaling.py --delta-study --options-study --no-ladder
+
+Writes results/benchmarks/steady_3d_scaling.json, results/benchmarks/steady_3d_scaling_*.png
+and docs/steady_3d_scaling.md (the tables; the text of the analysis is in this file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+OUT_JSON = REPO / "results" / "benchmarks" / "steady_3d_scaling.json"
+OUT_MD = REPO / "docs" / "steady_3d_scaling.md"
+LADDER = (7, 11, 15, 22, 28, 34)  # 1.1e4, 3.8e4, 9.3e4, 2.9e5, 5.8e5, 1.03e6 unknowns
+
+# Variants of the iterative option for the options study: name -> (PETSc overrides, Schur sign)
+VARIANTS = {
+    "new defaults": ({}, "-"),
+    "old defaults (Jacobi smoother, +M_p/η)": (
+        {"fieldsplit_u_mg_levels_pc_type": "jacobi", "ksp_gmres_restart": 200},
+        "+",
+    ),
+    "new, Jacobi smoother": ({"fieldsplit_u_mg_levels_pc_type": "jacobi"}, "-"),
+    "new, +M_p/η": ({}, "+"),
+    "new, hypre BoomerAMG on u": ({"fieldsplit_u_pc_type": "hypre"}, "-"),
+    "new, exact (LU) velocity block": ({"fieldsplit_u_pc_type": "lu"}, "-"),
+}
+
+
+def dofs_of(n: int) -> int:
+    """Unknowns of P2/P1 on the n³ box: 3 (2n+1)³ + (n+1)³."""
+    return 3 * (2 * n + 1) ** 3 + (n + 1) ** 3
+
+
+# ---------------------------------------------------------------------------
+# worker: one case in this (MPI) process
+# ---------------------------------------------------------------------------
+
+
+def _law(delta: float):
+    import math
+
+    from granular_fem.friction import PowerLawFriction
+    from granular_fem.stress import StressLaw
+
+    # the synthetic data's generating values at r_g = 0.5 (benchmarks/make_synthetic_dem.py)
+    return StressLaw.thesis_3d(
+        PowerLawFriction(0.1, 0.6, 0.4), 1.5, -0.45 * math.tanh(1.5), d_g=0.01, delta=delta
+    )
+
+
+def _swap_schur_sign(problem, options: dict) -> None:
+    """Rebuild the problem's solver with +M_p/η_eff in the preconditioner (the old sign), for comparison."""
+    import ufl
+
+    from granular_fem.fem import forms
+    from granular_fem.fem.solver import ITERATIVE_OPTIONS, NonlinearSolver
+    from granular_fem.fem.steady import _owned_global_dofs
+
+    law, W = problem.law, problem.W
+    v, p = ufl.split(problem.w)
+    _, q = ufl.TestFunctions(W)
+    _, dp = ufl.TrialFunctions(W)
+    Dv = ufl.sym(ufl.grad(v))
+    Dd = ufl.sqrt(ufl.inner(Dv, Dv) + problem.delta**2)
+    eta_eff = law.c * forms.positive_pressure(p, problem.p_min) * law.friction.mu_s * law.phi / (2 * Dd)
+    P = ufl.derivative(problem.F, problem.w) + (1.0 / eta_eff) * dp * q * problem.dx
+    problem.solver.destroy()
+    problem.solver = NonlinearSolver(
+        problem.F,
+        problem.w,
+        problem.boundary.dirichlet,
+        P=P,
+        options=dict(ITERATIVE_OPTIONS) | options,
+        fieldsplit={"u": _owned_global_dofs(W, 0), "p": _owned_global_dofs(W, 1)},
+    )
+
+
+def run_case(spec: dict) -> dict:
+    """Build and solve one sheared box; return timings, iterations and memory (on rank 0)."""
+    import resource
+
+    import numpy as np
+    from mpi4py import MPI
+
+    from granular_fem.fem import SolveError, SolverOptions
+    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
+    from granular_fem.shape import GrainShape
+
+    comm = MPI.COMM_WORLD
+    comm.barrier()
+    t0 = time.perf_counter()
+    law = _law(spec["delta"])
+    options = SolverOptions(
+        linear_solver=spec["solver"],
+        petsc_options=spec.get("petsc_options") or None,
+        continuation_start=spec.get("continuation_start"),
+    )
+    cfg = ShearedLayer(dim=3, gamma_dot=1.0, P_wall=1.0, n=spec["n"], periodic=False)
+    problem = build_sheared_layer(cfg, law, GrainShape(0.5), options, comm)
+    if spec.get("schur_sign", "-") == "+":
+        _swap_schur_sign(problem, dict(spec.get("petsc_options") or {}))
+    if spec["start"] == "perturbed":
+        problem.set_initial(
+            velocity=lambda x: np.vstack(
+                [
+                    x[1] + 0.3 * np.sin(np.pi * x[0]) * np.sin(np.pi * x[1]) * np.sin(np.pi * x[2]),
+                    0.1 * np.sin(np.pi * x[0]) * np.sin(np.pi * x[1]),
+                    0 * x[0],
+                ]
+            )
+        )
+    else:
+        problem.set_initial(velocity=lambda x: 0 * x)
+    krylov = []
+    solver = problem.solver
+    inner = solver.solve
+
+    def counted():
+        try:
+            return inner()
+        finally:
+            krylov.append(solver.snes.getLinearSolveIterations())
+
+    solver.solve = counted
+    comm.barrier()
+    t1 = time.perf_counter()
+    status, newton, path = "ok", [], []
+    try:
+        result = problem.solve()
+        newton, path = result.newton_iterations, result.delta_path
+        T = mean_stress(problem)
+        stress = {"T12": T[0, 1], "T22": T[1, 1], "T33": T[2, 2]}
+    except SolveError as exc:
+        status, stress = f"failed: {str(exc)[:300]}", {}
+    comm.barrier()
+    t2 = time.perf_counter()
+    rss = comm.gather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, root=0)  # MB (Linux: KB)
+    dofs = problem.W.dofmap.index_map.size_global * problem.W.dofmap.index_map_bs
+    out = {
+        **spec,
+        "dofs": int(dofs),
+        "ranks": comm.size,
+        "status": status,
+        "build_s": t1 - t0,
+        "solve_s": t2 - t1,
+        "total_s": t2 - t0,
+        "newton": [int(i) for i in newton],
+        "newton_total": int(sum(newton)),
+        "krylov_per_solve": krylov,
+        "krylov_total": int(sum(krylov)),
+        "krylov_per_newton": (sum(krylov) / max(sum(newton), 1)) if spec["solver"] == "iterative" else None,
+        "delta_path": path,
+        "stress": stress,
+    }
+    if comm.rank == 0:
+        out["maxrss_sum_MB"] = float(sum(rss))
+        out["maxrss_max_MB"] = float(max(rss))
+        out["loadavg_1min"] = os.getloadavg()[0]
+    return out
+
+
+# ---------------------------------------------------------------------------
+# driver: a fresh mpirun process per case
+# ---------------------------------------------------------------------------
+
+
+def launch(spec: dict, ranks: int, timeout: float) -> dict:
+    """Run one case under ``mpirun -n ranks`` and return its record."""
+    env = dict(os.environ)
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    cmd = [
+        "mpirun",
+        "-n",
+        str(ranks),
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--worker",
+        json.dumps(spec),
+    ]
+    t0 = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {**spec, "dofs": dofs_of(spec["n"]), "status": f"timeout after {timeout:.0f} s"}
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:]) | {"process_s": time.perf_counter() - t0}
+    tail = (proc.stderr or proc.stdout)[-600:]
+    return {**spec, "dofs": dofs_of(spec["n"]), "status": f"crashed (exit {proc.returncode}): {tail}"}
+
+
+def ladder(solvers, ns, ranks, budget, memory_gb, say) -> list[dict]:
+    """The DOF ladder for each solver, stopping where the next rung would exceed the budgets."""
+    runs = []
+    for solver in solvers:
+        last = None
+        for n in ns:
+            spec = {"study": "ladder", "solver": solver, "n": n, "delta": 1e-6, "start": "perturbed"}
+            if last is not None:
+                ratio = dofs_of(n) / last["dofs"]
+                t_proj = last["total_s"] * ratio**1.5
+                m_proj = last["maxrss_sum_MB"] / 1024 * ratio**1.3
+                if t_proj > budget or m_proj > memory_gb:
+                    runs.append(
+                        {
+                            **spec,
+                            "dofs": dofs_of(n),
+                            "status": f"skipped: projected {t_proj:.0f} s, {m_proj:.1f} GB "
+                            f"(budget {budget:.0f} s, {memory_gb:g} GB)",
+                        }
+                    )
+                    say(f"{solver:9s} n={n:3d} {runs[-1]['status']}")
+                    break
+            rec = launch(spec, ranks, timeout=2.5 * budget)
+            runs.append(rec)
+            say(_line(rec))
+            if rec["status"] != "ok":
+                break
+            last = rec
+    return runs
+
+
+def _line(r: dict) -> str:
+    if r.get("status") != "ok":
+        return f"{r['solver']:9s} n={r['n']:3d} N={r['dofs']:8d} {r['status'][:200]}"
+    kpn = f"{r['krylov_per_newton']:.0f}" if r.get("krylov_per_newton") is not None else "-"
+    return (
+        f"{r['solver']:9s} n={r['n']:3d} N={r['dofs']:8d} {r['total_s']:7.1f} s (build {r['build_s']:.1f}) "
+        f"mem {r['maxrss_sum_MB']:7.0f} MB Newton {r['newton']} Krylov {r['krylov_total']} ({kpn}/Newton) "
+        f"delta path {r['delta_path'][:3]}{'...' if len(r['delta_path']) > 3 else ''} "
+        f"load {r['loadavg_1min']:.1f}"
+    )
+
+
+def delta_study(ranks, ns, say) -> list[dict]:
+    runs = []
+    for start in ("perturbed", "rest"):
+        for n in ns:
+            for delta in (1e-2, 1e-4, 1e-6):
+                for cont in (None, 1e-2):
+                    if cont is not None and (start == "perturbed" or delta >= cont):
+                        continue
+                    spec = {
+                        "study": "delta",
+                        "solver": "iterative",
+                        "n": n,
+                        "delta": delta,
+                        "start": start,
+                        "continuation_start": cont,
+                    }
+                    rec = launch(spec, ranks, timeout=1200)
+                    runs.append(rec)
+                    say(f"[delta {delta:g} start {start} cont {cont}] " + _line(rec))
+    return runs
+
+
+def options_study(ranks, ns, say) -> list[dict]:
+    runs = []
+    for name, (opts, sign) in VARIANTS.items():
+        for n in ns:
+            spec = {
+                "study": "options",
+                "variant": name,
+                "solver": "iterative",
+                "n": n,
+                "delta": 1e-6,
+                "start": "perturbed",
+                "petsc_options": opts,
+                "schur_sign": sign,
+            }
+            rec = launch(spec, ranks, timeout=1500)
+            runs.append(rec)
+            say(f"[{name}] " + _line(rec))
+    return runs
+
+
+# ---------------------------------------------------------------------------
+# outputs
+# ---------------------------------------------------------------------------
+
+
+def charts(data: dict, out_dir: Path) -> list[Path]:
+    from granular_fem.plots import work_precision
+
+    ok = [r for r in data.get("ladder", []) if r.get("status") == "ok"]
+    paths = []
+    for key, label, name in (
+        ("total_s", "wall time [s] (build + solve)", "time"),
+        ("maxrss_sum_MB", "peak memory, summed over ranks [MB]", "memory"),
+        ("krylov_per_newton", "Krylov iterations per Newton iteration", "krylov"),
+    ):
+        curves = {}
+        for solver in ("direct", "iterative"):
+            pts = [(r["dofs"], r[key]) for r in ok if r["solver"] == solver and r.get(key) is not None]
+            if pts:
+                curves[solver] = tuple(zip(*pts, strict=True))
+        if curves:
+            paths.append(
+                work_precision(
+                    curves,
+                    out_dir / f"steady_3d_scaling_{name}.png",
+                    "unknowns (P2/P1)",
+                    label,
+                    f"sheared 3-D box, {data['ranks']} ranks: {name}",
+                )
+            )
+    return paths
+
+
+def _fmt_runs(rows: list[dict], extra: tuple[str, ...] = ()) -> list[str]:
+    head = [
+        "solver",
+        *extra,
+        "n",
+        "unknowns",
+        "status",
+        "time [s]",
+        "build [s]",
+        "peak mem sum/max [MB]",
+        "Newton its",
+        "Krylov its (per Newton)",
+    ]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        ok = r.get("status") == "ok"
+        ex = [str(r.get(e) if r.get(e) is not None else "-") for e in extra]
+        if ok:
+            kr = "-" if r["solver"] == "direct" else f"{r['krylov_total']} ({r['krylov_per_newton']:.0f})"
+            cells = [
+                r["solver"],
+                *ex,
+                str(r["n"]),
+                f"{r['dofs']:,}",
+                "ok",
+                f"{r['total_s']:.1f}",
+                f"{r['build_s']:.1f}",
+                f"{r['maxrss_sum_MB']:.0f} / {r['maxrss_max_MB']:.0f}",
+                f"{r['newton_total']} {r['newton']}",
+                kr,
+            ]
+        else:
+            cells = [r["solver"], *ex, str(r["n"]), f"{r['dofs']:,}", r["status"][:90].replace("|", "/")]
+            cells += [""] * (len(head) - len(cells))
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def markdown(data: dict) -> str:
+    L = [
+        "# Steady 3-D solver: scaling and the iterative option",
+        "",
+        "Generated by `benchmarks/steady_3d_scaling.py` (numbers: "
+        "`results/benchmarks/steady_3d_scaling.json`). The case, the protocol and how to rerun are in "
+        "that script's docstring: the sheared 3-D box of the calibration scene (P2/P1 on n³ cubes of 6 "
+        "tetrahedra, exact velocity on the x-faces, r_g = 0.5 law with the fabric fixed point, δ = 1e-6, "
+        "a perturbed Newton start), one fresh `mpirun` process per row.",
+        "",
+        f"Machine: {data['machine']}. **The 2 cores were shared** with other jobs (a DEM run and "
+        "other engineers' benchmarks): the 1-minute load average at each run is in the JSON "
+        f"(range {data['load_range']}); wall times are therefore inflated, by up to the load/2.",
+        "",
+        "## DOF ladder",
+        "",
+        *_fmt_runs(data.get("ladder", [])),
+        "",
+        "Charts: `results/benchmarks/steady_3d_scaling_{time,memory,krylov}.png`.",
+        "",
+    ]
+    if data.get("options"):
+        L += [
+            "## Iterative option: Krylov iterations against the mesh for the old and new settings",
+            "",
+            *_fmt_runs(data["options"], extra=("variant",)),
+            "",
+        ]
+    if data.get("delta"):
+        L += [
+            "## Iterative option: Krylov iterations against δ",
+            "",
+            *_fmt_runs(data["delta"], extra=("start", "delta", "continuation_start")),
+            "",
+        ]
+    L += ANALYSIS.splitlines()
+    return "\n".join(L) + "\n"
+
+
+ANALYSIS = """## What limits the iterative option, and what was changed
+
+**Why the Krylov solver struggles.** The velocity block of the Jacobian is the
+consistent tangent of τ = c p μ(I) φ [N + η (...)], N = D/|D|_δ. Its stiffness
+along N itself is only the rate sensitivity, κ = I μ'(I)/μ (about 0.1 at the
+I ≈ 0.01 of this case; δ²/|D|² for a constant μ, i.e. zero for a
+rate-independent law), against the full secant stiffness across N. In simple
+shear N ∝ e1⊗e2 + e2⊗e1, so the soft modes are the shear profiles v1(y) (and
+v2(x)): the tangent is an anisotropic operator whose weak direction follows the
+flow. Smoothed-aggregation AMG on the velocity block (scalar, block size 1: the
+fieldsplit IS carries no block structure) does not resolve that anisotropy, and
+its Krylov count grows with the mesh. Replacing the tangent by an isotropic
+(Picard, or Picard plus the missing N-stiffness, or a larger δ for the
+preconditioner only) operator makes AMG happy but preconditions the soft modes
+badly: measured with an exact (LU) solve of such blocks, the outer iterations
+were 3-5 times higher than with the tangent itself, and grew faster with the mesh.
+So the preconditioning matrix keeps the Jacobian as its velocity block.
+
+**δ.** In the sheared box |D| ≫ δ everywhere once it flows, and Krylov
+iterations do not depend on δ from the perturbed start (table above). From
+rest, the first Newton step at small δ is where the solver fails: the Jacobian
+at rest is a Stokes operator with viscosity ~ c p μ/δ, the residual is of that
+size, and a Krylov tolerance relative to it leaves a pressure error ∝ 1/δ
+(measured: p in [-222, 181] after the first step at δ = 1e-6 instead of
+p ≈ 1; [0.98, 1.02] at δ = 1e-2). Where p < p_min the law has no stiffness and
+the next linear solve stagnates. The existing continuation in δ (from 1e4 δ,
+triggered by the failure) recovers it; starting the continuation at δ ~ 1e-2 of
+the shear rate (`SolverOptions(continuation_start=...)`) does the same without the failed
+attempt. The direct solver takes the first step exactly and is unaffected.
+
+**Changes (minimal).**
+1. `granular_fem/fem/steady.py`, the iterative P form: the pressure block is
+   **-M_p/η_eff** (was +M_p/η_eff). The Schur complement S = -B A⁻¹ Bᵀ of the
+   saddle point is negative; with the matching sign the block-triangular
+   preconditioned operator has its spectrum clustered on one side of zero, and
+   FGMRES needs about half the iterations.
+2. `granular_fem/fem/solver.py`, `ITERATIVE_OPTIONS`: SOR instead of Jacobi
+   inside the Chebyshev smoother on the AMG levels (about half the iterations again
+   on this anisotropic tangent, and less time); `ksp_gmres_restart` 200 → 100
+   (FGMRES keeps 2 x restart vectors: 3.2 GB at 1e6 unknowns with 200) and
+   `ksp_max_it` 500 → 1000 (the count still grows with the mesh).
+
+Tried and not kept (single linear solves at n = 4-10, r_g = 0.5): hypre
+BoomerAMG on the velocity block (similar counts, 2-4 times slower set-up),
+GAMG thresholds 0.02-0.25, unsmoothed aggregation, classical GAMG, more smoothing
+sweeps, ILU/ASM smoothers, inner GMRES on the velocity block (fewer outer, more
+total work), Schur factorisation "full"/"lower"/"diag" (within ±10 % of "upper",
+"diag" 2.5 times the count), `selfp` Schur preconditioning.
+
+**What would bound the iterations.** AMG that sees the vector structure: a
+velocity IS in node-blocked order with block size 3 and the rigid-body modes as
+near null space (GAMG on the velocity block alone then grew from 21 to 36
+iterations for n = 4 → 10, instead of 26 → 67); that needs the fieldsplit IS to be
+built from the collapsed velocity space's (blocked) dof order in
+`NonlinearSolver`, which this change did not touch. Beyond that, a
+preconditioner aware of the flow-aligned anisotropy (semi-coarsening or line
+smoothers along the shear gradient).
+"""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true", help="n = 7 (~1e4 unknowns) only, both solvers")
+    ap.add_argument("--ranks", type=int, default=2)
+    ap.add_argument("--n", type=int, nargs="+", default=None, help="mesh ladder (cells per side)")
+    ap.add_argument("--solvers", nargs="+", default=["direct", "iterative"])
+    ap.add_argument("--budget", type=float, default=600.0, help="seconds a rung may take (projected)")
+    ap.add_argument("--memory", type=float, default=8.0, help="GB a rung may take (projected)")
+    ap.add_argument("--no-ladder", action="store_true")
+    ap.add_argument("--delta-study", action="store_true")
+    ap.add_argument("--options-study", action="store_true")
+    ap.add_argument("--study-n", type=int, nargs="+", default=[4, 7, 11])
+    ap.add_argument("--merge", action="store_true", help="keep the other studies of an existing JSON")
+    ap.add_argument("--out", type=Path, default=OUT_JSON)
+    ap.add_argument("--md", type=Path, default=OUT_MD)
+    args = ap.parse_args(argv)
+
+    if args.worker:
+        from mpi4py import MPI
+
+        rec = run_case(json.loads(args.worker))
+        if MPI.COMM_WORLD.rank == 0:
+            print("RESULT " + json.dumps(rec, default=float), flush=True)
+        return 0
+
+    def say(line: str) -> None:
+        print(line, flush=True)
+
+    data = json.loads(args.out.read_text()) if args.merge and args.out.exists() else {}
+    data.update(
+        ranks=args.ranks,
+        machine=f"{platform.node()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+    )
+    if not args.no_ladder:
+        ns = [7] if args.quick else (args.n or list(LADDER))
+        data["ladder"] = ladder(args.solvers, ns, args.ranks, args.budget, args.memory, say)
+    if args.delta_study:
+        data["delta"] = delta_study(args.ranks, args.study_n[:2], say)
+    if args.options_study:
+        data["options"] = options_study(args.ranks, args.study_n, say)
+    studies = ("ladder", "delta", "options")
+    loads = [r["loadavg_1min"] for k in studies for r in data.get(k, []) if "loadavg_1min" in r]
+    data["load_range"] = f"{min(loads):.1f}-{max(loads):.1f}" if loads else "n/a"
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(data, indent=1, default=float))
+    charts(data, args.out.parent)
+    args.md.parent.mkdir(parents=True, exist_ok=True)
+    args.md.write_text(markdown(data))
+    say(f"wrote {args.out}, {args.md} and the charts")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+# %% [markdown]
+# # The steady 3-D calibration (thesis section 2.3, MODEL.md 6.1)
+#
+# For each shape ratio r_g of a 3-D DEM data set (steady simple shear
+# v = γ̇ x2 e1, stresses normalised by |T22|), fit φ(r_g), η(r_g) of the
+# thesis's 3-D law (2.29, ν = 0; library normalisation c = √2)
+#
+#     τ = c p μ(I) φ [N + η (N A + A N - (2/3)(N:A) 1)],   0 = RHS(A) (steady Nadler fabric),
+#
+# by minimising the thesis's cost (2.34)
+#
+#     C = 3 (T12_m - T12_e)² + (T11_m - T11_e)² + (T33_m - T33_e)²,
+#
+# then solve the steady sheared 3-D box (periodic x-faces, confining stress
+# e2·T e2 = -P_wall on the moving top wall) with the fitted law at each DEM
+# state's inertial number, and check that its stress equals the 0-D
+# calibration's. With ν = 0 the law has N1 = T11 - T22 = 0 for every fabric
+# (MODEL.md section 7): T11 cannot be fitted, and its deficit is reported.
+# For spheres only φ(1 + 2η/3) is identifiable (isotropic fabric).
+#
+# The data default to the project's Yade file (granular_fem/data/dem_yade_clumps3d.csv)
+# if it exists, else the SYNTHETIC set of benchmarks/make_synthetic_dem.py;
+# `--data FILE` picks another. Outputs in results/calibrate_3d/: the charts of
+# thesis Figs. 2.1-2.4, summary.json, and the XDMF of one FE case.
+#
+# Run: `.venv/bin/python demos/calibrate_3d.py [--quick]`, or in parallel
+# `mpirun -n 2 .venv/bin/python demos/calibrate_3d.py`.
+
+# %%
+import argparse
+import json
+import os
+import pathlib
+import time
+
+from mpi4py import MPI
+
+from granular_fem.scenes.calibration_box import CalibrationBox, plot_calibration, run_calibration_box
+
+parser = argparse.ArgumentParser(description=__doc__)
+parser.add_argument("--quick", action="store_true", help="coarse box, one FE state per r_g, for tests")
+parser.add_argument("--data", default=None, help="DEM CSV (default: the Yade data if there, else synthetic)")
+parser.add_argument("--mu-p", type=float, default=0.0, help="interparticle friction of the rows to fit")
+parser.add_argument("--out", default="results/calibrate_3d")
+args = parser.parse_args()
+quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
+comm = MPI.COMM_WORLD
+out = pathlib.Path(args.out)
+
+# %% parameters: a 4-cell box (2 312 unknowns, P2/P1) at every DEM state; --quick: 2 cells, median I only
+n, fe_states = (2, "one") if quick else (4, "all")
+config = CalibrationBox(data=args.data, mu_p=args.mu_p, n=n, fe_states=fe_states)
+
+# %% fit, FE box per state, comparison
+t0 = time.perf_counter()
+say = print if comm.rank == 0 else None
+result = run_calibration_box(config, comm, xdmf_path=out / "box_fe.xdmf", progress=say)
+wall = time.perf_counter() - t0
+
+# %% outputs
+if comm.rank == 0:
+    summary = result.summary() | {"wall_time_s": wall, "ranks": comm.size, "quick": quick}
+    plot_calibration(result, out)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    deficit = max(abs(r["T11_deficit"]) for s in summary["shapes"].values() for r in s["states"])
+    print(
+        f"{result.source['kind']} data: max |FE - 0-D| = {result.max_stress_difference:.1e} P_wall over "
+        f"{len(result.cases)} FE cases; largest T11 deficit (N1/P the law cannot give) {deficit:.3f}; "
+        f"fit {result.fit_time:.2f} s, FE {result.fe_time:.1f} s, total {wall:.1f} s"
+    )
+    print(f"wrote {out}/summary.json, the charts fig2_*.png and box_fe.xdmf")

@@ -1,0 +1,540 @@
+"""The steady 3-D calibration scene (MODEL.md 6.1, thesis section 2.3): fit, then check on a 3-D mesh.
+
+For every shape ratio r_g of a 3-D DEM data set (steady simple shear, stresses
+normalised by |T22|; schema in :mod:`granular_fem.calibration`):
+
+1. **fit** φ(r_g), η(r_g) of the thesis's 3-D law (2.29, ν = 0) with the core's
+   :func:`~granular_fem.calibration.fit_by_shape` (cost 2.34, α = 3, β = κ = 1,
+   steady Nadler fabric of simple shear, μ evaluated at each state's I). μ(I) is
+   ``config.friction`` or, by default, μ_s + μ_1 I^α fitted (linear least squares
+   in μ_s, μ_1 at fixed α) to the spheres' T12: with φ(0) = 1 the spheres define
+   μ(I), as in the thesis, where φ, η only describe what shape adds;
+2. **solve** the steady sheared 3-D box
+   (:func:`~granular_fem.scenes.sheared_layer.build_sheared_layer`: v = γ̇ y e1,
+   bottom at rest, top moving with the confining stress e2·T e2 = -P_wall,
+   periodic x-faces, free-slip z-faces) with the fitted law, the shear rate chosen
+   so that the FE inertial number is the DEM state's I, from a perturbed shear
+   profile that is not the answer;
+3. **compare** the FE volume-averaged stress T/P_wall with the calibration's 0-D
+   stress (:func:`~granular_fem.calibration.model_stress`) and the FE fabric with
+   the 0-D steady fabric: the flow is homogeneous, so they must agree to solver
+   tolerance.
+
+Two things the data cannot give, reported rather than hidden:
+
+* **spheres** (r_g = 0): the steady fabric is isotropic (λ = 0), where
+  N A + A N - (2/3)(N:A) 1 = (2/3) N, so only φ(1 + 2η/3) is identifiable; the
+  scene reports that product as φ with η = 0 (the same stress in every flow);
+* **T11**: with ν = 0 the 3-D law gives N1 = T11 - T22 = 0 for every fabric
+  (MODEL.md section 7), so the model's T11/|T22| is -1 whatever φ, η are; the
+  data's N1/P is the "T11 deficit", reported per state.
+
+The data file defaults to the project's Yade data (``data/dem_yade_clumps3d.csv``)
+where it exists, else the SYNTHETIC set made by ``benchmarks/make_synthetic_dem.py``;
+every output names the file and says which.
+
+The fit needs no dolfinx (it is imported only by the FE steps).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import DATA_DIR, DemState, FitResult, fit_by_shape, load_dem_csv, model_stress
+from ..fabric import steady_fabric
+from ..friction import FrictionLaw, PowerLawFriction
+from ..shape import GrainShape
+from ..stress import StressLaw
+
+__all__ = [
+    "REAL_DEM",
+    "SYNTHETIC_DEM",
+    "CalibrationBox",
+    "ShapeFit",
+    "BoxCase",
+    "CalibrationBoxResult",
+    "default_data_file",
+    "data_source",
+    "load_states",
+    "fit_friction",
+    "calibrate",
+    "solve_box",
+    "run_calibration_box",
+    "plot_calibration",
+]
+
+REAL_DEM = DATA_DIR / "dem_yade_clumps3d.csv"
+"""The project's own 3-D DEM data (Yade, benchmarks/dem), used by default once it exists."""
+
+SYNTHETIC_DEM = DATA_DIR / "synthetic_3d_calibration.csv"
+"""The SYNTHETIC stand-in (benchmarks/make_synthetic_dem.py, parameters in its header)."""
+
+_COMPONENTS = {"T11": (0, 0), "T12": (0, 1), "T22": (1, 1), "T33": (2, 2)}
+_SPHERE_NOTE = "spheres: only phi (1 + 2 eta/3) is identifiable; reported as phi, eta = 0"
+
+
+def default_data_file() -> Path:
+    """The real DEM file if it exists, else the synthetic one."""
+    return REAL_DEM if REAL_DEM.exists() else SYNTHETIC_DEM
+
+
+def data_source(path: str | Path) -> dict[str, str]:
+    """What a data file is: ``{"file", "kind" ("SYNTHETIC" or "DEM"), "description"}`` from its header."""
+    path = Path(path)
+    comments = []
+    with path.open() as fh:
+        for line in fh:
+            if line.lstrip().startswith("#"):
+                comments.append(line.strip().lstrip("#").strip())
+            elif line.strip():
+                break
+    kind = "SYNTHETIC" if any("SYNTHETIC" in c for c in comments) else "DEM"
+    return {"file": str(path), "kind": kind, "description": comments[0] if comments else ""}
+
+
+@dataclass(frozen=True)
+class CalibrationBox:
+    """Settings of the calibration scene.
+
+    Attributes:
+        data: the DEM CSV file; None takes :func:`default_data_file`.
+        mu_p: keep the rows of this interparticle friction (rows without mu_p are
+            kept); None keeps every row.
+        friction: μ(I) of the law; None fits μ_s + μ_1 I^α to the spheres' T12.
+        alpha: α of that fit (Nagy et al. 2017: 0.4).
+        weights: (α, β, κ) of the cost (2.34).
+        use_measured_fabric: fit with the data's fabric where given (the FE box
+            then differs from the fit by the fabric); default the steady Nadler
+            fabric, the thesis's procedure and what the FE box computes.
+        n: cells across the box height (and per unit length along x, z).
+        periodic: periodic x-faces (else the exact velocity on them).
+        P_wall: confining stress (Pa).
+        d_g: grain size (m) of the FE law; the shear rate is set from I.
+        fe_states: ``"all"`` (an FE solve per DEM state) or ``"one"`` (per r_g,
+            the state of the median I).
+        linear_solver: "direct" or "iterative" (the latter needs periodic=False).
+    """
+
+    data: str | Path | None = None
+    mu_p: float | None = 0.0
+    friction: FrictionLaw | None = None
+    alpha: float = 0.4
+    weights: tuple[float, float, float] = (3.0, 1.0, 1.0)
+    use_measured_fabric: bool = False
+    n: int = 4
+    periodic: bool = True
+    P_wall: float = 1.0
+    d_g: float = 0.01
+    fe_states: str = "all"
+    linear_solver: str = "direct"
+
+    def __post_init__(self) -> None:
+        if self.fe_states not in ("all", "one"):
+            raise ValueError(f"CalibrationBox: fe_states = {self.fe_states!r}; use 'all' or 'one'")
+        if self.linear_solver not in ("direct", "iterative"):
+            raise ValueError(
+                f"CalibrationBox: linear_solver = {self.linear_solver!r}; use 'direct' or 'iterative'"
+            )
+        if self.linear_solver == "iterative" and self.periodic:
+            raise ValueError(
+                "CalibrationBox: periodic x-faces work with the direct solver only; set periodic=False"
+            )
+        for name in ("P_wall", "d_g", "alpha"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"CalibrationBox: {name} = {getattr(self, name)!r} must be positive")
+        if int(self.n) != self.n or self.n < 1:
+            raise ValueError(f"CalibrationBox: n = {self.n!r} must be a positive integer")
+
+    @property
+    def data_file(self) -> Path:
+        """The data file used."""
+        return Path(self.data) if self.data is not None else default_data_file()
+
+
+@dataclass
+class ShapeFit:
+    """The calibration of one shape ratio.
+
+    Attributes:
+        r_g: shape ratio.
+        law: the calibrated law (for spheres: φ(1 + 2η/3) as φ, η = 0).
+        fit: the core's :class:`~granular_fem.calibration.FitResult`.
+        states: the DEM states of this r_g.
+        model: (n, 3, 3) the law's 0-D stresses T/|T22| at those states.
+        identifiable: False for spheres (only φ(1 + 2η/3) is).
+    """
+
+    r_g: float
+    law: StressLaw
+    fit: FitResult
+    states: list[DemState]
+    model: np.ndarray
+    identifiable: bool = True
+
+
+@dataclass
+class BoxCase:
+    """One FE solve of the sheared box and its comparison with the 0-D model.
+
+    Attributes:
+        r_g, I: the DEM state.
+        gamma_dot: the box's wall shear rate (1/s).
+        pressure: the 0-D pressure p at T22 = -P_wall (Pa).
+        T_fe: the FE volume-averaged stress / P_wall, (3, 3).
+        T_0d: the calibration's 0-D stress T/|T22|, (3, 3).
+        stress_difference: max |T_fe - T_0d| (units of P_wall).
+        fabric_difference: max |A_fe - A_0d| over the DG nodes (None for spheres).
+        newton_iterations: Newton iterations of each momentum solve.
+        fabric_iterations: fixed-point iterations.
+        dofs: unknowns of the mixed (v, p) space.
+        wall_time: seconds for build and solve.
+    """
+
+    r_g: float
+    I: float
+    gamma_dot: float
+    pressure: float
+    T_fe: np.ndarray
+    T_0d: np.ndarray
+    stress_difference: float
+    fabric_difference: float | None
+    newton_iterations: list[int]
+    fabric_iterations: int
+    dofs: int
+    wall_time: float
+
+
+@dataclass
+class CalibrationBoxResult:
+    """Everything the scene produced (:meth:`summary` makes it JSON-ready)."""
+
+    config: CalibrationBox
+    source: dict[str, str]
+    friction: FrictionLaw
+    friction_fitted: bool
+    shapes: dict[float, ShapeFit]
+    cases: list[BoxCase] = field(default_factory=list)
+    fit_time: float = 0.0
+    fe_time: float = 0.0
+
+    @property
+    def max_stress_difference(self) -> float:
+        """The largest max |T_fe - T_0d| of the FE cases (units of P_wall)."""
+        return max((c.stress_difference for c in self.cases), default=float("nan"))
+
+    def summary(self) -> dict:
+        """JSON-ready: per r_g φ, η, data and model stresses, T11 deficit, FE minus 0-D; the source."""
+        fr = self.friction
+        out = {
+            "data_source": self.source,
+            "friction": {"law": type(fr).__name__, **{k: float(v) for k, v in vars(fr).items()}},
+            "friction_fitted_to_spheres": self.friction_fitted,
+            "config": {
+                k: (str(v) if isinstance(v, Path) else v)
+                for k, v in vars(self.config).items()
+                if not isinstance(v, FrictionLaw)
+            },
+            "max_fe_minus_0d": self.max_stress_difference,
+            "fit_time_s": self.fit_time,
+            "fe_time_s": self.fe_time,
+            "shapes": {},
+        }
+        worst = {"T11": 0.0, "T12": 0.0, "T33": 0.0}
+        for r_g, s in self.shapes.items():
+            rows = []
+            for st, T in zip(s.states, s.model, strict=True):
+                data = {"T11": st.T11, "T12": st.T12, "T33": st.T33}
+                model = {"T11": T[0, 0], "T12": T[0, 1], "T33": T[2, 2]}
+                rel = {k: abs(model[k] - data[k]) / abs(data[k]) for k in data}
+                for k in worst:
+                    worst[k] = max(worst[k], rel[k])
+                rows.append(
+                    {
+                        "I": st.I,
+                        "data": data,
+                        "model": model,
+                        "relative_error": rel,
+                        "T11_deficit": data["T11"] - model["T11"],
+                    }
+                )
+            fe = [
+                {
+                    "I": c.I,
+                    "gamma_dot": c.gamma_dot,
+                    "pressure": c.pressure,
+                    "fe_stress": {k: c.T_fe[i, j] for k, (i, j) in _COMPONENTS.items()},
+                    "fe_minus_0d": c.stress_difference,
+                    "fabric_difference": c.fabric_difference,
+                    "newton_iterations": c.newton_iterations,
+                    "fabric_iterations": c.fabric_iterations,
+                    "dofs": c.dofs,
+                    "wall_time_s": c.wall_time,
+                }
+                for c in self.cases
+                if c.r_g == r_g
+            ]
+            out["shapes"][f"{r_g:g}"] = {
+                "r_g": r_g,
+                "phi": s.law.phi,
+                "phi_thesis": s.law.c * s.law.phi,
+                "eta": s.law.eta,
+                "identifiable": s.identifiable,
+                "note": "" if s.identifiable else _SPHERE_NOTE,
+                "cost": s.fit.cost,
+                "fit_success": s.fit.success,
+                "dissipative": bool(s.law.phi >= 0 and s.law.eta >= -0.5),
+                "states": rows,
+                "fe": fe,
+            }
+        out["worst_relative_error"] = worst
+        return out
+
+
+def load_states(config: CalibrationBox) -> list[DemState]:
+    """The 3-D states the scene fits: the mu_p filter applied, the fabric dropped unless measured is used."""
+    states = [s for s in load_dem_csv(config.data_file) if s.dim == 3]
+    if config.mu_p is not None:
+        states = [s for s in states if s.mu_p is None or math.isclose(s.mu_p, config.mu_p)]
+    if not states:
+        raise ValueError(f"load_states: no 3-D states with mu_p = {config.mu_p} in {config.data_file}")
+    if not config.use_measured_fabric:
+        states = [replace(s, A=None) for s in states]
+    return states
+
+
+def fit_friction(states: list[DemState], alpha: float = 0.4) -> PowerLawFriction:
+    """μ_s, μ_1 of μ(I) = μ_s + μ_1 I^α by linear least squares on the spheres' T12 (= μ at T22 = -1).
+
+    Raises:
+        ValueError: fewer than two sphere states with distinct I.
+    """
+    spheres = [s for s in states if s.r_g == 0.0 and s.I is not None]
+    I = np.array([s.I for s in spheres])
+    if len(set(I.tolist())) < 2:
+        raise ValueError(
+            "fit_friction: μ(I) needs sphere (r_g = 0) states at two or more inertial numbers; "
+            "give CalibrationBox(friction=...) instead"
+        )
+    M = np.column_stack([np.ones_like(I), I**alpha])
+    (mu_s, mu_1), *_ = np.linalg.lstsq(M, np.array([abs(s.T12) for s in spheres]), rcond=None)
+    return PowerLawFriction(float(max(mu_s, 0.0)), float(max(mu_1, 0.0)), alpha)
+
+
+def calibrate(
+    config: CalibrationBox, states: list[DemState] | None = None
+) -> tuple[FrictionLaw, bool, dict[float, ShapeFit]]:
+    """Fit φ(r_g), η(r_g): (friction, whether it was fitted, {r_g: ShapeFit})."""
+    states = load_states(config) if states is None else states
+    friction, fitted = config.friction, False
+    if friction is None:
+        friction, fitted = fit_friction(states, config.alpha), True
+    template = StressLaw.thesis_3d(friction, 1.0, 0.0, d_g=config.d_g)
+    fits = fit_by_shape(states, template, weights=config.weights)
+    shapes = {}
+    for r_g, fit in fits.items():
+        rows = [s for s in states if float(s.r_g) == r_g]
+        law, identifiable = fit.law, not GrainShape(r_g).is_sphere
+        if not identifiable:
+            phi = fit.phi * (1.0 + 2.0 * fit.eta / 3.0)
+            law = replace(law, phi=phi, eta=0.0, allow_non_dissipative=False)
+        model = np.array([model_stress(law, s) for s in rows])
+        shapes[r_g] = ShapeFit(r_g, law, fit, rows, model, identifiable)
+    return friction, fitted, shapes
+
+
+def _median_state(states: list[DemState]) -> DemState:
+    order = sorted(states, key=lambda s: s.I)
+    return order[(len(order) - 1) // 2]
+
+
+def solve_box(
+    law: StressLaw,
+    state: DemState,
+    config: CalibrationBox,
+    comm=None,
+    xdmf_path: str | Path | None = None,
+) -> BoxCase:
+    """Solve the sheared box at the DEM state's I with ``law``; compare with the 0-D stress and fabric.
+
+    The wall shear rate γ̇_w gives sqrt(2)|D|_δ = sqrt(γ̇_w² + 2δ²) = I sqrt(p/ρ_s)/d_g
+    with p the 0-D pressure at T22 = -P_wall, so the FE law sees μ(I) of the state.
+    """
+    from mpi4py import MPI
+
+    from ..fem import SolverOptions
+    from .sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
+
+    comm = MPI.COMM_WORLD if comm is None else comm
+    if state.I is None or state.I <= 0:
+        raise ValueError(
+            f"solve_box: the state at r_g = {state.r_g} has no inertial number; the box needs I > 0"
+        )
+    t0 = time.perf_counter()
+    T_p = model_stress(law, state, normalisation="p")  # T/p at μ(I), independent of the rate otherwise
+    p = config.P_wall / -T_p[1, 1]
+    rate = state.I * math.sqrt(p / law.rho_s) / law.d_g
+    gamma_w = state.shear_sign * math.sqrt(rate**2 - 2.0 * law.delta**2)
+    T_0d = model_stress(law, state, gamma_dot=abs(gamma_w))
+    shape = GrainShape(state.r_g)
+    box = ShearedLayer(dim=3, gamma_dot=gamma_w, P_wall=config.P_wall, n=config.n, periodic=config.periodic)
+    problem = build_sheared_layer(
+        box, law, shape if law.needs_fabric else None, SolverOptions(linear_solver=config.linear_solver), comm
+    )
+    problem.set_initial(velocity=lambda x: _perturbed_shear(x, gamma_w, box.height, box.length))
+    result = problem.solve()
+    T_fe = mean_stress(problem) / config.P_wall
+    fabric_diff = None
+    if problem.fabric is not None:
+        L = np.zeros((3, 3))
+        L[0, 1] = gamma_w
+        A0 = steady_fabric(L, shape.lam, shape.psi)
+        A = problem.fabric.values()[: problem.fabric.num_owned]
+        fabric_diff = comm.allreduce(float(np.abs(A - A0).max(initial=0.0)), op=MPI.MAX)
+    if xdmf_path is not None:
+        _write_xdmf(problem, result, xdmf_path)
+    dofs = problem.W.dofmap.index_map.size_global * problem.W.dofmap.index_map_bs
+    case = BoxCase(
+        r_g=state.r_g,
+        I=state.I,
+        gamma_dot=gamma_w,
+        pressure=p,
+        T_fe=T_fe,
+        T_0d=T_0d,
+        stress_difference=float(np.abs(T_fe - T_0d).max()),
+        fabric_difference=fabric_diff,
+        newton_iterations=list(result.newton_iterations),
+        fabric_iterations=result.fabric_iterations,
+        dofs=int(dofs),
+        wall_time=comm.allreduce(time.perf_counter() - t0, op=MPI.MAX),
+    )
+    problem.solver.destroy()
+    return case
+
+
+def _perturbed_shear(x: np.ndarray, gamma_dot: float, H: float, length: float) -> np.ndarray:
+    """Newton's start: v = γ̇ (y + 0.3 H s, 0.1 H sin(πx/l) sin(πy/H), 0), s = sin(πx/l) sin(πy/H) sin(πz/l).
+
+    Not the answer, but flowing everywhere (∂v1/∂y ≥ 0.05 γ̇): from a start with a
+    resting region (e.g. v1 = γ̇ y²/H) the first Newton step overshoots to p < 0
+    there, where the law has no stiffness; the direct solver steps through that,
+    the iterative one stagnates (docs/steady_3d_scaling.md).
+    """
+    sx, sy, sz = (np.sin(np.pi * x[0] / length), np.sin(np.pi * x[1] / H), np.sin(np.pi * x[2] / length))
+    return gamma_dot * np.vstack([x[1] + 0.3 * H * sx * sy * sz, 0.1 * H * sx * sy, 0 * x[0]])
+
+
+def _write_xdmf(problem, result, path) -> None:
+    import ufl
+
+    from ..fem.output import FIELD_NAMES, XDMFSeries
+
+    v, p = ufl.split(problem.w)
+    fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["pressure"]: p, FIELD_NAMES["stress"]: problem.stress}
+    if result.fabric is not None:
+        fields[FIELD_NAMES["fabric"]] = result.fabric
+    XDMFSeries(path, problem.domain.mesh, fields).write(0.0)
+
+
+def run_calibration_box(
+    config: CalibrationBox = CalibrationBox(),
+    comm=None,
+    xdmf_path: str | Path | None = None,
+    xdmf_r_g: float | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> CalibrationBoxResult:
+    """The whole scene: fit φ(r_g), η(r_g), then an FE box per state (or per r_g) against the 0-D model.
+
+    Args:
+        config: the settings.
+        comm: MPI communicator (default COMM_WORLD); the fit runs on every rank.
+        xdmf_path: write one FE case (velocity, pressure, stress, fabric) there.
+        xdmf_r_g: the r_g of that case (default the largest); its median-I state.
+        progress: called with a line of text after each step (e.g. ``print`` on rank 0).
+    """
+    t0 = time.perf_counter()
+    friction, fitted, shapes = calibrate(config)
+    result = CalibrationBoxResult(
+        config, data_source(config.data_file), friction, fitted, shapes, fit_time=time.perf_counter() - t0
+    )
+    say = progress or (lambda line: None)
+    say(
+        f"data: {result.source['kind']} ({Path(result.source['file']).name}); μ(I) = {friction} "
+        f"({'fitted to the spheres' if fitted else 'given'}); fit {result.fit_time:.2f} s"
+    )
+    for r_g, s in shapes.items():
+        say(
+            f"r_g = {r_g:<5g} φ = {s.law.phi:.4f}  η = {s.law.eta:+.4f}  cost = {s.fit.cost:.2e}"
+            + ("" if s.identifiable else "  (spheres: φ(1 + 2η/3), η = 0)")
+        )
+    xdmf_r_g = max(shapes) if xdmf_r_g is None else xdmf_r_g
+    t1 = time.perf_counter()
+    for r_g, s in shapes.items():
+        todo = s.states if config.fe_states == "all" else [_median_state(s.states)]
+        for state in todo:
+            out = xdmf_path if (r_g == xdmf_r_g and state is _median_state(s.states)) else None
+            case = solve_box(s.law, state, config, comm, out)
+            result.cases.append(case)
+            fab = "" if case.fabric_difference is None else f", fabric {case.fabric_difference:.1e}"
+            say(
+                f"FE r_g = {r_g:<5g} I = {state.I:<6g} max|T_fe - T_0d| = {case.stress_difference:.1e}{fab} "
+                f"(Newton {case.newton_iterations}, {case.dofs} dofs, {case.wall_time:.1f} s)"
+            )
+    result.fe_time = time.perf_counter() - t1
+    return result
+
+
+def plot_calibration(result: CalibrationBoxResult, out_dir: str | Path) -> list[Path]:
+    """The thesis's Figures 2.1-2.4: T12, T11, T33 (data and model) and φ, η against r_g, as PNGs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    r = np.array(sorted(result.shapes))
+    Is = sorted({st.I for s in result.shapes.values() for st in s.states})
+    colours = plt.cm.viridis(np.linspace(0.1, 0.85, len(Is)))
+    tag = f"{result.source['kind']} data ({Path(result.source['file']).name})"
+    paths = []
+    for fig_no, (comp, (i, j)) in enumerate((("T12", (0, 1)), ("T11", (0, 0)), ("T33", (2, 2))), start=1):
+        fig, ax = plt.subplots(figsize=(6.2, 4.4))
+        for I, col in zip(Is, colours, strict=True):
+            pick = [
+                (s.r_g, st, T)
+                for s in result.shapes.values()
+                for st, T in zip(s.states, s.model, strict=True)
+                if st.I == I
+            ]
+            rg = [x[0] for x in pick]
+            ax.plot(rg, [getattr(x[1], comp) for x in pick], "o", color=col, label=f"data, I = {I:g}")
+            ax.plot(rg, [x[2][i, j] for x in pick], "-", color=col, label=f"model, I = {I:g}")
+        for c in result.cases:
+            first = c is result.cases[0]
+            ax.plot(c.r_g, c.T_fe[i, j], "x", color="k", ms=7, label="FE box" if first else None)
+        title = f"{comp} against r_g (thesis Fig. 2.{fig_no})\n{tag}"
+        ax.set(xlabel="r_g", ylabel=f"{comp} / |T22|", title=title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        paths.append(out_dir / f"fig2_{fig_no}_{comp}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6.2, 4.4))
+    ax.plot(r, [result.shapes[x].law.phi for x in r], "o-", label="φ (library, = φ_thesis/√2)")
+    ax.plot(r, [result.shapes[x].law.eta for x in r], "s-", label="η")
+    ax.axhline(-0.5, color="k", lw=0.8, ls="--", label="η = -1/2 (dissipation bound)")
+    ax.set(xlabel="r_g", ylabel="parameter", title=f"fitted φ and η (thesis Fig. 2.4)\n{tag}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out_dir / "fig2_4_phi_eta.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
