@@ -1,0 +1,265 @@
+"""Item 3: temporal work-precision of the channel: error against Δt and against run time, BDF1 vs BDF2.
+
+* The smooth, well-posed inhomogeneous transient of
+  ``tests/test_transient_channel.py::_smooth_start`` (rate-dependent power-law
+  μ(I), every point flowing, inertia mattering): error = max |v - v_ref| over
+  the velocity DOFs at t_end, the reference a BDF2 run with a far smaller step
+  (self-convergence, as in the test).
+* The thesis's linear start (homogeneous shear, the channel scene): with the
+  exponential fabric integrator a frozen, uniform L is integrated exactly, so
+  the FE wall-stress history equals the exact 0-D solution to the solver
+  tolerances at every Δt: the time error is zero, and what is plotted is the
+  Newton/coupling tolerance floor.
+
+Time: the wall and CPU time of ``TransientFlow.run`` only (form set-up excluded),
+median of repeats.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+from bench_common import chart, g, log_slope, say, table, target_row
+
+NAME = "wp_time"
+T_END = 0.4
+
+
+@contextlib.contextmanager
+def run_clock():
+    """Accumulate the wall and CPU time spent inside ``TransientFlow.run`` (patched while active)."""
+    import time
+
+    from granular_fem.fem.transient import TransientFlow
+
+    original = TransientFlow.run
+    spent = {"wall": 0.0, "cpu": 0.0}
+
+    def run(self, *args, **kwargs):
+        w0, c0 = time.perf_counter(), time.process_time()
+        try:
+            return original(self, *args, **kwargs)
+        finally:
+            spent["wall"] += time.perf_counter() - w0
+            spent["cpu"] += time.process_time() - c0
+
+    TransientFlow.run = run
+    try:
+        yield spent
+    finally:
+        TransientFlow.run = original
+
+
+def _timed_smooth(scheme: str, dt: float, repeats: int):
+    import statistics
+
+    from test_transient_channel import _smooth_start
+
+    walls, cpus, flow = [], [], None
+    for _ in range(repeats):
+        with run_clock() as spent:
+            flow = _smooth_start(scheme, dt, T_END)
+        walls.append(spent["wall"])
+        cpus.append(spent["cpu"])
+    return flow, statistics.median(walls), statistics.median(cpus)
+
+
+def linear_start(dts, repeats: int) -> list[dict]:
+    """The channel's linear start: max |T12_FE - T12_exact|/P_wall over the history, per Δt."""
+    import statistics
+
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.homogeneous import HomogeneousConfig, SimpleShear, run_homogeneous
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel, channel_law
+
+    cfg = ShearChannel(r_g=0.5, ny=4, nx=1)
+    t_end = cfg.time_of_strain(2.0)
+    law, shape = channel_law(cfg)
+    dt_ref = min(dts) / 4
+    ref = run_homogeneous(
+        HomogeneousConfig(law, shape, SimpleShear(cfg.shear_rate, 2), t_end, dt_ref, wall_pressure=cfg.P_wall)
+    )
+    rows = []
+    for dt in dts:
+        walls, cpus = [], []
+        for _ in range(repeats):
+            flow = build_shear_channel(cfg, TimeStepping(dt=dt, t_end=t_end))
+            T12 = []
+            with run_clock() as spent:
+                flow.run(callback=lambda f, info, T12=T12: T12.append((f.t, f.boundary_traction("top")[0])))
+            walls.append(spent["wall"])
+            cpus.append(spent["cpu"])
+        t, T = np.array(T12).T
+        T_exact = np.interp(t, ref.t, ref.T[:, 0, 1])
+        rows.append(
+            {
+                "dt": dt,
+                "steps": len(t),
+                "error": float(np.abs(T - T_exact).max() / cfg.P_wall),
+                "run_wall": statistics.median(walls),
+                "run_cpu": statistics.median(cpus),
+            }
+        )
+    return rows
+
+
+def run(quick: bool = False) -> dict:
+    repeats = 3
+    div = (4, 8, 16, 32) if quick else (2, 4, 8, 16, 32, 64, 128)
+    ref_div = 128 if quick else 1024
+    say(f"  time: smooth-start reference, dt = t_end/{ref_div}")
+    ref_flow, _, _ = _timed_smooth("bdf2", T_END / ref_div, 1)
+    v_ref = ref_flow.velocity().x.array.copy()
+    A_ref = ref_flow.fabric.values()
+    data: dict = {"t_end": T_END, "reference_dt": T_END / ref_div, "repeats": repeats, "smooth": {}}
+    for scheme in ("bdf1", "bdf2"):
+        rows = []
+        for k in div:
+            dt = T_END / k
+            say(f"  time: {scheme} dt = t_end/{k}")
+            flow, wall, cpu = _timed_smooth(scheme, dt, repeats)
+            rows.append(
+                {
+                    "dt": dt,
+                    "steps": len(flow.history),
+                    "error": float(np.abs(flow.velocity().x.array - v_ref).max()),
+                    "fabric_error": float(np.abs(flow.fabric.values() - A_ref).max()),
+                    "run_wall": wall,
+                    "run_cpu": cpu,
+                    "newton_per_step": float(np.mean([h.newton_iterations for h in flow.history])),
+                }
+            )
+        data["smooth"][scheme] = {
+            "rows": rows,
+            "order": log_slope([r["dt"] for r in rows], [r["error"] for r in rows]),
+            "fabric_order": log_slope([r["dt"] for r in rows], [r["fabric_error"] for r in rows]),
+        }
+    say("  time: linear start")
+    lin_dts = (0.2, 0.1, 0.05) if quick else (0.4, 0.2, 0.1, 0.05, 0.025)
+    data["linear_start"] = linear_start(lin_dts, repeats)
+    colours = {"bdf1": "tab:blue", "bdf2": "tab:red"}
+    panels = []
+    for xkey, xlabel in (("dt", "Δt [s]"), ("run_wall", "run wall time [s] (median)")):
+        curves = [
+            {
+                "x": [r[xkey] for r in data["smooth"][s]["rows"]],
+                "y": [r["error"] for r in data["smooth"][s]["rows"]],
+                "label": f"{s.upper()}, smooth start",
+                "color": colours[s],
+            }
+            for s in ("bdf1", "bdf2")
+        ]
+        curves.append(
+            {
+                "x": [r[xkey] for r in data["linear_start"]],
+                "y": [max(r["error"], 1e-16) for r in data["linear_start"]],
+                "label": "BDF2, linear start (exact fabric update): |ΔT12|/P",
+                "color": "tab:green",
+                "style": "--",
+                "marker": "^",
+            }
+        )
+        p = {"curves": curves, "xlabel": xlabel, "ylabel": "error at t_end (max |v - v_ref|)"}
+        if xkey == "dt":
+            r1 = data["smooth"]["bdf1"]["rows"][-1]
+            r2 = data["smooth"]["bdf2"]["rows"][-1]
+            p["slopes"] = [
+                (1, r1["dt"], r1["error"] * 0.5, "order 1"),
+                (2, r2["dt"], r2["error"] * 0.5, "order 2"),
+            ]
+        panels.append(p)
+    fig = chart(NAME, panels, title="Time: channel error against Δt and against run time")
+
+    md = [
+        "## 3. Time: error against Δt and run time for the channel, BDF1 against BDF2",
+        "",
+        "The smooth, well-posed inhomogeneous transient of the BDF-order test "
+        "(`tests/test_transient_channel.py::_smooth_start`: power-law μ(I), r_g = 0.5, "
+        f"8 cells across, t_end = {T_END:g} s). Error: max |v - v_ref| over the velocity DOFs at t_end; "
+        f"reference: BDF2 at Δt = t_end/{ref_div}. Time: wall clock of `TransientFlow.run` "
+        f"(median of {repeats}; the CPU times are in the table). The linear start of the channel scene "
+        "(r_g = 0.5, 4 cells, to strain 2) is drawn beside it: its error is the wall shear stress "
+        "against the exact homogeneous solution, max over the history, relative to P_wall.",
+        "",
+        f"![time work-precision]({fig})",
+        "",
+    ]
+    tab = []
+    for s in ("bdf1", "bdf2"):
+        for r in data["smooth"][s]["rows"]:
+            tab.append(
+                [
+                    s.upper(),
+                    r["dt"],
+                    r["steps"],
+                    r["error"],
+                    r["fabric_error"],
+                    r["run_wall"],
+                    r["run_cpu"],
+                    r["newton_per_step"],
+                ]
+            )
+    md += [
+        table(
+            [
+                "scheme",
+                "Δt",
+                "steps",
+                "velocity error",
+                "fabric error",
+                "run wall [s]",
+                "run CPU [s]",
+                "Newton/step",
+            ],
+            tab,
+        ),
+        "",
+        f"Observed orders (velocity; fabric in brackets): BDF1 {g(data['smooth']['bdf1']['order'])} "
+        f"({g(data['smooth']['bdf1']['fabric_order'])}), BDF2 {g(data['smooth']['bdf2']['order'])} "
+        f"({g(data['smooth']['bdf2']['fabric_order'])}).",
+        "",
+        "Linear start (BDF2 with the exponential fabric update):",
+        "",
+        table(
+            ["Δt", "steps", "max ΔT12 / P_wall (vs exact)", "run wall [s]", "run CPU [s]"],
+            [[r["dt"], r["steps"], r["error"], r["run_wall"], r["run_cpu"]] for r in data["linear_start"]],
+        ),
+        "",
+    ]
+    b1, b2 = data["smooth"]["bdf1"]["rows"], data["smooth"]["bdf2"]["rows"]
+    target = b1[-1]["error"]
+    hit = [r for r in b2 if r["error"] <= target]
+    best2 = min(hit, key=lambda r: r["run_wall"]) if hit else None
+    lin_max = max(r["error"] for r in data["linear_start"])
+    sentence = (
+        f"**Conclusion.** BDF1 converges at order {g(data['smooth']['bdf1']['order'])} and BDF2 at "
+        f"{g(data['smooth']['bdf2']['order'])}; "
+    )
+    if best2:
+        sentence += (
+            f"BDF2 reaches the error of BDF1's smallest step ({g(target)} at Δt = {g(b1[-1]['dt'])}, "
+            f"{g(b1[-1]['run_wall'])} s) at Δt = {g(best2['dt'])} in {g(best2['run_wall'])} s, "
+            f"{g(b1[-1]['run_wall'] / best2['run_wall'])}× faster; "
+        )
+    sentence += (
+        f"on the linear start the time error is zero: the FE wall stress equals the exact solution to "
+        f"{g(lin_max)} at every Δt from {g(max(lin_dts))} down, the Newton and coupling tolerances, "
+        "so there Δt is limited by the output wanted, not by accuracy."
+    )
+    md += [sentence, ""]
+    targets = [
+        target_row(
+            "time: BDF orders on the smooth transient",
+            "BDF1 ≈ 1, BDF2 ≈ 2",
+            f"BDF1 {g(data['smooth']['bdf1']['order'])}, BDF2 {g(data['smooth']['bdf2']['order'])}",
+            data["smooth"]["bdf1"]["order"] > 0.8 and data["smooth"]["bdf2"]["order"] > 1.8,
+        ),
+        target_row(
+            "time: linear start has no time error",
+            "error at solver tolerance for every Δt",
+            f"max {g(lin_max)}",
+            lin_max < 1e-8,
+        ),
+    ]
+    return {"name": NAME, "markdown": "\n".join(md), "data": data, "targets": targets, "figures": [fig]}

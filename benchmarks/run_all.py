@@ -1,0 +1,239 @@
+"""Every benchmark in one command: work-precision charts, cost breakdown, MPI; docs/benchmarks.md.
+
+    .venv/bin/python benchmarks/run_all.py            # the full run (~25 min on a loaded 2-core machine)
+    .venv/bin/python benchmarks/run_all.py --quick    # CI smoke run (< 3 min)
+    .venv/bin/python benchmarks/run_all.py --only fabric time   # some items; the document is rebuilt
+
+Items (one module ``benchmarks/bench_<name>.py`` each, with ``run(quick) -> dict``):
+
+1. ``fabric``: the fabric integrators' error against CPU time, against scipy;
+2. ``space``: error against DOFs and solve time by element degree (Bagnold, annular Couette);
+3. ``time``: error against Δt and run time, BDF1 against BDF2, for the channel;
+4. ``thesis``: the thesis's explicit finite-difference scheme against granular_fem at matched
+   accuracy of the wall-stress history;
+5. ``delta``: the regularisation δ: error against δ, Newton iterations with and without continuation;
+6. ``breakdown``: the cost of one transient channel step, piece by piece, against a linear Stokes solve;
+7. ``mpi``: 1 against 2 ranks on ≥ 2x10⁵ DOFs (MPI jobs launched from here).
+
+The full run writes ``results/benchmarks/<name>.json`` (numbers, the section's Markdown,
+the targets), the charts ``docs/figures/wp_*.png`` / ``bench_*.png`` and assembles
+``docs/benchmarks.md`` from every stored result (so ``--only`` reruns some items and keeps
+the others). ``--quick`` writes ``results/benchmarks/<name>_quick.json`` and puts its
+document and charts in a temporary folder (printed), leaving the committed ones alone.
+When ``benchmarks/stability.py`` exists, its ``main(quick)`` runs last, so the one
+command also regenerates ``docs/stability.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_common  # noqa: E402  (sets one thread per process before numpy loads)
+from bench_common import RESULTS, ROOT, g, load_average, save_json, say  # noqa: E402
+
+#: item -> (module, title, result name: results/benchmarks/<name>.json and the chart's stem)
+ITEMS = {
+    "fabric": ("bench_fabric", "1. Fabric integrators", "wp_fabric"),
+    "space": ("bench_space", "2. Space", "wp_space"),
+    "time": ("bench_time", "3. Time", "wp_time"),
+    "thesis": ("bench_thesis", "4. The thesis's FD scheme", "wp_thesis"),
+    "delta": ("bench_delta", "5. Regularisation δ", "wp_delta"),
+    "breakdown": ("bench_breakdown", "6. Cost of one step", "bench_breakdown"),
+    "mpi": ("bench_mpi", "7. MPI", "bench_mpi"),
+}
+
+
+def _machine() -> dict:
+    import numpy as np
+
+    info = {
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "threads_per_process": os.environ.get("OMP_NUM_THREADS"),
+    }
+    try:
+        from granular_fem import _compat as C
+
+        info.update(C.versions())
+    except Exception:  # noqa: BLE001  (the mesh-free items still run)
+        pass
+    return info
+
+
+def run_item(key: str, quick: bool) -> dict:
+    """Run one item, never raising: a failure becomes a section that says what failed."""
+    module, title, name = ITEMS[key]
+    say(f"== {title} ({module}, {'quick' if quick else 'full'})")
+    load0, t0, c0 = load_average(), time.perf_counter(), time.process_time()
+    try:
+        res = importlib.import_module(module).run(quick=quick)
+        status = "ok"
+    except Exception as exc:  # noqa: BLE001  (reported in the document, and in the exit code)
+        tb = traceback.format_exc()
+        say(tb)
+        res = {
+            "name": name,
+            "markdown": f"## {title}\n\n**Not run to the end**: `{type(exc).__name__}: {exc}`\n\n"
+            f"```\n{tb[-3000:]}\n```\n",
+            "data": {},
+            "targets": [],
+            "figures": [],
+        }
+        status = f"failed: {type(exc).__name__}: {exc}"
+    res.update(
+        name=name,
+        item=key,
+        title=title,
+        status=status,
+        quick=quick,
+        date=datetime.datetime.now().isoformat(timespec="seconds"),
+        elapsed_wall_s=time.perf_counter() - t0,
+        elapsed_cpu_s=time.process_time() - c0,
+        load_average_before_after=[load0, load_average()],
+    )
+    save_json(res["name"] + ("_quick" if quick else ""), res)
+    say(f"   {title}: {status} in {res['elapsed_wall_s']:.0f} s")
+    return res
+
+
+def _stored(key: str, quick: bool) -> dict | None:
+    """The stored result of an item from an earlier run (None if there is none)."""
+    path = RESULTS / f"{ITEMS[key][2]}{'_quick' if quick else ''}.json"
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    return data if data.get("item") == key else None
+
+
+def write_document(results: dict, quick: bool, doc: Path, total_wall: float | None, stability: str) -> None:
+    lines = [
+        "# Accuracy against cost: the benchmarks",
+        "",
+        "Generated by `.venv/bin/python benchmarks/run_all.py"
+        + (" --quick" if quick else "")
+        + "` (do not edit by hand; the numbers and the sentences under the charts are written from the "
+        "measurements). Machine-readable results: `results/benchmarks/<name>.json`.",
+        "",
+        "**How time is measured.** The machine is a shared 2-core computer that other jobs load "
+        "(a niced DEM run and other engineers' work): every time is the median of repeats and is read "
+        "against a baseline measured in the same run (a ratio), on the wall clock and on the CPU time "
+        "of the process (`time.process_time`, one BLAS/OpenMP thread per process), and each item says "
+        "which clock its conclusion uses. The load average at the start and end of each item is in its "
+        "JSON file and in the table below.",
+        "",
+    ]
+    machine = next((r.get("machine") for r in results.values() if r and r.get("machine")), None)
+    if machine:
+        lines += ["Machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()), ""]
+    if total_wall is not None:
+        lines += [f"This run took {total_wall / 60:.1f} min (wall clock){stability}.", ""]
+    lines += [
+        "## Targets",
+        "",
+        "| item | target | asked | measured | met | note |",
+        "|---|---|---|---|---|---|",
+    ]
+    for res in results.values():
+        if res is None:
+            continue
+        for t in res.get("targets", []):
+            met = {True: "**met**", False: "**not met**", None: "(report)"}[t["met"]]
+            lines.append(
+                f"| {res['title']} | {t['target']} | {t['asked']} | {t['measured']} | {met} | {t['note']} |"
+            )
+    lines += [
+        "",
+        "| item | run | status | wall [s] | load before → after |",
+        "|---|---|---|---|---|",
+    ]
+    for key, res in results.items():
+        if res is None:
+            lines.append(f"| {ITEMS[key][1]} | - | not run yet | - | - |")
+            continue
+        la = res.get("load_average_before_after", [float("nan")] * 2)
+        lines.append(
+            f"| {res['title']} | {res['date']}{' (quick)' if res.get('quick') else ''} | {res['status']} | "
+            f"{g(res['elapsed_wall_s'])} | {g(la[0])} → {g(la[1])} |"
+        )
+    lines.append("")
+    for res in results.values():
+        if res is not None:
+            lines += [res["markdown"].rstrip(), ""]
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    doc.write_text("\n".join(lines))
+
+
+def run_stability(quick: bool) -> str:
+    """Run benchmarks/stability.py's main(quick) if that module exists (docs/stability.md)."""
+    if not (Path(__file__).resolve().parent / "stability.py").exists():
+        return ""
+    say("== stability (benchmarks/stability.py)")
+    t0 = time.perf_counter()
+    try:
+        stability = importlib.import_module("stability")
+        stability.main(quick=quick)
+        return f"; benchmarks/stability.py regenerated docs/stability.md in {time.perf_counter() - t0:.0f} s"
+    except Exception as exc:  # noqa: BLE001
+        say(traceback.format_exc())
+        spent = time.perf_counter() - t0
+        return f"; benchmarks/stability.py failed after {spent:.0f} s: {type(exc).__name__}: {exc}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="CI smoke run (< 3 minutes)")
+    ap.add_argument("--only", nargs="+", choices=list(ITEMS), help="run these items only")
+    ap.add_argument("--no-stability", action="store_true", help="do not run benchmarks/stability.py")
+    args = ap.parse_args(argv)
+    quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
+    t0 = time.perf_counter()
+    if quick:
+        out = Path(tempfile.mkdtemp(prefix="granular_fem_benchmarks_"))
+        bench_common.FIGURES = out / "figures"
+        doc = out / "benchmarks.md"
+    else:
+        doc = ROOT / "docs" / "benchmarks.md"
+    machine = _machine()
+    keys = args.only or list(ITEMS)
+    results = {}
+    failed = []
+    for key in ITEMS:
+        if key in keys:
+            res = run_item(key, quick)
+            res["machine"] = machine
+            save_json(res["name"] + ("_quick" if quick else ""), res)
+            if res["status"] != "ok":
+                failed.append(key)
+            results[key] = res
+        else:
+            results[key] = _stored(key, quick)
+    total = time.perf_counter() - t0 if not args.only else None
+    write_document(results, quick, doc, total, "")
+    stability = "" if args.no_stability or args.only else run_stability(quick)
+    if stability:
+        total = time.perf_counter() - t0
+        write_document(results, quick, doc, total, stability)
+    say(f"written {doc}" + (f" (figures in {bench_common.FIGURES})" if quick else ""))
+    say(f"total {time.perf_counter() - t0:.0f} s; failed items: {failed or 'none'}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
