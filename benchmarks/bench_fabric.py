@@ -23,7 +23,7 @@ from bench_common import chart, g, median_time, say, table, target_row
 
 NAME = "wp_fabric"
 T_END = 4.0
-N_ERR = 1000  # the error is measured on the first N_ERR points, the same set at every step size
+N_ERR = 500  # the error is measured on the first N_ERR points, the same set at every step size
 
 
 def _scipy_point(A0, Lp, d, rtol, method):
@@ -102,12 +102,13 @@ def run(quick: bool = False) -> dict:
     )
 
     n_max = 10_000 if quick else 100_000
-    work_cap = 3e5 if quick else 4e6  # point-stages per timed call
-    repeats = 3 if quick else 5
-    max_k = 9 if quick else 14
-    n_scipy = 5 if quick else 20
+    work_cap = 3e5 if quick else 2e6  # point-stages per timed call
+    n_min = 500
+    repeats = 3
+    max_k = 9 if quick else 12
+    n_scipy = 5 if quick else 10
     scipy_repeats = 2 if quick else 3
-    rtols = (1e-3, 1e-6, 1e-9) if quick else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
+    rtols = (1e-3, 1e-6, 1e-9) if quick else (1e-3, 1e-5, 1e-7, 1e-9, 1e-11)
     stages = {"euler": 1, "ssprk3": 3, "rk4": 4, "exp": 3}
     lam, psi = SHAPE.lam, SHAPE.psi
     data: dict = {"t_end": T_END, "shape": {"r_g": SHAPE.r_g, "lam": lam, "psi": psi}, "dims": {}}
@@ -128,7 +129,7 @@ def run(quick: bool = False) -> dict:
             pts = []
             for k in range(0, max_k + 1):
                 S = 2**k
-                n = int(min(n_max, max(1000, work_cap / (S * stages[method]))))
+                n = int(min(n_max, max(n_min, work_cap / (S * stages[method]))))
                 a0 = pack_fabric(isotropic_fabric(d, n))
                 work = a0.copy()
                 Ln = L[:n]
@@ -245,7 +246,7 @@ def run(quick: bool = False) -> dict:
     md = [
         "## 1. Fabric integrators: error against CPU time",
         "",
-        f"Nadler's equation at up to {n_max:,} points (fewer for the smallest steps, at least 1,000), "
+        f"Nadler's equation at up to {n_max:,} points (fewer for the smallest steps, at least {n_min:,}), "
         "each with its own frozen velocity gradient "
         f"(unit simple shear + 10 % noise, r_g = {SHAPE.r_g}), isotropic start to strain ≈ {T_END:g}, "
         f"in S = 1, 2, 4, ... equal substeps. Error: max |A - A_exact| over the first {N_ERR:,} points "

@@ -674,22 +674,28 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         )
     )
     extra = []
+    ov_ratio = "n/a"
+    if "constant" in c["cases"]:
+        runs = c["cases"]["constant"]["runs"]
+        o1 = max(r.get("overshoot_v1_at_y_0.25", 0.0) for k, r in runs.items() if k.startswith("bdf1"))
+        o2 = max(r.get("overshoot_v1_at_y_0.25", 0.0) for k, r in runs.items() if k.startswith("bdf2"))
+        ov_ratio = f"{o2 / o1:.1f} times" if o1 > 0 else "more"
     for case, e in c["cases"].items():
         dts = sorted({float(k.split("/")[1]) for k in e["runs"]})
         for sch in ("bdf1", "bdf2"):
             errs = [e["runs"][f"{sch}/{dt:g}"].get("error_at_end_v1_at_y_0.25") for dt in dts[:3]]
-            if all(x and x > 0 for x in errs):
+            if len(dts) >= 3 and all(x and x > 0 for x in errs):
                 order = np.polyfit(np.log(dts[:3]), np.log(errs), 1)[0]
                 extra.append(
                     f"{case} {sch.upper()}: observed order {order:.2f} (Δt = {f(dts[0])}–{f(dts[2])})"
                 )
     add(
-        f"\n**Verdict:** {v['10_bdf']}. Accuracy of the velocity probe: "
+        f"\n**Verdict:** {v['10_bdf'].rstrip('.')}. Accuracy of the velocity probe: "
         + "; ".join(extra)
         + ". BDF2 does not "
         "oscillate where BDF1 does not (the sign-change counts equal the reference's), but it damps less: "
         "with "
-        "constant μ at the largest steps its probe overshoots the reference about twice as much as BDF1's. "
+        f"constant μ at the largest steps its probe overshoots the reference {ov_ratio} as much as BDF1's. "
         "For "
         "Δt ≥ 0.4 the first output (one BDF1 step from rest) carries most of the wall-stress error. Halvings "
         "come only from Newton failures in the degenerate constant-μ case; every run recovers and "

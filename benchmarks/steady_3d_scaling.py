@@ -493,6 +493,11 @@ def main(argv=None) -> int:
     ap.add_argument("--options-study", action="store_true")
     ap.add_argument("--study-n", type=int, nargs="+", default=[4, 7, 11])
     ap.add_argument("--merge", action="store_true", help="keep the other studies of an existing JSON")
+    ap.add_argument(
+        "--append",
+        action="store_true",
+        help="with --merge: add the ladder rows to the existing ones (same solver, n replaced)",
+    )
     ap.add_argument("--out", type=Path, default=OUT_JSON)
     ap.add_argument("--md", type=Path, default=OUT_MD)
     args = ap.parse_args(argv)
@@ -515,7 +520,12 @@ def main(argv=None) -> int:
     )
     if not args.no_ladder:
         ns = [7] if args.quick else (args.n or list(LADDER))
-        data["ladder"] = ladder(args.solvers, ns, args.ranks, args.budget, args.memory, say)
+        rows = ladder(args.solvers, ns, args.ranks, args.budget, args.memory, say)
+        if args.append:
+            new = {(r["solver"], r["n"]) for r in rows}
+            rows = [r for r in data.get("ladder", []) if (r["solver"], r["n"]) not in new] + rows
+            rows.sort(key=lambda r: (r["solver"], r["n"]))
+        data["ladder"] = rows
     if args.delta_study:
         data["delta"] = delta_study(args.ranks, args.study_n[:2], say)
     if args.options_study:
