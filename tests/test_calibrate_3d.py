@@ -1,0 +1,239 @@
+"""The steady 3-D calibration scene (granular_fem/scenes/calibration_box.py, MODEL.md 6.1).
+
+* the synthetic data round trip: the core's fit gives back the generating φ(r_g), η(r_g)
+  exactly from noise-free data, and within 4 standard errors (linearised least
+  squares with the stated σ) from the shipped noisy file; the μ(I) fit to the
+  spheres likewise;
+* the structural facts the scene reports: the 3-D law's T11 = T22 (no N1), and
+  only φ(1 + 2η/3) for spheres;
+* the FE box (quick mode) equals the 0-D calibration to solver tolerance for every
+  r_g, on 1 and 2 ranks (verification against the independent 0-D model).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granular_fem.calibration import fit_by_shape, model_stress
+from granular_fem.scenes import calibration_box as cb
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _generator():
+    path = REPO / "benchmarks" / "make_synthetic_dem.py"
+    spec = importlib.util.spec_from_file_location("make_synthetic_dem", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+GEN = _generator()
+PARAMS = GEN.SyntheticParameters()
+
+
+def _standard_errors(law_of, theta, states, sigma, weights=(3.0, 1.0, 1.0)):
+    """σ of the weighted least-squares estimate of θ for independent noise σ on T11, T12, T33 (linearised)."""
+    a, b, k = weights
+    w = np.tile([b, a, k], len(states))
+
+    def m(th):
+        stresses = [model_stress(law_of(th), s) for s in states]
+        return np.concatenate([[T[0, 0], T[0, 1], T[2, 2]] for T in stresses])
+
+    h = 1e-6
+    G = np.column_stack(
+        [(m(theta + h * e) - m(theta - h * e)) / (2 * h) for e in np.eye(len(theta))]
+    )  # d model / d θ
+    JtWJ = G.T @ (w[:, None] * G)
+    inv = np.linalg.inv(JtWJ)
+    cov = sigma**2 * inv @ (G.T @ (w[:, None] ** 2 * G)) @ inv
+    return np.sqrt(np.diag(cov))
+
+
+def test_synthetic_file_is_what_the_generator_writes():
+    """Regression check: the shipped CSV is reproducible from the stated parameters."""
+    text = cb.SYNTHETIC_DEM.read_text()
+    assert text == GEN.csv_text()
+    assert text.startswith("# SYNTHETIC")
+    assert cb.data_source(cb.SYNTHETIC_DEM)["kind"] == "SYNTHETIC"
+
+
+def test_default_data_is_the_real_dem_file_when_it_exists():
+    expected = cb.REAL_DEM if cb.REAL_DEM.exists() else cb.SYNTHETIC_DEM
+    assert cb.default_data_file() == expected
+    assert cb.CalibrationBox().data_file == expected
+
+
+def test_noise_free_round_trip_is_exact():
+    states = GEN.noiseless_states(PARAMS)
+    friction, fitted, shapes = cb.calibrate(cb.CalibrationBox(friction=PARAMS.friction), states)
+    assert not fitted
+    for r_g, s in shapes.items():
+        if r_g == 0.0:  # only φ(1 + 2η/3) is identifiable; the generating η(0) = 0
+            assert not s.identifiable and s.law.eta == 0.0
+            assert s.law.phi == pytest.approx(PARAMS.phi(0.0), abs=1e-8)
+        else:
+            assert s.law.phi == pytest.approx(PARAMS.phi(r_g), abs=1e-7)
+            assert s.law.eta == pytest.approx(PARAMS.eta(r_g), abs=1e-7)
+        np.testing.assert_allclose(s.model[:, 0, 1], [st.T12 for st in s.states], atol=1e-9)
+    # the friction fit to the spheres is exact without noise
+    mu = cb.fit_friction(states, PARAMS.alpha)
+    assert (mu.mu_s, mu.mu_1) == pytest.approx((PARAMS.mu_s, PARAMS.mu_1), abs=1e-10)
+
+
+def test_noisy_round_trip_within_the_noise():
+    states = cb.load_states(cb.CalibrationBox(data=cb.SYNTHETIC_DEM))
+    _, _, shapes = cb.calibrate(cb.CalibrationBox(data=cb.SYNTHETIC_DEM, friction=PARAMS.friction), states)
+    assert sorted(shapes) == list(PARAMS.r_g)
+    for r_g, s in shapes.items():
+        if r_g == 0.0:
+            theta = np.array([PARAMS.phi(0.0)])
+            se = _standard_errors(lambda th, s=s: replace(s.law, phi=th[0]), theta, s.states, PARAMS.sigma)
+            assert abs(s.law.phi - theta[0]) < 4 * se[0]
+            continue
+        theta = np.array([PARAMS.phi(r_g), PARAMS.eta(r_g)])
+        se = _standard_errors(
+            lambda th, s=s: replace(s.law, phi=th[0], eta=th[1]), theta, s.states, PARAMS.sigma
+        )
+        assert abs(s.law.phi - theta[0]) < 4 * se[0], (r_g, s.law.phi, theta[0], se[0])
+        assert abs(s.law.eta - theta[1]) < 4 * se[1], (r_g, s.law.eta, theta[1], se[1])
+        if r_g >= 0.33:  # the data do pin η down for elongated grains (the test is not vacuous)
+            assert se[1] < 0.05
+    # μ_s, μ_1 from the three sphere states: linear least squares, covariance σ² (MᵀM)⁻¹
+    spheres = [s for s in states if s.r_g == 0.0]
+    I = np.array([s.I for s in spheres])
+    M = np.column_stack([np.ones_like(I), I**PARAMS.alpha])
+    se = PARAMS.sigma * np.sqrt(np.diag(np.linalg.inv(M.T @ M)))
+    mu = cb.fit_friction(states, PARAMS.alpha)
+    assert abs(mu.mu_s - PARAMS.mu_s) < 4 * se[0] and abs(mu.mu_1 - PARAMS.mu_1) < 4 * se[1]
+
+
+def test_the_3d_law_has_no_n1_so_t11_is_the_deficit():
+    """MODEL.md section 7: T11 = T22 for every fitted law and fabric; the data's N1 is left over."""
+    result = cb.CalibrationBoxResult(
+        cb.CalibrationBox(data=cb.SYNTHETIC_DEM),
+        {},
+        PARAMS.friction,
+        False,
+        cb.calibrate(cb.CalibrationBox(data=cb.SYNTHETIC_DEM, friction=PARAMS.friction))[2],
+    )
+    summary = result.summary()
+    for key, s in summary["shapes"].items():
+        for row in s["states"]:
+            assert row["model"]["T11"] == pytest.approx(-1.0, abs=1e-12)
+            expected = PARAMS.n1(float(key))  # the stated N1/P, up to the noise
+            assert row["T11_deficit"] == pytest.approx(expected, abs=4 * PARAMS.sigma)
+
+
+def test_fit_by_shape_on_the_shipped_file_is_fast():
+    """The fit is not the slow part of the scene (a few least-squares problems per r_g)."""
+    import time
+
+    states = cb.load_states(cb.CalibrationBox(data=cb.SYNTHETIC_DEM))
+    t0 = time.perf_counter()
+    fits = fit_by_shape(states, PARAMS.law(0.0))
+    assert time.perf_counter() - t0 < 10.0
+    assert all(f.success for f in fits.values())
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="periodic"):
+        cb.CalibrationBox(linear_solver="iterative")
+    with pytest.raises(ValueError, match="fe_states"):
+        cb.CalibrationBox(fe_states="some")
+    with pytest.raises(ValueError, match="two or more"):
+        cb.fit_friction([s for s in GEN.noiseless_states(PARAMS) if s.r_g == 0.0][:1])
+
+
+@pytest.mark.fem
+@pytest.mark.mpi
+def test_quick_scene_fe_box_equals_the_0d_calibration(mpi_tmp_path):
+    pytest.importorskip("dolfinx")
+    from mpi4py import MPI
+
+    config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=2, fe_states="one")
+    result = cb.run_calibration_box(config, MPI.COMM_WORLD, xdmf_path=mpi_tmp_path / "box.xdmf")
+    assert [c.r_g for c in result.cases] == sorted(result.shapes)  # one FE box per r_g
+    for c in result.cases:
+        assert c.stress_difference < 1e-9, (c.r_g, c.stress_difference)
+        assert c.T_fe[1, 1] == pytest.approx(-1.0, abs=1e-9)  # T22 = -P_wall
+        assert c.T_fe[0, 0] == pytest.approx(c.T_fe[1, 1], abs=1e-9)  # N1 = 0 on the mesh too
+        assert sum(c.newton_iterations) > 1  # it started away from the answer
+        if c.r_g == 0.0:
+            assert c.fabric_difference is None
+        else:
+            assert c.fabric_difference < 1e-9
+        # the inertial number of the box is the DEM state's
+        delta = result.shapes[c.r_g].law.delta
+        I = math.sqrt(c.gamma_dot**2 + 2 * delta**2) * result.config.d_g / math.sqrt(c.pressure)
+        assert I == pytest.approx(c.I, rel=1e-12)
+    summary = json.loads(json.dumps(result.summary(), default=float))
+    assert summary["data_source"]["kind"] == "SYNTHETIC"
+    assert summary["max_fe_minus_0d"] < 1e-9
+    assert (mpi_tmp_path / "box.xdmf").exists()
+
+
+@pytest.mark.fem
+@pytest.mark.mpi
+def test_iterative_solver_on_the_box_equals_the_0d_calibration():
+    """The "iterative" linear solver (exact velocity on the x-faces) reaches the same state."""
+    pytest.importorskip("dolfinx")
+    from mpi4py import MPI
+
+    config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=3, periodic=False, linear_solver="iterative")
+    _, _, shapes = cb.calibrate(config)
+    s = shapes[0.5]
+    case = cb.solve_box(s.law, s.states[1], config, MPI.COMM_WORLD)
+    assert case.stress_difference < 1e-8
+    assert case.fabric_difference < 1e-8
+
+
+@pytest.mark.fem
+@pytest.mark.mpi
+def test_iterative_krylov_count_regression():
+    """Regression check of the iterative defaults (docs/steady_3d_scaling.md) on the perturbed box, n = 4.
+
+    With the Schur sign and the SOR smoother of the current defaults it takes ~35 Krylov
+    iterations per Newton iteration; the previous defaults took ~120.
+    """
+    pytest.importorskip("dolfinx")
+    from granular_fem.fem import SolverOptions
+    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
+    from granular_fem.shape import GrainShape
+
+    law = PARAMS.law(0.5)
+    law = replace(law, friction=PARAMS.friction, d_g=0.01)
+    cfg = ShearedLayer(dim=3, n=4, periodic=False)
+    problem = build_sheared_layer(cfg, law, GrainShape(0.5), SolverOptions(linear_solver="iterative"))
+    problem.set_initial(
+        velocity=lambda x: np.vstack(
+            [
+                x[1] + 0.3 * np.sin(np.pi * x[0]) * np.sin(np.pi * x[1]) * np.sin(np.pi * x[2]),
+                0 * x[0],
+                0 * x[0],
+            ]
+        )
+    )
+    solver, krylov = problem.solver, []
+    inner = solver.solve
+
+    def counted():
+        its = inner()
+        krylov.append(solver.snes.getLinearSolveIterations())
+        return its
+
+    solver.solve = counted
+    result = problem.solve()
+    newton = sum(result.newton_iterations)
+    assert newton >= 3
+    assert sum(krylov) / newton < 60, (krylov, result.newton_iterations)
