@@ -423,10 +423,10 @@ def run(quick: bool = False) -> dict:
         f"{g(np.mean(smooth['newton_per_step']))} (max {max(smooth['newton_per_step'])}) on the "
         f"smooth start, in {g(np.mean(smooth['passes_per_step']))} coupling passes; the fabric update is "
         f"{g(100 * min(r['fabric_fraction_of_step'] for r in runs))}-"
-        f"{g(100 * max(r['fabric_fraction_of_step'] for r in runs))} % of a step. Outside the step, the "
-        f"scene's history record, which compiles its traction and mean-fabric forms on every call, "
-        f"costs {g(rec * 1e3)} ms per step on the scene's 16 x 2 mesh, {g(rec / scene['step_wall'])}× "
-        "the step itself."
+        f"{g(100 * max(r['fabric_fraction_of_step'] for r in runs))} % of a step, and outside the step the "
+        f"scene's history record (`TransientFlow.boundary_traction` and the mean fabric, which compile "
+        f"their forms on every call) costs {g(rec * 1e3)} ms per step on the scene's 16 x 2 mesh, "
+        f"{g(rec / scene['step_wall'])}× the step itself."
     )
     md += [sentence, ""]
     newton_mean = float(np.mean(big["newton_per_step"]))

@@ -287,14 +287,15 @@ def run(quick: bool = False) -> dict:
             text += "; no P3 run reaches the finest P2 error"
         sentences.append(text)
     bag3 = data["cases"]["Bagnold"][3]["rate_in_h"]
-    why = (
-        " The Bagnold surface singularity (h - y)^{3/2} caps both degrees near second order, so there "
-        "P3 gains only a constant factor; the smooth annulus lets P3 converge faster "
-        "(asymptotically its second-order curved geometry would cap it at third order)."
-        if bag3 < 2.7
-        else ""
-    )
-    md += ["**Conclusion.** " + "; ".join(sentences) + "." + why, ""]
+    if bag3 < 2.7:
+        md += [
+            "The Bagnold surface singularity (h - y)^{3/2} caps both degrees near second order, so there P3 "
+            "gains only a constant factor; the smooth annulus lets P3 converge faster (asymptotically its "
+            "second-order curved geometry, the only one the mesh generator offers, would cap it at third "
+            "order).",
+            "",
+        ]
+    md += ["**Conclusion.** " + "; ".join(sentences) + ".", ""]
     targets = [
         target_row(
             f"space: observed L2 rate, {case} P{k}",

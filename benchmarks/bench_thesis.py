@@ -43,6 +43,7 @@ from bench_common import chart, g, say, table, target_row
 
 NAME = "wp_thesis"
 STRAIN = 4.0
+EARLY = 2.0  # strain (= time here) up to which the FE flow on the scene's mesh is still homogeneous
 
 
 def _law():
@@ -89,6 +90,12 @@ def fd_runs(N: int, t_ref, T_ref, P: float, min_error: float, max_cost: float, r
         cfg = replace(clean, dt=dt)
         res, wall, cpu = _median_clock(lambda cfg=cfg: fd.run_thesis_fd(cfg), repeats)
         err = fd.wall_stress_error(res, t_ref, T_ref) if res.stable else math.inf
+        early = res.t <= EARLY + 1e-12
+        err2 = (
+            float(np.max(np.abs(np.interp(res.t[early], t_ref, T_ref) - res.T12_wall[early])) / P)
+            if res.stable
+            else math.inf
+        )
         rows.append(
             {
                 "N": N,
@@ -96,6 +103,7 @@ def fd_runs(N: int, t_ref, T_ref, P: float, min_error: float, max_cost: float, r
                 "steps": res.n_steps,
                 "stable": res.stable,
                 "error": err,
+                "error_to_strain_2": err2,
                 "wall": wall,
                 "cpu": cpu,
                 "loop_wall": res.wall_time,
@@ -139,9 +147,11 @@ def fe_runs(ny: int, nx: int, dts, t_ref, T_ref, P: float, repeats: int) -> list
             walls.append(time.perf_counter() - w)
             cpus.append(time.process_time() - c)
             hist = np.array(h)
-        err = float(np.max(np.abs(np.interp(hist[:, 0], t_ref, T_ref) - hist[:, 1])) / P)
+        dev = np.abs(np.interp(hist[:, 0], t_ref, T_ref) - hist[:, 1]) / P
+        err = float(np.max(dev))
         rows.append(
             {
+                "error_to_strain_2": float(np.max(dev[hist[:, 0] <= EARLY + 1e-12])),
                 "ny": ny,
                 "nx": nx,
                 "dt": dt,
@@ -175,8 +185,18 @@ def mol_runs(rtols, t_ref, T_ref, P: float, repeats: int) -> list[dict]:
             n_output=81,
         )
         res, wall, cpu = _median_clock(lambda cfg=cfg: run_channel(cfg), repeats)
-        err = float(np.max(np.abs(np.interp(res.t, t_ref, T_ref) - res.T12_wall)) / P)
-        rows.append({"rtol": rtol, "error": err, "wall": wall, "cpu": cpu, "loop_wall": res.wall_time})
+        dev = np.abs(np.interp(res.t, t_ref, T_ref) - res.T12_wall) / P
+        err = float(np.max(dev))
+        rows.append(
+            {
+                "rtol": rtol,
+                "error": err,
+                "error_to_strain_2": float(np.max(dev[res.t <= EARLY + 1e-12])),
+                "wall": wall,
+                "cpu": cpu,
+                "loop_wall": res.wall_time,
+            }
+        )
     return rows
 
 
@@ -197,9 +217,10 @@ def run(quick: bool = False) -> dict:
     repeats = 3
     t_ref, T_ref, P = _exact(STRAIN)
     say("  thesis: FD scheme")
+    # FD cost caps (CPU s of the next run): N = 4 down to error ~3e-6; N = 16 (cost only) less far
+    caps = {4: 20.0, 16: 5.0} if not quick else {4: 2.0}
     fd = {
-        N: fd_runs(N, t_ref, T_ref, P, 1e-6 if not quick else 1e-3, 20.0 if not quick else 2.0, repeats)
-        for N in ((4, 16) if not quick else (4,))
+        N: fd_runs(N, t_ref, T_ref, P, 1e-6 if not quick else 1e-3, cap, repeats) for N, cap in caps.items()
     }
     say("  thesis: granular_fem FE")
     fe = {
@@ -294,7 +315,17 @@ def run(quick: bool = False) -> dict:
     tab = []
     for N, rows in fd.items():
         for r in rows:
-            tab.append([f"thesis FD N = {N}", g(r["dt"]), r["steps"], r["error"], r["cpu"], r["wall"]])
+            tab.append(
+                [
+                    f"thesis FD N = {N}",
+                    g(r["dt"]),
+                    r["steps"],
+                    r["error"],
+                    r["error_to_strain_2"],
+                    r["cpu"],
+                    r["wall"],
+                ]
+            )
     for label, rows in fe.items():
         for r in rows:
             tab.append(
@@ -333,6 +364,7 @@ def run(quick: bool = False) -> dict:
         )
 
     mN = [m for m in matched if m["fd_N"] == min(fd)]
+    fe_sc = fe.get("2 x 16 (the scene's mesh)")
     both = [m for m in mN if m["fd_over_fe"]]
     fe_err = max(r["error"] for r in fe_1d)
     fd_best = min(r["error"] for r in fd[min(fd)] if r["stable"])
@@ -345,10 +377,21 @@ def run(quick: bool = False) -> dict:
             "cost grows as 1/error: "
             + "; ".join(f"at an error of {g(m['error'], 1)} {faster(m['fd_over_fe'])}" for m in both)
             + f"; below {g(fd_best)} (the FD's most accurate run, {g(fd_cap)} s) only the FE solver was run "
-            f"to the end, at {g(_cheapest(fe_1d, 1.0)['cpu'])} s. The comparison is a 1-D explicit scheme on "
-            f"{min(fd) + 1} nodes against a 2-D FE problem (two velocity components, pressure, a periodic "
-            "constraint, Newton and MUMPS every step) on its smallest mesh."
+            f"to the end, at {g(_cheapest(fe_1d, 1.0)['cpu'])} s."
         )
+        md += [
+            f"What is compared: a 1-D explicit scheme on {min(fd) + 1} nodes (about "
+            f"{g(1e6 * fd[min(fd)][-1]['cpu'] / fd[min(fd)][-1]['steps'])} µs per step) against the 2-D FE "
+            "problem (two velocity components, pressure, a periodic constraint, Newton and MUMPS every step, "
+            f"about {g(1e3 * fe_1d[0]['cpu'] / fe_1d[0]['steps'])} ms per step) on its smallest mesh"
+            + (
+                f"; on the scene's own 2 x 16 mesh a FE step costs "
+                f"{g(1e3 * fe_sc[0]['cpu'] / fe_sc[0]['steps'])} ms."
+                if fe_sc
+                else "."
+            ),
+            "",
+        ]
     else:
         sentence = "**Conclusion.** No accuracy level was reached by both methods in this run."
     md += [sentence, ""]
