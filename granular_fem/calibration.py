@@ -109,7 +109,7 @@ DATA_DIR = Path(__file__).resolve().parent / "data"
 TRULSSON_2018 = DATA_DIR / "trulsson2018_thesis_table31.csv"
 """The thesis's Table 3.1 DEM state (Trulsson 2018, 2-D ellipses, r_g = 0.5)."""
 
-_COLUMNS = {
+DEM_CSV_COLUMNS = (
     "dim",
     "r_g",
     "aspect_ratio",
@@ -119,19 +119,24 @@ _COLUMNS = {
     "T12",
     "T22",
     "T33",
-    "mu",
-    "N1_over_P",
-    "N2_over_P",
     "A11",
     "A12",
     "A22",
     "A33",
     "A13",
     "A23",
-}
-_SE_OF = ("I", "T11", "T12", "T33", "mu", "N1_over_P", "N2_over_P", "A11", "A12", "A22", "A33", "A13", "A23")
+)
+"""Columns of a DEM state file in the stress form, in the order the project's writers use
+(benchmarks/dem/analysis.py); :func:`load_dem_csv` also accepts the ratio form
+(``mu``, ``N1_over_P``, ``N2_over_P`` instead of T11, T12, T33) and ``*_se`` columns."""
+
+DEM_SE_COLUMNS = ("I", "T11", "T12", "T33", "A11", "A12", "A22", "A33", "A13", "A23")
+"""Quantities whose standard errors (``<name>_se``) a :class:`DemState` carries."""
+
+_COLUMNS = set(DEM_CSV_COLUMNS) | {"mu", "N1_over_P", "N2_over_P"}
+_SE_OF = DEM_SE_COLUMNS + ("mu", "N1_over_P", "N2_over_P")
 _COLUMNS |= {f"{n}_se" for n in _SE_OF}
-_SE_KEYS = ("I", "T11", "T12", "T33", "A11", "A12", "A22", "A33", "A13", "A23")
+_SE_KEYS = DEM_SE_COLUMNS
 
 
 def stresses_from_ratios(mu: float, N1_over_P: float, N2_over_P: float | None = None) -> dict[str, float]:
