@@ -160,6 +160,70 @@ def test_block_average_standard_error():
     )
 
 
+def test_case_ladders_are_chains_from_the_isotropic_start():
+    """Every case's parent is a case; each series' generation-2 ladder starts after strain 11 at I* = 0.1.
+
+    The generation-1 dicts keep exactly the fields of the cached runs (a changed dict would
+    silently invalidate them and rerun about 1.5 h of CPU).
+    """
+    rc = _module("run_cases")
+    cases = rc.production_cases()
+    by_key = {rc.key(c): c for c in cases}
+    assert len(by_key) == len(cases), "keys are unique"
+    gen1_fields = set(rc.BASE) | {"Q", "mu_p", "I", "strain_transient", "strain_average", "parent"}
+    for c in cases:
+        chain = rc.chain(c, cases)
+        assert chain[0]["parent"] is None and chain[0]["I"] == rc.LADDER[0]
+        assert all(rc.key(a) == b["parent"] for a, b in zip(chain[:-1], chain[1:], strict=True))
+        if rc.superseded(c) or c["parent"] is None:
+            assert set(c) == gen1_fields, rc.key(c)
+        if c.get("ladder") == 2:
+            stay = [a for a in chain if a["I"] == rc.LADDER[0]]
+            assert sum(a["strain_transient"] + a["strain_average"] for a in stay) == pytest.approx(11.0)
+            assert not any(rc.superseded(a) for a in chain)
+            assert [a["I"] for a in chain if a.get("ladder") == 2] == list(
+                rc.LADDER2[: rc.LADDER2.index(c["I"]) + 1]
+            )
+    series = {(c["Q"], c["mu_p"]) for c in cases}
+    assert series == {(q, m) for q in rc.SHAPES for m in rc.FRICTIONS}
+    for c in rc.check_cases():
+        assert c["I"] == rc.LADDER[0] and (c["n_clumps"], c["seed"]) != (rc.BASE["n_clumps"], rc.BASE["seed"])
+
+
+def _fake_state(Q, I, offset, g1, **values):
+    r = {q: (v, 0.01) for q, v in values.items()}
+    r["stationary"] = True
+    r["meta"] = {
+        "case": {"Q": Q, "mu_p": 0.0, "I": I, "n_clumps": 300, "seed": 2024},
+        "strain_window": (g1 - 2.0, g1),
+        "ladder_offset": offset,
+        "done": {"cpu_s": 1.0},
+    }
+    return r
+
+
+def test_latest_states_keeps_the_window_furthest_along_the_ladder():
+    analysis = _module("analysis")
+    early = _fake_state(5.0, 0.03, 4.0, 1.5, mu=0.1)
+    late = _fake_state(5.0, 0.03, 11.0, 3.0, mu=0.2)
+    other = _fake_state(5.0, 0.01, 5.5, 1.5, mu=0.3)
+    kept = analysis.latest_states([late, other, early])
+    assert len(kept) == 2 and late in kept and other in kept
+    assert analysis.latest_states([early, late]) == [late]
+
+
+def test_check_table_reports_differences_in_units_of_the_joint_error():
+    analysis = _module("analysis")
+    base = _fake_state(2.0, 0.1, 7.0, 4.0, mu=0.20, N1_over_P=0.2, phi=0.66, A11=0.70, S=0.55)
+    big = _fake_state(2.0, 0.1, 7.0, 4.0, mu=0.23, N1_over_P=0.2, phi=0.66, A11=0.70, S=0.55)
+    big["meta"]["case"]["n_clumps"] = 1000
+    md = analysis.check_markdown([base], [big])
+    rows = [ln for ln in md.splitlines() if ln.startswith("| 2 ")]
+    assert len(rows) == 2 and "reference" in rows[0]
+    assert f"{0.03 / math.hypot(0.01, 0.01):+.1f}, +0.0, +0.0, +0.0, +0.0" in rows[1]
+    assert len({ln.count("|") for ln in md.splitlines()}) == 1, "every row has the header's columns"
+
+
 NO_YADE = pytest.mark.skipif(
     shutil.which("yade") is None, reason="the yade executable is not installed (Debian package 'yade')"
 )

@@ -25,8 +25,9 @@ with n_blocks - 2 degrees of freedom (3.18 for 5 blocks): no drift detectable; t
 standard errors assume stationarity, so a detectable drift means they
 understate the error.
 
-Where a longer continuation at the same I exists (run_cases.EXTEND, key ending
-in _ext), it replaces the first-rung state of that (Q, mu_p, I) in the tables.
+Where one state (Q, mu_p, I) was reached by several cases (run_cases.LADDER's comment:
+the generation-1 rungs, the stays at I* = 0.1, the generation-2 ladder), the tables keep
+the window reached after the most strain (latest_states).
 
     python3 benchmarks/dem/analysis.py --update-doc   # also rewrites the tables of docs/dem.md
 """
@@ -51,25 +52,11 @@ CSV_NAME = "dem_yade_clumps3d.csv"
 STATS_NAME = "dem_yade_clumps3d_stats.csv"
 N_BLOCKS = 5
 
-SCHEMA_COLS = [
-    "dim",
-    "r_g",
-    "aspect_ratio",
-    "mu_p",
-    "I",
-    "T11",
-    "T12",
-    "T22",
-    "T33",
-    "A11",
-    "A12",
-    "A22",
-    "A33",
-    "A13",
-    "A23",
-]
-# standard errors written into the calibration file (granular_fem.calibration's *_se columns)
-SE_COLS = ["I", "T11", "T12", "T33", "A11", "A12", "A22", "A33", "A13", "A23"]
+# the calibration's schema (granular_fem.calibration, numpy and scipy only: no dolfinx)
+sys.path.insert(0, str(REPO))
+from granular_fem.calibration import DEM_CSV_COLUMNS as SCHEMA_COLS  # noqa: E402
+from granular_fem.calibration import DEM_SE_COLUMNS as SE_COLS  # noqa: E402
+
 QUANTITIES = [
     "I",
     "mu",
@@ -194,12 +181,21 @@ def _trend(x: np.ndarray, y: np.ndarray, q: str) -> dict:
     return {f"slope_{q}": slope, f"slope_{q}_se": se, f"drift_{q}": slope * width}
 
 
-def replace_extended(results: list[dict]) -> list[dict]:
-    """Drop a first-rung state where its longer continuation at the same I (an _ext case) exists."""
-    extended = {
-        r["meta"]["case"]["parent"].rsplit("/", 1)[-1] for r in results if r["meta"]["case"].get("extension")
-    }
-    return [r for r in results if Path(r["meta"]["case"]["out_dir"]).name not in extended]
+def latest_states(results: list[dict]) -> list[dict]:
+    """Of several windows of one state (Q, mu_p, I*, N, seed), the one reached after the most strain.
+
+    A state is reached by several cases: the generation-1 rung, the stays at I* = 0.1 and the
+    generation-2 ladder (run_cases.LADDER's comment). The one whose window ends furthest along
+    its ladder is the most relaxed; the others are kept in the run directory only.
+    """
+    best: dict[tuple, dict] = {}
+    for r in results:
+        c = r["meta"]["case"]
+        k = (c["Q"], c["mu_p"], c["I"], c["n_clumps"], c["seed"])
+        end = r["meta"].get("ladder_offset", 0.0) + r["meta"]["strain_window"][1]
+        if k not in best or end > best[k][0]:
+            best[k] = (end, r)
+    return [r for _, r in best.values()]
 
 
 def window_label(r: dict, sep: str = "–") -> str:
@@ -259,7 +255,8 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
         f"spacing <= d/{1 / c0['spacing_max']:.0f}, approximating spherocylinders; r_g = (Q-1)/(Q+1); "
         f"Q = 1 is single spheres",
         f"# N = {c0['n_clumps']} grains per case; seed {c0['seed']} (one seed per (Q, mu_p) ladder: the "
-        "highest I starts from a random dilute packing, each lower I continues from the final state above)",
+        "highest I starts from a random dilute packing, each lower I continues from the final state above; "
+        "the strain window of each state, counted along its ladder, is listed below)",
         f"# contact: Hertz-Mindlin (Ip2_FrictMat_FrictMat_MindlinPhys, Law2_ScGeom_MindlinPhys_Mindlin), "
         f"pair modulus E* = {c0['E_star']:g} P (overlap ~1e-3 d at a force P d^2), "
         f"poisson {c0['poisson']:g}, "
@@ -278,7 +275,7 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
     with main_path.open("w", newline="") as fh:
         fh.write("\n".join(header) + "\n")
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(SCHEMA_COLS + [f"{q}_se" for q in SE_COLS])
+        w.writerow(list(SCHEMA_COLS) + [f"{q}_se" for q in SE_COLS])
         for r in results:
             c = r["meta"]["case"]
             grains = c["Q"] > 1.0
@@ -409,6 +406,66 @@ def markdown(results: list[dict]) -> str:
     return "\n".join(out)
 
 
+def load_states(run_dir: Path, cases: list[dict], key) -> list[dict]:
+    """The latest steady state of every finished case of the list (latest_states)."""
+    results = []
+    for d in finished_cases(run_dir, [key(c) for c in cases]):
+        r = steady_state(d)
+        r["meta"]["ladder_offset"] = ladder_offset(d)
+        results.append(r)
+    return results
+
+
+def check_markdown(production: list[dict], checks: list[dict]) -> str:
+    """The finite-size and seed checks against the production state at the same (Q, mu_p, I*).
+
+    z = (check - production) / sqrt(se_check^2 + se_production^2): |z| > 2 is a difference the
+    block errors do not explain.
+    """
+    qs = ("mu", "N1_over_P", "phi", "A11", "S")
+    names = {"mu": "μ", "N1_over_P": "N1/P", "phi": "φ_s", "A11": "A11", "S": "S"}
+    out = [
+        "| Q | μ_p | I* | N | seed | window | "
+        + " | ".join(names[q] for q in qs)
+        + " | steady | z ("
+        + ", ".join(names[q] for q in qs)
+        + ") | CPU s |",
+        "|" + "---|" * (9 + len(qs)),
+    ]
+    ref = {(r["meta"]["case"]["Q"], r["meta"]["case"]["mu_p"], r["meta"]["case"]["I"]): r for r in production}
+    rows = sorted(checks, key=lambda r: (r["meta"]["case"]["Q"], r["meta"]["case"]["n_clumps"]))
+    for q_shape in sorted({r["meta"]["case"]["Q"] for r in rows}):
+        group = [r for r in rows if r["meta"]["case"]["Q"] == q_shape]
+        c0 = group[0]["meta"]["case"]
+        base = ref.get((c0["Q"], c0["mu_p"], c0["I"]))
+        for r in ([base] if base else []) + group:
+            c = r["meta"]["case"]
+            vals = " | ".join(f"{r[q][0]:.3f} ± {r[q][1]:.3f}" if q in r else "–" for q in qs)
+            if r is base:
+                z = "reference"
+            else:
+                z = ", ".join(
+                    f"{(r[q][0] - base[q][0]) / math.hypot(r[q][1], base[q][1]):+.1f}"
+                    if base is not None and q in r and q in base
+                    else "–"
+                    for q in qs
+                )
+            out.append(
+                f"| {c['Q']:g} | {c['mu_p']:g} | {c['I']:g} | {c['n_clumps']} | {c['seed']} | "
+                f"{window_label(r)} | {vals} | {'yes' if r['stationary'] else '**no**'} | {z} | "
+                f"{r['meta']['done']['cpu_s']:.0f} |"
+            )
+    return "\n".join(out)
+
+
+def _replace_between(text: str, name: str, body: str) -> str:
+    a, b = f"<!-- {name}:begin -->\n", f"<!-- {name}:end -->"
+    if a not in text or b not in text:
+        raise SystemExit(f"{DOC} has no {a.strip()} ... {b} markers")
+    head, rest = text.split(a, 1)
+    return head + a + body + "\n" + b + rest.split(b, 1)[1]
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
     import run_cases
@@ -420,29 +477,25 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true", help="print Markdown tables only")
     ap.add_argument("--update-doc", action="store_true", help="rewrite the tables of docs/dem.md too")
     args = ap.parse_args(argv)
-    dirs = finished_cases(args.run_dir, [run_cases.key(c) for c in run_cases.production_cases()])
-    results = []
-    for d in dirs:
-        r = steady_state(d)
-        r["meta"]["ladder_offset"] = ladder_offset(d)
-        results.append(r)
+    results = load_states(args.run_dir, run_cases.production_cases(), run_cases.key)
     if not results:
         print("no finished case")
         return 1
     cpu_all = sum(r["meta"]["done"]["cpu_s"] for r in results)
-    results = replace_extended(results)
+    results = latest_states(results)
+    checks = latest_states(load_states(args.run_dir, run_cases.check_cases(), run_cases.key))
     if args.markdown:
         print(markdown(results))
+        if checks:
+            print("\n" + check_markdown(results, checks))
         return 0
     print(table(results))
     print(f"{len(results)} states; CPU of every finished case (kept or replaced) {cpu_all:.0f} s")
     if args.update_doc:
-        text = DOC.read_text()
-        a, b = "<!-- tables:begin -->\n", "<!-- tables:end -->"
-        if a not in text or b not in text:
-            raise SystemExit(f"{DOC} has no {a.strip()} ... {b} markers")
-        head, rest = text.split(a, 1)
-        DOC.write_text(head + a + markdown(results) + "\n" + b + rest.split(b, 1)[1])
+        text = _replace_between(DOC.read_text(), "tables", markdown(results))
+        if checks:
+            text = _replace_between(text, "checks", check_markdown(results, checks))
+        DOC.write_text(text)
         print("wrote", DOC)
     if not args.print:
         for p in write_tables(results, args.data_dir):

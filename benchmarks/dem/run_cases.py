@@ -37,11 +37,16 @@ RUN_DIR = Path(os.environ.get("DEM_RUN_DIR", "/work/dem-scratch/runs"))
 SHAPES = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
 FRICTIONS = (0.0, 0.5)
 LADDER = (0.1, 0.03, 0.01, 0.003)
-# a longer stay at the first rung, for the shapes whose fabric was still drifting at strain 4:
-# continues the I* = 0.1 state (same I, no transient) and replaces it in the tables
-EXTEND = {0.1: (0.0, 3.0)}
-EXTEND_SHAPES = (3.0, 4.0, 5.0)
-
+# Two generations of cases; every case of both stays in the cache and in production_cases().
+# Generation 1 (the first runs): the I* = 0.1 rung from the isotropic packing, strain (2, 2), then
+#   each lower I continued from the one above with STRAIN_CONTINUED. The fabric of elongated grains
+#   relaxes over about 3-8 strain units, so most of these windows still drift (A11 by 0.02-0.07 per
+#   strain): they are superseded by generation 2 and run only with --superseded.
+# Generation 2: the I* = 0.1 state stays at I* = 0.1 for STAY (continuations, keys _ext, _ext2) to
+#   strain 11, then a fresh ladder (keys _g2) starts from there with STRAIN_LADDER2 per rung.
+STAY = ((0.0, 3.0), (1.0, 3.0))
+LADDER2 = (0.03, 0.01, 0.003, 0.001)
+STRAIN_LADDER2 = {0.03: (1.0, 2.0), 0.01: (1.0, 2.0), 0.003: (1.0, 2.0), 0.001: (1.0, 2.0)}
 # Physical and numerical parameters shared by every production case (units d = rho = P = 1).
 BASE = {
     "n_clumps": 300,
@@ -82,27 +87,61 @@ SMOKE = dict(
 
 def key(case: dict) -> str:
     k = f"Q{case['Q']:g}_mu{case['mu_p']:g}_I{case['I']:g}_N{case['n_clumps']}_s{case['seed']}"
-    return k + ("_ext" if case.get("extension") else "")
+    if case.get("extension"):
+        k += "_ext" + (f"{case['stay']}" if case.get("stay", 1) > 1 else "")
+    return k + ("_g2" if case.get("ladder") == 2 else "")
+
+
+def series_cases(Q: float, mu_p: float, **base) -> list[dict]:
+    """One (Q, mu_p) series: the first rung, its generation-1 ladder, its stays, its _g2 ladder.
+
+    base overrides BASE (the size and seed checks use other n_clumps and seed).
+    """
+    first = dict(BASE, **base, Q=Q, mu_p=mu_p, I=LADDER[0], parent=None)
+    first["strain_transient"], first["strain_average"] = STRAIN_FIRST
+    cases = [first]
+    parent = key(first)
+    for I in LADDER[1:]:  # generation 1 (the dicts of the cached runs: keep their fields)
+        tr, av = STRAIN_CONTINUED[I]
+        c = dict(first, I=I, strain_transient=tr, strain_average=av, parent=parent)
+        cases.append(c)
+        parent = key(c)
+    parent = key(first)
+    for k, (tr, av) in enumerate(STAY, start=1):
+        c = dict(first, strain_transient=tr, strain_average=av, parent=parent, extension=True)
+        if k > 1:
+            c["stay"] = k
+        cases.append(c)
+        parent = key(c)
+    for I in LADDER2:
+        tr, av = STRAIN_LADDER2[I]
+        c = dict(first, I=I, strain_transient=tr, strain_average=av, parent=parent, ladder=2)
+        cases.append(c)
+        parent = key(c)
+    return cases
+
+
+def superseded(case: dict) -> bool:
+    """A generation-1 rung below the first (see LADDER's comment)."""
+    return bool(case.get("parent")) and not case.get("extension") and case.get("ladder") != 2
 
 
 def production_cases() -> list[dict]:
-    cases = []
-    for mu_p in FRICTIONS:
-        for Q in SHAPES:
-            parent = None
-            for I in LADDER:
-                tr, av = STRAIN_FIRST if parent is None else STRAIN_CONTINUED[I]
-                c = dict(BASE, Q=Q, mu_p=mu_p, I=I, strain_transient=tr, strain_average=av, parent=parent)
-                cases.append(c)
-                parent = key(c)
-    for mu_p in FRICTIONS:
-        for Q in EXTEND_SHAPES:
-            for I, (tr, av) in EXTEND.items():
-                base = next(c for c in cases if c["mu_p"] == mu_p and c["Q"] == Q and c["I"] == I)
-                cases.append(
-                    dict(base, strain_transient=tr, strain_average=av, parent=key(base), extension=True)
-                )
-    return cases
+    return [c for mu_p in FRICTIONS for Q in SHAPES for c in series_cases(Q, mu_p)]
+
+
+# The finite-size and seed checks: the first rung and its stays (strain 11 at I* = 0.1) for one
+# short and one long grain, frictionless, with 1000 grains and with another seed of 300 grains.
+CHECK_SHAPES = (2.0, 5.0)
+CHECK_VARIANTS = ({"n_clumps": 1000}, {"seed": 2025})
+
+
+def check_cases() -> list[dict]:
+    out = []
+    for Q in CHECK_SHAPES:
+        for var in CHECK_VARIANTS:
+            out.extend(c for c in series_cases(Q, 0.0, **var) if c["I"] == LADDER[0])
+    return out
 
 
 def chain(case: dict, cases: list[dict]) -> list[dict]:
@@ -248,7 +287,12 @@ def main(argv=None) -> int:
     ap.add_argument("--mu", type=float, nargs="*")
     ap.add_argument("--I", type=float, nargs="*")
     ap.add_argument("--jobs", type=int, default=1, help="series run side by side")
-    ap.add_argument("--extend", action="store_true", help="the longer first-rung cases (EXTEND)")
+    ap.add_argument(
+        "--superseded", action="store_true", help="the generation-1 rungs below I* = 0.1 (LADDER's comment)"
+    )
+    ap.add_argument(
+        "--checks", action="store_true", help="the finite-size and seed checks (check_cases) instead"
+    )
     ap.add_argument(
         "--deadline",
         help="UTC time HH:MM; no case starts whose estimated run time would end past it",
@@ -260,14 +304,14 @@ def main(argv=None) -> int:
     if args.smoke:
         r = run_case(SMOKE, args.run_dir)
         return 0 if r["status"] in ("done", "cached") else 1
-    everything = production_cases()
+    everything = check_cases() if args.checks else production_cases()
     cases = [
         c
         for c in everything
         if (not args.Q or c["Q"] in args.Q)
         and (not args.mu or c["mu_p"] in args.mu)
         and (not args.I or c["I"] in args.I)
-        and bool(c.get("extension")) == args.extend
+        and superseded(c) == args.superseded
     ]
     if args.list:
         for c in cases:
