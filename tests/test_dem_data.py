@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -222,6 +223,21 @@ def test_check_table_reports_differences_in_units_of_the_joint_error():
     assert len(rows) == 2 and "reference" in rows[0]
     assert f"{0.03 / math.hypot(0.01, 0.01):+.1f}, +0.0, +0.0, +0.0, +0.0" in rows[1]
     assert len({ln.count("|") for ln in md.splitlines()}) == 1, "every row has the header's columns"
+
+
+def test_a_case_held_by_a_live_process_is_not_run_twice(tmp_path):
+    """Two run_cases.py processes never run one case: the second sees the lock; a dead one's is taken over."""
+    rc = _module("run_cases")
+    d = tmp_path / rc.key(rc.SMOKE)
+    d.mkdir()
+    (d / rc.LOCK).write_text(str(os.getpid()))
+    res = rc.run_case(rc.SMOKE, tmp_path)
+    assert res["status"] == f"running elsewhere (pid {os.getpid()})"
+    assert not (d / "case.json").exists(), "nothing of the holder's directory is touched"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (d / rc.LOCK).write_text(str(dead.pid))
+    assert rc._lock(d) is None and (d / rc.LOCK).read_text() == str(os.getpid())
 
 
 NO_YADE = pytest.mark.skipif(

@@ -208,16 +208,68 @@ def yade_executable() -> str | None:
     return shutil.which("yade")
 
 
+LOCK = "running.pid"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _lock(d: Path) -> int | None:
+    """Claim a case directory for this process: None, or the pid of the live process that holds it.
+
+    A lock left by a process that no longer exists (a killed run) is taken over.
+    """
+    path = d / LOCK
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(path.read_text().strip() or 0)
+            except (FileNotFoundError, ValueError):
+                pid = 0
+            if pid and _alive(pid):
+                return pid
+            path.unlink(missing_ok=True)
+            continue
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        return None
+    raise RuntimeError(f"could not claim {d}: remove {path} if no run_cases.py is using it")
+
+
 def run_case(case: dict, run_dir: Path, log=print) -> dict:
-    """Run (or resume) one case to completion or to its CPU limit; returns its status."""
+    """Run (or resume) one case to completion or to its CPU limit; returns its status.
+
+    The case directory is locked (running.pid) for the run, so that two run_cases.py
+    processes never run the same case: the second returns "running elsewhere".
+    """
     d = case_dir(case, run_dir)
-    c = materialise(case, run_dir)
     d.mkdir(parents=True, exist_ok=True)
+    holder = _lock(d)
+    if holder is not None:
+        return {"key": key(case), "status": f"running elsewhere (pid {holder})", "cpu_s": 0.0}
+    try:
+        return _run_locked(case, run_dir, d, log)
+    finally:
+        (d / LOCK).unlink(missing_ok=True)
+
+
+def _run_locked(case: dict, run_dir: Path, d: Path, log) -> dict:
+    c = materialise(case, run_dir)
     old = d / "case.json"
     if old.exists() and not same_case(json.loads(old.read_text()), c):
         # a changed case invalidates its cache: start afresh
         for f in d.iterdir():
-            f.unlink()
+            if f.name != LOCK:
+                f.unlink()
     old.write_text(json.dumps(c, indent=1, sort_keys=True))
     if (d / "done.json").exists():
         return {"key": key(case), "status": "cached", "cpu_s": 0.0}
