@@ -240,6 +240,39 @@ def test_a_case_held_by_a_live_process_is_not_run_twice(tmp_path):
     assert rc._lock(d) is None and (d / rc.LOCK).read_text() == str(os.getpid())
 
 
+def _write_stay(tmp_path, a11, strains=((2.0, 2.0), (0.0, 3.0), (1.0, 3.0))):
+    """A first rung and its continuations at one I*, with samples of A11(strain along the stay)."""
+    parent, off, rng = None, 0.0, np.random.default_rng(5)
+    for k, (tr, av) in enumerate(strains):
+        d = tmp_path / f"case{k}"
+        d.mkdir()
+        case = {"I": 0.1, "strain_transient": tr, "strain_average": av, "parent": parent, "Q": 5.0}
+        (d / "case.json").write_text(json.dumps(case))
+        g = np.arange(0.02, tr + av + 1e-9, 0.02)
+        rows = ["strain,S12,K12,S22,K22,A11"]
+        for x in g:
+            mu = 0.1 + 0.002 * rng.normal()
+            rows.append(f"{x},{mu},0,-1,0,{a11(off + x) + 0.003 * rng.normal()}")
+        (d / "samples.csv").write_text("\n".join(rows) + "\n")
+        parent, off = str(d), off + tr + av
+    return Path(parent)
+
+
+def test_relaxation_fit_recovers_a_known_exponential_and_flags_a_flat_series(tmp_path):
+    analysis = _module("analysis")
+    last = _write_stay(tmp_path, lambda g: 0.94 - 0.6 * math.exp(-g / 2.5))
+    strain, _ = analysis.stay_samples(last)
+    assert strain.min() == pytest.approx(0.02) and strain.max() == pytest.approx(11.0)
+    f = analysis.relaxation(last, "A11")
+    assert f["resolved"]
+    assert abs(f["y_inf"] - 0.94) < 3 * f["y_inf_se"] + 1e-3 and abs(f["gamma_r"] - 2.5) < 0.1
+    # the window (the last case's 3 averaged strain units, 8 to 11) sits below the asymptote
+    exact = np.mean([0.94 - 0.6 * math.exp(-g / 2.5) for g in np.arange(8.02, 11.0, 0.02)])
+    assert f["bias"] == pytest.approx(exact - 0.94, abs=2e-3)
+    mu = analysis.relaxation(last, "mu")  # mu per sample is flat: nothing to extrapolate
+    assert not mu["resolved"] and mu["window_mean"] == pytest.approx(0.1, abs=1e-3)
+
+
 NO_YADE = pytest.mark.skipif(
     shutil.which("yade") is None, reason="the yade executable is not installed (Debian package 'yade')"
 )

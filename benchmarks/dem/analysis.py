@@ -406,6 +406,116 @@ def markdown(results: list[dict]) -> str:
     return "\n".join(out)
 
 
+def stay_samples(case_dir: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Samples of a case and of its ancestors at the same I*, on one strain axis from their start."""
+    chain = [Path(case_dir)]
+    case = json.loads((chain[0] / "case.json").read_text())
+    while case.get("parent"):
+        parent = Path(case["parent"])
+        pc = json.loads((parent / "case.json").read_text())
+        if pc["I"] != case["I"]:
+            break
+        chain.insert(0, parent)
+        case = pc
+    strain, parts, off = [], [], 0.0
+    for d in chain:
+        s = load_samples(d / "samples.csv")
+        c = json.loads((d / "case.json").read_text())
+        strain.append(off + s["strain"])
+        parts.append(s)
+        off += c["strain_transient"] + c["strain_average"]
+    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    out["mu"] = (out["S12"] + out["K12"]) / -(out["S22"] + out["K22"])  # per sample, T22 = -P
+    return np.concatenate(strain), out
+
+
+def relaxation(case_dir: Path, q: str = "A11", bin_strain: float = 0.5, start: float = 1.0) -> dict:
+    """Exponential relaxation y = y_inf + (y_start - y_inf) exp(-(strain - start)/gamma_r) of a stay.
+
+    Fitted (scipy curve_fit) to the means of bins of bin_strain strain from strain `start`
+    on, over the case and its ancestors at the same I* (stay_samples). Returns y_inf,
+    gamma_r with standard errors from the fit's covariance (the bins are correlated, so
+    these are optimistic) and, for the case's own averaging window, the window mean minus
+    y_inf ("bias": how far the window is from the fitted steady value).
+    """
+    from scipy.optimize import curve_fit
+
+    strain, s = stay_samples(case_dir)
+    y = s[q]
+    edges = np.arange(start, strain.max() + 1e-9, bin_strain)
+    x, m = [], []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        sel = (strain > a) & (strain <= b)
+        if sel.any():
+            x.append(0.5 * (a + b))
+            m.append(float(y[sel].mean()))
+    x, m = np.array(x), np.array(m)
+
+    def model(g, y_inf, dy, gamma_r):
+        return y_inf + dy * np.exp(-(g - start) / gamma_r)
+
+    p0 = (m[-1], m[0] - m[-1], 0.3 * (x[-1] - x[0]))
+    popt, pcov = curve_fit(model, x, m, p0=p0, maxfev=20000)
+    se = np.sqrt(np.diag(pcov))
+    # a relaxation is resolved when its strain scale is shorter than the span fitted and
+    # known to better than a factor 2; else (no trend, or a trend without visible end) the
+    # asymptote is an extrapolation the data do not support
+    resolved = bool(
+        np.isfinite(se).all() and popt[2] > 0 and popt[2] < x[-1] - x[0] and se[2] < 0.5 * popt[2]
+    )
+    case = json.loads((Path(case_dir) / "case.json").read_text())
+    total = strain.max()
+    window = strain > total - case["strain_average"] + 1e-9
+    return {
+        "y_inf": float(popt[0]),
+        "y_inf_se": float(se[0]),
+        "gamma_r": float(popt[2]),
+        "gamma_r_se": float(se[2]),
+        "window_mean": float(y[window].mean()),
+        "bias": float(y[window].mean() - popt[0]),
+        "strain_end": float(total),
+        "rms": float(np.sqrt(np.mean((model(x, *popt) - m) ** 2))),
+        "resolved": resolved,
+    }
+
+
+def relaxation_markdown(states: list[dict]) -> str:
+    """The A11 and mu relaxation of the stays at I* = 0.1 (elongated grains; see relaxation())."""
+    out = [
+        "| μ_p | Q | N | seed | strain | A11 window | A11∞ | window − A11∞ | γ_r (A11) "
+        "| μ window | μ∞ | window − μ∞ | γ_r (μ) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(states, key=lambda r: (r["meta"]["case"]["mu_p"], r["meta"]["case"]["Q"])):
+        c = r["meta"]["case"]
+        if c["Q"] == 1.0 or c["I"] != 0.1:
+            continue
+        d = Path(c["out_dir"])
+        try:
+            a, m = relaxation(d, "A11"), relaxation(d, "mu")
+        except (RuntimeError, ValueError, TypeError) as exc:  # no convergence, or too few bins
+            out.append(
+                f"| {c['mu_p']:g} | {c['Q']:g} | {c['n_clumps']} | {c['seed']} | – | fit failed: {exc} "
+                + "| –" * 7
+                + " |"
+            )
+            continue
+
+        def fit(f):
+            if not f["resolved"]:
+                return f"{f['window_mean']:.3f} | not resolved | – | –"
+            return (
+                f"{f['window_mean']:.3f} | {f['y_inf']:.3f} ± {f['y_inf_se']:.3f} | {f['bias']:+.3f} | "
+                f"{f['gamma_r']:.1f} ± {f['gamma_r_se']:.1f}"
+            )
+
+        out.append(
+            f"| {c['mu_p']:g} | {c['Q']:g} | {c['n_clumps']} | {c['seed']} | {a['strain_end']:.1f} | "
+            f"{fit(a)} | {fit(m)} |"
+        )
+    return "\n".join(out)
+
+
 def load_states(run_dir: Path, cases: list[dict], key) -> list[dict]:
     """The latest steady state of every finished case of the list (latest_states)."""
     results = []
@@ -488,6 +598,7 @@ def main(argv=None) -> int:
         print(markdown(results))
         if checks:
             print("\n" + check_markdown(results, checks))
+        print("\n" + relaxation_markdown(results + checks))
         return 0
     print(table(results))
     print(f"{len(results)} states; CPU of every finished case (kept or replaced) {cpu_all:.0f} s")
@@ -495,6 +606,7 @@ def main(argv=None) -> int:
         text = _replace_between(DOC.read_text(), "tables", markdown(results))
         if checks:
             text = _replace_between(text, "checks", check_markdown(results, checks))
+        text = _replace_between(text, "relaxation", relaxation_markdown(results + checks))
         DOC.write_text(text)
         print("wrote", DOC)
     if not args.print:
