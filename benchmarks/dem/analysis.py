@@ -51,6 +51,7 @@ DOC = REPO / "docs" / "dem.md"
 CSV_NAME = "dem_yade_clumps3d.csv"
 STATS_NAME = "dem_yade_clumps3d_stats.csv"
 N_BLOCKS = 5
+LADDER_TOP = 0.1  # the I* of the first rung and its stays (run_cases.LADDER[0])
 
 # the calibration's schema (granular_fem.calibration, numpy and scipy only: no dolfinx)
 sys.path.insert(0, str(REPO))
@@ -310,14 +311,25 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
         "n_samples",
         "cpu_s",
     ]
-    cols = meta_cols + [f"{q}{sfx}" for q in QUANTITIES for sfx in ("", "_se")] + TREND_COLS + ["stationary"]
+    relax_cols = [
+        f"relax_{q}_{k}" for q in RELAX_QS for k in ("inf", "inf_se", "gamma_r", "gamma_r_se", "bias")
+    ]
+    cols = (
+        meta_cols
+        + [f"{q}{sfx}" for q in QUANTITIES for sfx in ("", "_se")]
+        + TREND_COLS
+        + ["stationary"]
+        + relax_cols
+    )
     with stats_path.open("w", newline="") as fh:
         fh.write(
             "\n".join(header[:8]) + "\n# NOT in the calibration schema: means and standard errors (_se) "
             "of every quantity; slope_q = d/d(strain) of a line through the block values, slope_q_se its "
             "standard error, drift_q = slope_q * window; stationary = |slope| < t_95 slope_se for mu and A11 "
             "(t_95 = 3.18, Student, n_blocks - 2 dof); "
-            "strain_from/to count from the start of the case (ladder_strain_from: from the ladder's start)\n"
+            "strain_from/to count from the start of the case (ladder_strain_from: from the ladder's start); "
+            "relax_q_*: exponential relaxation of q along the I* = 0.1 stay (asymptote inf, strain scale "
+            "gamma_r, bias = window mean - inf; blank where not resolved; docs/dem.md)\n"
         )
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(cols)
@@ -340,6 +352,12 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
                 row += [_fmt(r[q][0]), _fmt(r[q][1])] if q in r else ["", ""]
             row += [_fmt(r[q]) if q in r else "" for q in TREND_COLS]
             row += [int(r["stationary"])]
+            for q in RELAX_QS:
+                f = r.get("relax", {}).get(q)
+                ok = f is not None and f["resolved"]
+                row += [
+                    _fmt(f[k]) if ok else "" for k in ("y_inf", "y_inf_se", "gamma_r", "gamma_r_se", "bias")
+                ]
             w.writerow(row)
     return main_path, stats_path
 
@@ -479,39 +497,50 @@ def relaxation(case_dir: Path, q: str = "A11", bin_strain: float = 0.5, start: f
     }
 
 
+RELAX_QS = ("A11", "mu")
+
+
+def attach_relaxation(results: list[dict]) -> None:
+    """r["relax"] = {q: relaxation() or None} for the I* = 0.1 states of elongated grains."""
+    for r in results:
+        c = r["meta"]["case"]
+        if c["Q"] == 1.0 or c["I"] != LADDER_TOP:
+            continue
+        r["relax"] = {}
+        for q in RELAX_QS:
+            try:
+                r["relax"][q] = relaxation(Path(c["out_dir"]), q)
+            except (RuntimeError, ValueError, TypeError):  # no convergence, or too few bins
+                r["relax"][q] = None
+
+
 def relaxation_markdown(states: list[dict]) -> str:
-    """The A11 and mu relaxation of the stays at I* = 0.1 (elongated grains; see relaxation())."""
+    """The A11 and mu relaxation of the stays at I* = 0.1 (attach_relaxation)."""
     out = [
         "| μ_p | Q | N | seed | strain | A11 window | A11∞ | window − A11∞ | γ_r (A11) "
         "| μ window | μ∞ | window − μ∞ | γ_r (μ) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in sorted(states, key=lambda r: (r["meta"]["case"]["mu_p"], r["meta"]["case"]["Q"])):
+
+    def fit(f):
+        if f is None:
+            return "fit failed | – | – | –"
+        if not f["resolved"]:
+            return f"{f['window_mean']:.3f} | not resolved | – | –"
+        return (
+            f"{f['window_mean']:.3f} | {f['y_inf']:.3f} ± {f['y_inf_se']:.3f} | {f['bias']:+.3f} | "
+            f"{f['gamma_r']:.1f} ± {f['gamma_r_se']:.1f}"
+        )
+
+    rows = [r for r in states if "relax" in r]
+    for r in sorted(
+        rows, key=lambda r: (r["meta"]["case"]["mu_p"], r["meta"]["case"]["Q"], r["meta"]["case"]["n_clumps"])
+    ):
         c = r["meta"]["case"]
-        if c["Q"] == 1.0 or c["I"] != 0.1:
-            continue
-        d = Path(c["out_dir"])
-        try:
-            a, m = relaxation(d, "A11"), relaxation(d, "mu")
-        except (RuntimeError, ValueError, TypeError) as exc:  # no convergence, or too few bins
-            out.append(
-                f"| {c['mu_p']:g} | {c['Q']:g} | {c['n_clumps']} | {c['seed']} | – | fit failed: {exc} "
-                + "| –" * 7
-                + " |"
-            )
-            continue
-
-        def fit(f):
-            if not f["resolved"]:
-                return f"{f['window_mean']:.3f} | not resolved | – | –"
-            return (
-                f"{f['window_mean']:.3f} | {f['y_inf']:.3f} ± {f['y_inf_se']:.3f} | {f['bias']:+.3f} | "
-                f"{f['gamma_r']:.1f} ± {f['gamma_r_se']:.1f}"
-            )
-
+        end = ladder_offset(Path(c["out_dir"])) + r["meta"]["strain_window"][1]
         out.append(
-            f"| {c['mu_p']:g} | {c['Q']:g} | {c['n_clumps']} | {c['seed']} | {a['strain_end']:.1f} | "
-            f"{fit(a)} | {fit(m)} |"
+            f"| {c['mu_p']:g} | {c['Q']:g} | {c['n_clumps']} | {c['seed']} | {end:.1f} | "
+            f"{fit(r['relax']['A11'])} | {fit(r['relax']['mu'])} |"
         )
     return "\n".join(out)
 
@@ -594,6 +623,7 @@ def main(argv=None) -> int:
     cpu_all = sum(r["meta"]["done"]["cpu_s"] for r in results)
     results = latest_states(results)
     checks = latest_states(load_states(args.run_dir, run_cases.check_cases(), run_cases.key))
+    attach_relaxation(results + checks)
     if args.markdown:
         print(markdown(results))
         if checks:
