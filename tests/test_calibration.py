@@ -356,3 +356,25 @@ def test_fabric_parameters_round_trip_within_their_errors():
     np.testing.assert_allclose(fits[0].model[0], steady_fabric(L, fits[0].lam, fits[0].psi), atol=1e-12)
     with pytest.raises(ValueError, match="no measured 3-D fabric"):
         fit_fabric_parameters([DemState(3, 0.5, -1.0, 0.3, -1.0, -1.0)])
+
+
+def test_relaxation_fit_round_trip_and_its_resolution_flag():
+    """fit_relaxation recovers a known exponential within its errors and flags what it cannot pin down."""
+    from granular_fem.calibration import fit_relaxation
+
+    rng = np.random.default_rng(8)
+    x = np.arange(1.0, 11.0, 0.25)
+    hits = 0
+    for _ in range(50):
+        y = 0.9 - 0.4 * np.exp(-(x - 1.0) / 2.0) + 0.004 * rng.normal(size=x.size)
+        f = fit_relaxation(x, y, start=1.0)
+        assert f.resolved and f.span == pytest.approx(x[-1] - x[0])
+        hits += abs(f.gamma_r - 2.0) < 2.0 * f.gamma_r_se and abs(f.y_inf - 0.9) < 2.0 * f.y_inf_se
+        assert f(1.0) == pytest.approx(f.y_inf + f.dy)
+    assert hits >= 40  # ~95 % intervals
+    flat = fit_relaxation(x, 0.5 + 0.004 * rng.normal(size=x.size), start=1.0)
+    assert not flat.resolved
+    # a straight rise whose end is not in sight: gamma_r would exceed the span
+    assert not fit_relaxation(x, 0.3 + 0.01 * x, start=1.0).resolved
+    with pytest.raises(ValueError, match="needs >= 4 finite points"):
+        fit_relaxation(x[:3], x[:3], start=1.0)

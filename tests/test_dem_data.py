@@ -330,3 +330,42 @@ def test_smoke_case_runs_through_yade(tmp_path):
     assert 0.03 < r["I"][0] < 0.2
     assert 0.0 < r["mu"][0] < 0.6
     assert r["A_eig1"][0] + r["A_eig2"][0] + r["A_eig3"][0] == pytest.approx(1.0, abs=1e-6)
+
+
+TRANSIENTS_CSV = DATA_DIR / "dem_yade_clumps3d_transients.csv"
+
+
+def test_shipped_transients_start_isotropic_and_end_at_the_stated_windows():
+    """I* = 0.1 stays: tr A = 1, isotropic at the start, the table's A11 at the end."""
+    report = _module("calibration_report")
+    series = report.load_transients(TRANSIENTS_CSV)
+    assert "seed" in TRANSIENTS_CSV.read_text().split("mu_p,", 1)[0], "provenance header"
+    elongated = {(s.mu_p, s.aspect_ratio) for s in load_dem_csv(MAIN_CSV) if s.aspect_ratio > 1.0}
+    assert set(series) == elongated
+    stats = {
+        (float(r["mu_p"]), float(r["aspect_ratio"])): r for r in _stats_rows() if float(r["I_target"]) == 0.1
+    }
+    for k, d in series.items():
+        tr = d["A11"] + d["A22"] + d["A33"]
+        np.testing.assert_allclose(tr, 1.0, atol=1e-5)
+        assert d["strain"][0] < 0.2 and abs(d["A11"][0] - 1 / 3) < 0.06, (k, d["A11"][0])
+        assert np.all(np.diff(d["strain"]) > 0)
+        # the last bins lie in the averaged window of the table's I* = 0.1 state
+        r = stats[k]
+        end = float(r["ladder_strain_from"]) + float(r["strain_to"]) - float(r["strain_from"])
+        assert d["strain"][-1] == pytest.approx(end, abs=0.25)
+        last = d["strain"] > end - (float(r["strain_to"]) - float(r["strain_from"]))
+        assert d["A11"][last].mean() == pytest.approx(float(r["A11"]), abs=0.01)
+
+
+def test_model_transient_ends_at_the_steady_fabric():
+    """The report's integration of Nadler's equation from A = 1/3 reaches steady_fabric (Newton)."""
+    from granular_fem.fabric import steady_fabric
+
+    report = _module("calibration_report")
+    L = np.zeros((3, 3))
+    L[0, 1] = 1.0
+    for lam, psi in ((0.95, 0.26), (0.85, 0.37)):
+        A = report.model_transient(lam, psi, np.array([0.5, 5.0, 80.0]))
+        np.testing.assert_allclose(A[-1], steady_fabric(L, lam, psi), atol=1e-7)
+        assert A[0, 0, 0] < A[2, 0, 0] - 0.1, "the start is far from steady (the check is not vacuous)"

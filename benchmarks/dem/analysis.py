@@ -50,6 +50,8 @@ DATA_DIR = REPO / "granular_fem" / "data"
 DOC = REPO / "docs" / "dem.md"
 CSV_NAME = "dem_yade_clumps3d.csv"
 STATS_NAME = "dem_yade_clumps3d_stats.csv"
+TRANSIENTS_NAME = "dem_yade_clumps3d_transients.csv"
+TRANSIENT_BIN = 0.25  # strain per row of the transients file
 N_BLOCKS = 5
 LADDER_TOP = 0.1  # the I* of the first rung and its stays (run_cases.LADDER[0])
 
@@ -57,6 +59,7 @@ LADDER_TOP = 0.1  # the I* of the first rung and its stays (run_cases.LADDER[0])
 sys.path.insert(0, str(REPO))
 from granular_fem.calibration import DEM_CSV_COLUMNS as SCHEMA_COLS  # noqa: E402
 from granular_fem.calibration import DEM_SE_COLUMNS as SE_COLS  # noqa: E402
+from granular_fem.calibration import fit_relaxation  # noqa: E402
 
 QUANTITIES = [
     "I",
@@ -230,8 +233,8 @@ TREND_COLS = [f"slope_{q}{sfx}" for q in ("mu", "phi", "A11") for sfx in ("", "_
 ]
 
 
-def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, Path]:
-    """The calibration CSV (schema of granular_fem.calibration) and the full table with errors."""
+def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, Path, Path]:
+    """The calibration CSV (granular_fem.calibration's schema), the full table with errors, the transients."""
     results = sorted(
         results, key=lambda r: (r["meta"]["case"]["mu_p"], r["meta"]["case"]["Q"], -r["meta"]["case"]["I"])
     )
@@ -359,7 +362,51 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
                     _fmt(f[k]) if ok else "" for k in ("y_inf", "y_inf_se", "gamma_r", "gamma_r_se", "bias")
                 ]
             w.writerow(row)
-    return main_path, stats_path
+    return main_path, stats_path, write_transients(results, data_dir, header)
+
+
+def write_transients(results: list[dict], data_dir: Path = DATA_DIR, header: list[str] | None = None) -> Path:
+    """The fabric and mu along each I* = 0.1 stay from the isotropic start, in bins of TRANSIENT_BIN strain.
+
+    One row per (mu_p, Q > 1, bin): the start of the shear is strain 0, the grains' axes
+    are isotropic there (the compression keeps them so). For checking the fabric
+    equation's transient (not only its steady state) against the DEM.
+    """
+    rows = []
+    for r in sorted(results, key=lambda r: (r["meta"]["case"]["mu_p"], r["meta"]["case"]["Q"])):
+        c = r["meta"]["case"]
+        if c["Q"] == 1.0 or c["I"] != LADDER_TOP:
+            continue
+        strain, s = stay_samples(Path(c["out_dir"]))
+        edges = np.arange(0.0, strain.max() + 1e-9, TRANSIENT_BIN)
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            sel = (strain > a + 1e-9) & (strain <= b + 1e-9)
+            if not sel.any():
+                continue
+            A = np.array([[s[f"A{i}{j}"][sel].mean() for j in (1, 2, 3)] for i in (1, 2, 3)])
+            A /= np.trace(A)
+            T12 = (s["S12"] + s["K12"])[sel].mean()
+            T22 = (s["S22"] + s["K22"])[sel].mean()
+            rows.append(
+                [_fmt(c["mu_p"]), _fmt(c["Q"]), _fmt((c["Q"] - 1) / (c["Q"] + 1)), _fmt(0.5 * (a + b))]
+                + [f"{A[i, j]:.6f}" for i, j in ((0, 0), (0, 1), (1, 1), (2, 2), (0, 2), (1, 2))]
+                + [_fmt(T12 / -T22), _fmt(float(s["phi"][sel].mean()))]
+            )
+    path = data_dir / TRANSIENTS_NAME
+    head = (header or [])[:6] + [
+        f"# the I* = 0.1 stays (first rung and its continuations) from the start of the shear, means over "
+        f"bins of {TRANSIENT_BIN:g} strain (strain = bin centre); A renormalised to tr A = 1; mu = T12/|T22| "
+        "of the bin means; the averaged windows of these stays are in the other two files",
+        f"# written {datetime.date.today().isoformat()}",
+    ]
+    with path.open("w", newline="") as fh:
+        fh.write("\n".join(head) + "\n")
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(
+            ["mu_p", "aspect_ratio", "r_g", "strain", "A11", "A12", "A22", "A33", "A13", "A23", "mu", "phi"]
+        )
+        w.writerows(rows)
+    return path
 
 
 def table(results: list[dict]) -> str:
@@ -454,10 +501,9 @@ def relaxation(case_dir: Path, q: str = "A11", bin_strain: float = 0.5, start: f
     on, over the case and its ancestors at the same I* (stay_samples). Returns y_inf,
     gamma_r with standard errors from the fit's covariance (the bins are correlated, so
     these are optimistic) and, for the case's own averaging window, the window mean minus
-    y_inf ("bias": how far the window is from the fitted steady value).
+    y_inf ("bias": how far the window is from the fitted steady value); "resolved" is
+    granular_fem.calibration.RelaxationFit's (where False, y_inf is not to be used).
     """
-    from scipy.optimize import curve_fit
-
     strain, s = stay_samples(case_dir)
     y = s[q]
     edges = np.arange(start, strain.max() + 1e-9, bin_strain)
@@ -467,33 +513,20 @@ def relaxation(case_dir: Path, q: str = "A11", bin_strain: float = 0.5, start: f
         if sel.any():
             x.append(0.5 * (a + b))
             m.append(float(y[sel].mean()))
-    x, m = np.array(x), np.array(m)
-
-    def model(g, y_inf, dy, gamma_r):
-        return y_inf + dy * np.exp(-(g - start) / gamma_r)
-
-    p0 = (m[-1], m[0] - m[-1], 0.3 * (x[-1] - x[0]))
-    popt, pcov = curve_fit(model, x, m, p0=p0, maxfev=20000)
-    se = np.sqrt(np.diag(pcov))
-    # a relaxation is resolved when its strain scale is shorter than the span fitted and
-    # known to better than a factor 2; else (no trend, or a trend without visible end) the
-    # asymptote is an extrapolation the data do not support
-    resolved = bool(
-        np.isfinite(se).all() and popt[2] > 0 and popt[2] < x[-1] - x[0] and se[2] < 0.5 * popt[2]
-    )
+    f = fit_relaxation(np.array(x), np.array(m), start)
     case = json.loads((Path(case_dir) / "case.json").read_text())
     total = strain.max()
     window = strain > total - case["strain_average"] + 1e-9
     return {
-        "y_inf": float(popt[0]),
-        "y_inf_se": float(se[0]),
-        "gamma_r": float(popt[2]),
-        "gamma_r_se": float(se[2]),
+        "y_inf": f.y_inf,
+        "y_inf_se": f.y_inf_se,
+        "gamma_r": f.gamma_r,
+        "gamma_r_se": f.gamma_r_se,
         "window_mean": float(y[window].mean()),
-        "bias": float(y[window].mean() - popt[0]),
+        "bias": float(y[window].mean() - f.y_inf),
         "strain_end": float(total),
-        "rms": float(np.sqrt(np.mean((model(x, *popt) - m) ** 2))),
-        "resolved": resolved,
+        "rms": f.rms,
+        "resolved": f.resolved,
     }
 
 

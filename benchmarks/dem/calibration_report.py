@@ -18,7 +18,10 @@ Every number of the page comes from here (nothing typed by hand):
    from the fit's linearised covariance (DEM standard errors propagated) and from a
    parametric bootstrap over the DEM standard errors (every state redrawn, μ(I) of the
    spheres refitted: this includes the spheres' error, which the per-shape covariance does not);
-4. the structural N1 deficit: the law gives T11 = T22, the DEM N1/P > 0.
+4. the structural N1 deficit: the law gives T11 = T22, the DEM N1/P > 0;
+5. the fabric transient: A11 along the DEM's I* = 0.1 stay from the isotropic start
+   (dem_yade_clumps3d_transients.csv) against Nadler's equation integrated from A = 1/3
+   with Nadler's and the refitted λ, ψ, and the strain scales of the two relaxations.
 """
 
 from __future__ import annotations
@@ -41,15 +44,18 @@ from granular_fem.calibration import (  # noqa: E402
     DemState,
     fit_fabric_parameters,
     fit_mu_of_I,
+    fit_relaxation,
     load_dem_csv,
 )
-from granular_fem.fabric import steady_fabric  # noqa: E402
+from granular_fem.fabric import fabric_rhs, steady_fabric  # noqa: E402
 from granular_fem.plots import save_figure  # noqa: E402
 from granular_fem.scenes import calibration_box as cb  # noqa: E402
 from granular_fem.shape import GrainShape  # noqa: E402
 
 MAIN = DATA_DIR / "dem_yade_clumps3d.csv"
 STATS = DATA_DIR / "dem_yade_clumps3d_stats.csv"
+TRANSIENTS = DATA_DIR / "dem_yade_clumps3d_transients.csv"
+RELAX_START = 1.0  # the exponential fits of the transients start at this strain (as analysis.relaxation)
 DOC = REPO / "docs" / "calibration.md"
 FIG_DIR = REPO / "docs" / "figures"
 ALPHA = 0.4  # Nagy et al. 2017
@@ -586,6 +592,143 @@ def markdown(res: dict, figs: list[Path]) -> str:
     return "\n".join(out) + "\n"
 
 
+# ----------------------------------------------------------------------------- transient
+
+
+def load_transients(path: Path = TRANSIENTS) -> dict[tuple[float, float], dict[str, np.ndarray]]:
+    """{(mu_p, Q): {"strain", "A11", ..., "mu"}} from the transients file (empty if absent)."""
+    if not path.exists():
+        return {}
+    with path.open() as fh:
+        rows = list(csv.DictReader(ln for ln in fh if not ln.startswith("#")))
+    out: dict = {}
+    for r in rows:
+        k = (float(r["mu_p"]), float(r["aspect_ratio"]))
+        d = out.setdefault(k, {c: [] for c in r if c not in ("mu_p", "aspect_ratio", "r_g")})
+        for c in d:
+            d[c].append(float(r[c]))
+    return {k: {c: np.array(v) for c, v in d.items()} for k, d in out.items()}
+
+
+def model_transient(lam: float, psi: float, strain: np.ndarray) -> np.ndarray:
+    """A(γ) of Nadler's equation in simple shear (γ̇ = 1) from the isotropic A = 1/3: (n, 3, 3)."""
+    from scipy.integrate import solve_ivp
+
+    L = np.zeros((3, 3))
+    L[0, 1] = 1.0
+    sol = solve_ivp(
+        lambda t, a: fabric_rhs(a.reshape(3, 3), L, lam, psi).ravel(),
+        (0.0, float(strain.max())),
+        (np.eye(3) / 3.0).ravel(),
+        t_eval=strain,
+        rtol=1e-10,
+        atol=1e-12,
+        method="DOP853",
+    )
+    if not sol.success:
+        raise RuntimeError(f"model_transient: {sol.message}")
+    return sol.y.T.reshape(-1, 3, 3)
+
+
+def transients(fabfits: dict) -> dict:
+    """Per (mu_p, Q) with a DEM transient: the DEM series, both model series and their strain scales."""
+    out = {}
+    for k, d in load_transients().items():
+        if k not in fabfits:
+            continue
+        f, shape = fabfits[k]["fit"], fabfits[k]["nadler"]
+        x = d["strain"]
+        refit = model_transient(f.lam, f.psi, x)[:, 0, 0]
+        nadler = model_transient(shape.lam, shape.psi, x)[:, 0, 0]
+        row = {"strain": x, "dem": d["A11"], "refit": refit, "nadler": nadler, "lam_psi": (f.lam, f.psi)}
+        for name, y in (("dem", d["A11"]), ("refit", refit), ("nadler", nadler)):
+            fit = fit_relaxation(x, y, RELAX_START)
+            row[f"{name}_fit"] = fit if fit.resolved else None
+        out[k] = row
+    return out
+
+
+def transient_chart(tr: dict, fig_dir: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    Qs = sorted({Q for (_, Q) in tr})
+    colours = dict(zip(Qs, plt.cm.viridis(np.linspace(0.1, 0.9, len(Qs))), strict=True))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
+    for ax, mu_p in zip(axes, (0.0, 0.5), strict=True):
+        for (mp, Q), r in sorted(tr.items()):
+            if mp != mu_p:
+                continue
+            c = colours[Q]
+            ax.plot(r["strain"], r["dem"], "o", ms=2.5, color=c, label=f"Q = {Q:g} DEM")
+            ax.plot(r["strain"], r["refit"], "-", lw=1.2, color=c)
+            ax.plot(r["strain"], r["nadler"], ":", lw=1.0, color=c)
+        ax.set(
+            xlabel="shear strain γ from the start of the shear (I* = 0.1)",
+            ylabel="A11",
+            title=f"μ_p = {mu_p:g}: DEM (dots), Nadler's equation from A = 1/3 with the refit λ, ψ "
+            "(line) and Nadler's λ, ψ (dotted)",
+        )
+        ax.title.set_fontsize(8)
+        ax.legend(fontsize=7, loc="lower right")
+    return save_figure(fig, fig_dir / "calibration_fabric_transient.png")
+
+
+def transient_markdown(tr: dict, fig: Path | None) -> str:
+    out = [
+        "## 5. The fabric transient: is the equation's relaxation as slow as the DEM's?",
+        "",
+        "Sections 2 and 3 test the steady fabric only. The shear-reversal scene also needs the "
+        "equation's transient. Each DEM series is A11 along the I* = 0.1 stay (the first rung and "
+        "its continuations, 0.25-strain bins, `granular_fem/data/dem_yade_clumps3d_transients.csv`) "
+        "from the start of the shear, where the grains' axes are isotropic. The model is Nadler's "
+        "equation in simple shear from A = 1/3, with the λ, ψ refitted to the steady DEM fabric "
+        "(section 2) and with Nadler's λ(r_g), ψ(r_g). γ_r is the strain scale of "
+        f"y∞ + Δy exp(−(γ − {RELAX_START:g})/γ_r) fitted from γ = {RELAX_START:g} on, to the DEM "
+        "series and to each model series at the same strains; a ratio γ_r(DEM)/γ_r(model) above "
+        '1 means the grains align more slowly than the equation says. "Not resolved": the fit '
+        "does not pin the relaxation down (`granular_fem.calibration.RelaxationFit`).",
+        "",
+        "| μ_p | Q | λ, ψ refit | strain | A11 DEM (end) | A11 refit (end) | γ_r DEM | γ_r refit "
+        "| γ_r Nadler | γ_r DEM / refit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def g(fit):
+        return "not resolved" if fit is None else f"{fit.gamma_r:.2f}"
+
+    ratios = {}
+    for (mu_p, Q), r in sorted(tr.items()):
+        ratio = "–"
+        if r["dem_fit"] is not None and r["refit_fit"] is not None:
+            ratios[(mu_p, Q)] = r["dem_fit"].gamma_r / r["refit_fit"].gamma_r
+            ratio = f"{ratios[(mu_p, Q)]:.1f}"
+        dem_g = (
+            "not resolved"
+            if r["dem_fit"] is None
+            else f"{r['dem_fit'].gamma_r:.2f} ± {r['dem_fit'].gamma_r_se:.2f}"
+        )
+        out.append(
+            f"| {mu_p:g} | {Q:g} | {r['lam_psi'][0]:.3f}, {r['lam_psi'][1]:.3f} | {r['strain'][-1]:.1f} | "
+            f"{r['dem'][-1]:.3f} | {r['refit'][-1]:.3f} | {dem_g} | {g(r['refit_fit'])} | "
+            f"{g(r['nadler_fit'])} | {ratio} |"
+        )
+    if fig is not None:
+        out += ["", f"![DEM fabric transient against Nadler's equation](figures/{fig.name})"]
+    if ratios:
+        v = np.array(list(ratios.values()))
+        out += [
+            "",
+            f"γ_r(DEM)/γ_r(refit model) = {v.min():.1f}–{v.max():.1f} over {len(v)} series (median "
+            f"{np.median(v):.1f}). The γ_r of a DEM series depends on how long it was sheared (a "
+            "relaxation not yet ended fits longer); `docs/dem.md` lists the strain of each stay. The "
+            "±  of γ_r DEM is the fit's covariance on correlated bins (optimistic).",
+        ]
+    return "\n".join(out) + "\n"
+
+
 def _fabric_verdict(rows) -> str:
     """A verdict on Nadler's correlations, from the numbers of the fabric table."""
     lines = ["**Are Nadler's correlations right for these grains?** (from the table above)"]
@@ -635,10 +778,14 @@ def main(argv=None) -> int:
             "calibration_phi_eta.png",
         )
     ]
+    tr = transients(res["fabric"])
+    tr_fig = FIG_DIR / "calibration_fabric_transient.png" if tr else None
     if not args.print:
         cal_for_chart = {k: v for k, v in res["cal_ok"].items()}
         figs = charts(res["groups"], res["mu"], res["fabric"], cal_for_chart, FIG_DIR)
-    text = markdown(res, figs)
+        if tr:
+            tr_fig = transient_chart(tr, FIG_DIR)
+    text = markdown(res, figs) + ("\n" + transient_markdown(tr, tr_fig) if tr else "")
     if args.print:
         print(text)
     else:
