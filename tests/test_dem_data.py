@@ -189,6 +189,12 @@ def test_case_ladders_are_chains_from_the_isotropic_start():
     assert series == {(q, m) for q in rc.SHAPES for m in rc.FRICTIONS}
     for c in rc.check_cases():
         assert c["I"] == rc.LADDER[0] and (c["n_clumps"], c["seed"]) != (rc.BASE["n_clumps"], rc.BASE["seed"])
+    revs = [c for c in rc.reversal_cases() if c.get("reverse")]
+    assert len(revs) == len(rc.REVERSAL_SHAPES) * len(rc.FRICTIONS)
+    for c in revs:
+        parent = by_key[c["parent"]]
+        assert parent.get("stay") == len(rc.STAY) and parent["I"] == c["I"], "from the end of the stay"
+        assert rc.key(c).endswith("_rev") and not rc.superseded(c) and c["strain_transient"] == 0.0
 
 
 def _fake_state(Q, I, offset, g1, **values):
@@ -330,6 +336,16 @@ def test_smoke_case_runs_through_yade(tmp_path):
     assert 0.03 < r["I"][0] < 0.2
     assert 0.0 < r["mu"][0] < 0.6
     assert r["A_eig1"][0] + r["A_eig2"][0] + r["A_eig3"][0] == pytest.approx(1.0, abs=1e-6)
+    # sheared back from the smoke state: the shear stress changes sign at once, the fabric turns
+    back = run_cases.run_case(run_cases.SMOKE_REVERSE, tmp_path)
+    rd = tmp_path / run_cases.key(run_cases.SMOKE_REVERSE)
+    assert back["status"] == "done", (rd / "yade.log").read_text()[-2000:]
+    s0, s1 = analysis.load_samples(d / "samples.csv"), analysis.load_samples(rd / "samples.csv")
+    assert np.all(s1["gdot"] < 0) and np.all(s0["gdot"] > 0)
+    assert s1["strain"][-1] == pytest.approx(0.3, abs=0.03), "strain counts up in both directions"
+    mu1 = (s1["S12"] + s1["K12"]) / -(s1["S22"] + s1["K22"])
+    assert np.mean(mu1[len(mu1) // 2 :]) < -0.05, "the shear stress follows the reversed shear"
+    assert s1["A12"][-1] < s0["A12"][-1] - 0.05, "the grains rotate back"
 
 
 TRANSIENTS_CSV = DATA_DIR / "dem_yade_clumps3d_transients.csv"

@@ -89,7 +89,13 @@ def key(case: dict) -> str:
     k = f"Q{case['Q']:g}_mu{case['mu_p']:g}_I{case['I']:g}_N{case['n_clumps']}_s{case['seed']}"
     if case.get("extension"):
         k += "_ext" + (f"{case['stay']}" if case.get("stay", 1) > 1 else "")
+    if case.get("reverse"):
+        k += "_rev"
     return k + ("_g2" if case.get("ladder") == 2 else "")
+
+
+# the smoke case sheared back (CI: the reversal path of shear_cell.py)
+SMOKE_REVERSE = dict(SMOKE, strain_transient=0.0, strain_average=0.3, parent=key(SMOKE), reverse=True)
 
 
 def series_cases(Q: float, mu_p: float, **base) -> list[dict]:
@@ -123,7 +129,12 @@ def series_cases(Q: float, mu_p: float, **base) -> list[dict]:
 
 def superseded(case: dict) -> bool:
     """A generation-1 rung below the first (see LADDER's comment)."""
-    return bool(case.get("parent")) and not case.get("extension") and case.get("ladder") != 2
+    return (
+        bool(case.get("parent"))
+        and not case.get("extension")
+        and case.get("ladder") != 2
+        and not case.get("reverse")
+    )
 
 
 def production_cases() -> list[dict]:
@@ -134,6 +145,27 @@ def production_cases() -> list[dict]:
 # short and one long grain, frictionless, with 1000 grains and with another seed of 300 grains.
 CHECK_SHAPES = (2.0, 5.0)
 CHECK_VARIANTS = ({"n_clumps": 1000}, {"seed": 2025})
+
+
+# Shear reversal: the state at the end of the I* = 0.1 stay (strain 11) sheared the other way
+# (v = -|gdot| x2 e1) for REVERSAL_STRAIN, every sample kept: how fast the fabric and mu turn.
+REVERSAL_SHAPES = (2.0, 3.0, 5.0)
+REVERSAL_STRAIN = 4.0
+
+
+def reversal_cases() -> list[dict]:
+    out = []
+    for mu_p in FRICTIONS:
+        for Q in REVERSAL_SHAPES:
+            series = series_cases(Q, mu_p)
+            stay = [c for c in series if c["I"] == LADDER[0] and c.get("extension")][-1]
+            rev = dict(
+                stay, strain_transient=0.0, strain_average=REVERSAL_STRAIN, parent=key(stay), reverse=True
+            )
+            rev.pop("extension", None)
+            rev.pop("stay", None)
+            out.extend([*[c for c in series if c["I"] == LADDER[0]], rev])
+    return out
 
 
 def check_cases() -> list[dict]:
@@ -345,6 +377,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--checks", action="store_true", help="the finite-size and seed checks (check_cases) instead"
     )
+    ap.add_argument("--reversals", action="store_true", help="the shear reversals (reversal_cases) instead")
     ap.add_argument(
         "--deadline",
         help="UTC time HH:MM; no case starts whose estimated run time would end past it",
@@ -356,7 +389,7 @@ def main(argv=None) -> int:
     if args.smoke:
         r = run_case(SMOKE, args.run_dir)
         return 0 if r["status"] in ("done", "cached") else 1
-    everything = check_cases() if args.checks else production_cases()
+    everything = reversal_cases() if args.reversals else check_cases() if args.checks else production_cases()
     cases = [
         c
         for c in everything

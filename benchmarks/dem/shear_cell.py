@@ -91,7 +91,9 @@ Q = float(CASE["Q"])
 Z_MEMBERS = member_offsets(Q, CASE["spacing_max"])
 VOL, I_AX, I_TR = union_mass_properties(Z_MEMBERS)
 D_V = (6.0 * VOL / math.pi) ** (1.0 / 3.0)  # volume-equivalent diameter, the length of I
-GDOT = CASE["I"] / D_V  # I = gdot d_v sqrt(rho/P)
+RATE = CASE["I"] / D_V  # |gdot|: I = |gdot| d_v sqrt(rho/P)
+# a reversal (case "reverse") shears the other way: v = -|gdot| x2 e1 from the parent's state
+GDOT = -RATE if CASE.get("reverse") else RATE
 # Hertz-Mindlin contact: F_n = (4/3) E* sqrt(R*) delta^(3/2), R* = d/4 for two spheres, plus the
 # viscous damping that gives the normal restitution e_n. Its stiffness at a force of 10 P d^2 sets dt.
 E_STAR = CASE["E_star"] * P
@@ -241,8 +243,8 @@ def control():
     else:
         # dilate at a rate proportional to the stress error, on the time scale of the shear
         e = (-S[1, 1] - STATE["yy_target"]) / P
-        rmax = CASE["max_dilation_rate"] * GDOT
-        r = max(-rmax, min(rmax, CASE["control_gain"] * GDOT * e))
+        rmax = CASE["max_dilation_rate"] * RATE
+        r = max(-rmax, min(rmax, CASE["control_gain"] * RATE * e))
         # built afresh: reading O.cell.velGrad returns the value of the current step, not the
         # one assigned for the next (Yade defers the assignment to NewtonIntegrator)
         Lg = Matrix3(0, GDOT, 0, 0, r, 0, 0, 0, 0)
@@ -271,7 +273,7 @@ def needs_flip(H):
 
 
 def shear_strain():
-    return 0.0 if STATE["phase"] != "shear" else GDOT * (O.time - STATE["t_shear"])
+    return 0.0 if STATE["phase"] != "shear" else RATE * (O.time - STATE["t_shear"])
 
 
 def start_shear():
@@ -342,7 +344,7 @@ def main():
         n_samples = prog["n_samples"]
         print(
             f"[shear_cell] resumed at iter {O.iter}, "
-            f"strain {GDOT * (O.time - STATE.get('t_shear', O.time)):.3f}"
+            f"strain {RATE * (O.time - STATE.get('t_shear', O.time)):.3f}"
         )
     else:
         if CASE.get("parent"):
@@ -367,7 +369,7 @@ def main():
     if old:
         O.engines[-1].prevVelGrad = old[0].prevVelGrad
     O.dt = DT
-    steps_per_sample = max(1, int(round(CASE["sample_strain"] / (GDOT * DT))))
+    steps_per_sample = max(1, int(round(CASE["sample_strain"] / (RATE * DT))))
     total = CASE["strain_transient"] + CASE["strain_average"]
     next_ckpt = shear_strain() + CASE["checkpoint_strain"]
     cpu0 = cpu_seconds()
