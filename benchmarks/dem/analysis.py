@@ -52,6 +52,9 @@ CSV_NAME = "dem_yade_clumps3d.csv"
 STATS_NAME = "dem_yade_clumps3d_stats.csv"
 TRANSIENTS_NAME = "dem_yade_clumps3d_transients.csv"
 TRANSIENT_BIN = 0.25  # strain per row of the transients file
+REVERSAL_NAME = "dem_yade_clumps3d_reversal.csv"
+REVERSAL_BIN = 0.1  # strain per row of the reversal file
+REVERSAL_BEFORE = 1.0  # strain of the stay before the reversal kept in the file
 N_BLOCKS = 5
 LADDER_TOP = 0.1  # the I* of the first rung and its stays (run_cases.LADDER[0])
 
@@ -379,24 +382,71 @@ def write_transients(results: list[dict], data_dir: Path = DATA_DIR, header: lis
             continue
         strain, s = stay_samples(Path(c["out_dir"]))
         edges = np.arange(0.0, strain.max() + 1e-9, TRANSIENT_BIN)
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
-            sel = (strain > a + 1e-9) & (strain <= b + 1e-9)
-            if not sel.any():
-                continue
-            A = np.array([[s[f"A{i}{j}"][sel].mean() for j in (1, 2, 3)] for i in (1, 2, 3)])
-            A /= np.trace(A)
-            T12 = (s["S12"] + s["K12"])[sel].mean()
-            T22 = (s["S22"] + s["K22"])[sel].mean()
-            rows.append(
-                [_fmt(c["mu_p"]), _fmt(c["Q"]), _fmt((c["Q"] - 1) / (c["Q"] + 1)), _fmt(0.5 * (a + b))]
-                + [f"{A[i, j]:.6f}" for i, j in ((0, 0), (0, 1), (1, 1), (2, 2), (0, 2), (1, 2))]
-                + [_fmt(T12 / -T22), _fmt(float(s["phi"][sel].mean()))]
-            )
+        rows += _binned_rows(
+            strain, s, edges, [_fmt(c["mu_p"]), _fmt(c["Q"]), _fmt((c["Q"] - 1) / (c["Q"] + 1))]
+        )
     path = data_dir / TRANSIENTS_NAME
     head = (header or [])[:6] + [
         f"# the I* = 0.1 stays (first rung and its continuations) from the start of the shear, means over "
         f"bins of {TRANSIENT_BIN:g} strain (strain = bin centre); A renormalised to tr A = 1; mu = T12/|T22| "
         "of the bin means; the averaged windows of these stays are in the other two files",
+        f"# written {datetime.date.today().isoformat()}",
+    ]
+    with path.open("w", newline="") as fh:
+        fh.write("\n".join(head) + "\n")
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(
+            ["mu_p", "aspect_ratio", "r_g", "strain", "A11", "A12", "A22", "A33", "A13", "A23", "mu", "phi"]
+        )
+        w.writerows(rows)
+    return path
+
+
+def _binned_rows(strain, s, edges, lead):
+    rows = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        sel = (strain > a + 1e-9) & (strain <= b + 1e-9)
+        if not sel.any():
+            continue
+        A = np.array([[s[f"A{i}{j}"][sel].mean() for j in (1, 2, 3)] for i in (1, 2, 3)])
+        A /= np.trace(A)
+        T12 = (s["S12"] + s["K12"])[sel].mean()
+        T22 = (s["S22"] + s["K22"])[sel].mean()
+        rows.append(
+            lead
+            + [_fmt(0.5 * (a + b))]
+            + [f"{A[i, j]:.6f}" for i, j in ((0, 0), (0, 1), (1, 1), (2, 2), (0, 2), (1, 2))]
+            + [_fmt(T12 / -T22), _fmt(float(s["phi"][sel].mean()))]
+        )
+    return rows
+
+
+def write_reversals(
+    case_dirs: list[Path], data_dir: Path = DATA_DIR, header: list[str] | None = None
+) -> Path:
+    """The fabric, mu (signed) and phi across each shear reversal, in bins of REVERSAL_BIN strain.
+
+    Strain 0 is the reversal; negative strains are the last REVERSAL_BEFORE of the stay
+    before it (sheared v = +|gdot| x2 e1), positive ones after (v = -|gdot| x2 e1).
+    """
+    rows = []
+    for d in case_dirs:
+        c = json.loads((d / "case.json").read_text())
+        parent = Path(c["parent"])
+        sp, pp = stay_samples(parent)
+        sr = load_samples(d / "samples.csv")
+        strain = np.concatenate([sp - sp.max(), sr["strain"]])
+        s = {k: np.concatenate([pp[k], sr[k]]) for k in sr}
+        edges = np.arange(-REVERSAL_BEFORE, sr["strain"].max() + 1e-9, REVERSAL_BIN)
+        lead = [_fmt(c["mu_p"]), _fmt(c["Q"]), _fmt((c["Q"] - 1) / (c["Q"] + 1))]
+        rows += _binned_rows(strain, s, edges, lead)
+    path = data_dir / REVERSAL_NAME
+    head = (header or [])[:6] + [
+        "# shear reversal at I* = 0.1: the state at the end of the stay (strain 11) sheared back; "
+        f"strain 0 is the reversal, negative strains the last {REVERSAL_BEFORE:g} of the stay "
+        "(v = +|gdot| x2 e1), positive ones after it (v = -|gdot| x2 e1); means over bins of "
+        f"{REVERSAL_BIN:g} strain (strain = bin centre); A renormalised to tr A = 1; "
+        "mu = T12/|T22| (its sign is the shear direction's)",
         f"# written {datetime.date.today().isoformat()}",
     ]
     with path.open("w", newline="") as fh:
@@ -675,6 +725,12 @@ def main(argv=None) -> int:
     if not args.print:
         for p in write_tables(results, args.data_dir):
             print("wrote", p)
+        revs = finished_cases(
+            args.run_dir, [run_cases.key(c) for c in run_cases.reversal_cases() if c.get("reverse")]
+        )
+        if revs:
+            header = args.data_dir.joinpath(CSV_NAME).read_text().splitlines()
+            print("wrote", write_reversals(revs, args.data_dir, header))
     return 0
 
 
