@@ -385,3 +385,22 @@ def test_model_transient_ends_at_the_steady_fabric():
         A = report.model_transient(lam, psi, np.array([0.5, 5.0, 80.0]))
         np.testing.assert_allclose(A[-1], steady_fabric(L, lam, psi), atol=1e-7)
         assert A[0, 0, 0] < A[2, 0, 0] - 0.1, "the start is far from steady (the check is not vacuous)"
+
+
+def test_reversal_model_and_zero_crossing():
+    """Reversed, Nadler's equation from its steady fabric turns A12 through 0 and ends at the mirror state."""
+    from granular_fem.fabric import steady_fabric
+
+    report = _module("calibration_report")
+    L = np.zeros((3, 3))
+    L[0, 1] = 1.0
+    A0 = steady_fabric(L, 0.9, 0.3)
+    x = np.linspace(0.0, 60.0, 601)
+    A = report.model_transient(0.9, 0.3, x, A0=A0, sign=-1.0)
+    mirror = A0 * np.array([[1, -1, 1], [-1, 1, 1], [1, 1, 1]])
+    np.testing.assert_allclose(A[-1], mirror, atol=1e-7)
+    g0 = report.zero_crossing(x, A[:, 0, 1])
+    assert 0.0 < g0 < 5.0
+    k = np.searchsorted(x, g0)
+    assert A[k - 1, 0, 1] > 0.0 >= A[k, 0, 1]
+    assert math.isnan(report.zero_crossing(x, np.ones_like(x)))

@@ -21,7 +21,10 @@ Every number of the page comes from here (nothing typed by hand):
 4. the structural N1 deficit: the law gives T11 = T22, the DEM N1/P > 0;
 5. the fabric transient: A11 along the DEM's I* = 0.1 stay from the isotropic start
    (dem_yade_clumps3d_transients.csv) against Nadler's equation integrated from A = 1/3
-   with Nadler's and the refitted λ, ψ, and the strain scales of the two relaxations.
+   with Nadler's and the refitted λ, ψ, and the strain scales of the two relaxations;
+6. the shear reversal: A12 and μ across the DEM's reversals (dem_yade_clumps3d_reversal.csv)
+   against Nadler's equation from the DEM's fabric at the reversal, and the strain at which
+   A12 changes sign.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from granular_fem.shape import GrainShape  # noqa: E402
 MAIN = DATA_DIR / "dem_yade_clumps3d.csv"
 STATS = DATA_DIR / "dem_yade_clumps3d_stats.csv"
 TRANSIENTS = DATA_DIR / "dem_yade_clumps3d_transients.csv"
+REVERSALS = DATA_DIR / "dem_yade_clumps3d_reversal.csv"
 RELAX_START = 1.0  # the exponential fits of the transients start at this strain (as analysis.relaxation)
 DOC = REPO / "docs" / "calibration.md"
 FIG_DIR = REPO / "docs" / "figures"
@@ -610,16 +614,18 @@ def load_transients(path: Path = TRANSIENTS) -> dict[tuple[float, float], dict[s
     return {k: {c: np.array(v) for c, v in d.items()} for k, d in out.items()}
 
 
-def model_transient(lam: float, psi: float, strain: np.ndarray) -> np.ndarray:
-    """A(γ) of Nadler's equation in simple shear (γ̇ = 1) from the isotropic A = 1/3: (n, 3, 3)."""
+def model_transient(
+    lam: float, psi: float, strain: np.ndarray, A0: np.ndarray | None = None, sign: float = 1.0
+) -> np.ndarray:
+    """A(γ) of Nadler's equation in simple shear v = sign γ̇ x2 e1 (γ̇ = 1) from A0 (default 1/3): (n, 3, 3)."""
     from scipy.integrate import solve_ivp
 
     L = np.zeros((3, 3))
-    L[0, 1] = 1.0
+    L[0, 1] = sign
     sol = solve_ivp(
         lambda t, a: fabric_rhs(a.reshape(3, 3), L, lam, psi).ravel(),
         (0.0, float(strain.max())),
-        (np.eye(3) / 3.0).ravel(),
+        (np.eye(3) / 3.0 if A0 is None else np.asarray(A0, dtype=float)).ravel(),
         t_eval=strain,
         rtol=1e-10,
         atol=1e-12,
@@ -729,6 +735,103 @@ def transient_markdown(tr: dict, fig: Path | None) -> str:
     return "\n".join(out) + "\n"
 
 
+def zero_crossing(x: np.ndarray, y: np.ndarray) -> float:
+    """First x > 0 where y (positive before) reaches 0, linear between points; NaN if it does not."""
+    idx = np.nonzero((x > 0) & (y <= 0))[0]
+    if not idx.size:
+        return float("nan")
+    k = idx[0]
+    if k == 0:
+        return float(x[0])
+    return float(x[k - 1] + (x[k] - x[k - 1]) * y[k - 1] / (y[k - 1] - y[k]))
+
+
+def reversals(fabfits: dict) -> dict:
+    """Per (mu_p, Q) reversed in the DEM: its series, and the model from the DEM's A at the reversal."""
+    out = {}
+    for k, d in load_transients(REVERSALS).items():
+        if k not in fabfits:
+            continue
+        x = d["strain"]
+        before = (x < 0) & (x > -0.5)  # the last half strain unit before the reversal
+        A0 = np.array([[d[f"A{min(i, j)}{max(i, j)}"][before].mean() for j in (1, 2, 3)] for i in (1, 2, 3)])
+        A0 /= np.trace(A0)
+        after = x > 0
+        xs = np.concatenate([[0.0], x[after]])
+        f, shape = fabfits[k]["fit"], fabfits[k]["nadler"]
+        row = {"strain": x, "dem_A12": d["A12"], "dem_mu": d["mu"], "A0": A0, "model_strain": xs}
+        for name, (lam, psi) in (("refit", (f.lam, f.psi)), ("nadler", (shape.lam, shape.psi))):
+            A = model_transient(lam, psi, xs, A0=A0, sign=-1.0)
+            row[f"{name}_A12"] = A[:, 0, 1]
+            row[f"{name}_gamma0"] = zero_crossing(xs, A[:, 0, 1])
+        row["dem_gamma0"] = zero_crossing(x, d["A12"])
+        row["dem_mu_before"] = float(d["mu"][before].mean())
+        row["dem_mu_after"] = float(d["mu"][x > x.max() - 1.0].mean())
+        row["dem_mu_min"] = float(np.min(np.abs(d["mu"][after])))
+        out[k] = row
+    return out
+
+
+def reversal_chart(rv: dict, fig_dir: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    Qs = sorted({Q for (_, Q) in rv})
+    colours = dict(zip(Qs, plt.cm.viridis(np.linspace(0.1, 0.9, len(Qs))), strict=True))
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for col, mu_p in enumerate((0.0, 0.5)):
+        for (mp, Q), r in sorted(rv.items()):
+            if mp != mu_p:
+                continue
+            c = colours[Q]
+            axes[0, col].plot(r["strain"], r["dem_A12"], "o", ms=2.5, color=c, label=f"Q = {Q:g} DEM")
+            axes[0, col].plot(r["model_strain"], r["refit_A12"], "-", lw=1.2, color=c)
+            axes[0, col].plot(r["model_strain"], r["nadler_A12"], ":", lw=1.0, color=c)
+            axes[1, col].plot(r["strain"], r["dem_mu"], "o-", ms=2.5, lw=0.6, color=c, label=f"Q = {Q:g}")
+        axes[0, col].axhline(0.0, color="0.6", lw=0.6)
+        axes[1, col].axhline(0.0, color="0.6", lw=0.6)
+        axes[0, col].set(
+            ylabel="A12",
+            title=f"μ_p = {mu_p:g}: DEM (dots), Nadler's equation from the DEM's A at the reversal, "
+            "refit λ, ψ (line), Nadler's (dotted)",
+        )
+        axes[0, col].title.set_fontsize(8)
+        axes[1, col].set(xlabel="shear strain from the reversal (I* = 0.1)", ylabel="μ = T12/|T22| (DEM)")
+        axes[0, col].legend(fontsize=7)
+        axes[1, col].legend(fontsize=7)
+    return save_figure(fig, fig_dir / "calibration_reversal.png")
+
+
+def reversal_markdown(rv: dict, fig: Path | None) -> str:
+    out = [
+        "## 6. Shear reversal: how fast do the grains turn?",
+        "",
+        "The shear-channel scene reverses the shear. In the DEM, the state at the end of the "
+        "I* = 0.1 stay (strain 11) is sheared back at the same rate "
+        "(`benchmarks/dem/run_cases.py --reversals`, `granular_fem/data/dem_yade_clumps3d_reversal.csv`). "
+        "The model is Nadler's equation under the reversed shear, started from the DEM's own "
+        "fabric (the mean over the last half strain unit before the reversal), with the refitted "
+        "and with Nadler's λ, ψ. γ₀ is the strain after the reversal at which A12 changes sign "
+        "(the grains pass the gradient-normal orientation). μ before is its mean over the last "
+        "half strain unit before the reversal, μ after over the last strain unit of the run; "
+        "min |μ| is the smallest |μ| of a 0.1-strain bin after the reversal.",
+        "",
+        "| μ_p | Q | γ₀ DEM | γ₀ refit | γ₀ Nadler | μ before | min \\|μ\\| after | μ at the end |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (mu_p, Q), r in sorted(rv.items()):
+        g0 = " | ".join(f"{r[k]:.2f}" for k in ("dem_gamma0", "refit_gamma0", "nadler_gamma0"))
+        out.append(
+            f"| {mu_p:g} | {Q:g} | {g0} | "
+            f"{r['dem_mu_before']:.3f} | {r['dem_mu_min']:.3f} | {r['dem_mu_after']:.3f} |"
+        )
+    if fig is not None:
+        out += ["", f"![DEM shear reversal against Nadler's equation](figures/{fig.name})"]
+    return "\n".join(out) + "\n"
+
+
 def _fabric_verdict(rows) -> str:
     """A verdict on Nadler's correlations, from the numbers of the fabric table."""
     lines = ["**Are Nadler's correlations right for these grains?** (from the table above)"]
@@ -785,7 +888,15 @@ def main(argv=None) -> int:
         figs = charts(res["groups"], res["mu"], res["fabric"], cal_for_chart, FIG_DIR)
         if tr:
             tr_fig = transient_chart(tr, FIG_DIR)
-    text = markdown(res, figs) + ("\n" + transient_markdown(tr, tr_fig) if tr else "")
+    rv = reversals(res["fabric"])
+    rv_fig = FIG_DIR / "calibration_reversal.png" if rv else None
+    if rv and not args.print:
+        rv_fig = reversal_chart(rv, FIG_DIR)
+    text = (
+        markdown(res, figs)
+        + ("\n" + transient_markdown(tr, tr_fig) if tr else "")
+        + ("\n" + reversal_markdown(rv, rv_fig) if rv else "")
+    )
     if args.print:
         print(text)
     else:
