@@ -30,7 +30,10 @@ I_THETA = I_0 * (math.tan(THETA) - MU_S) / (MU_2 - math.tan(THETA))
 
 
 def u_exact(y):
-    return 2.0 / 3.0 * I_THETA / D_G * math.sqrt(G * math.cos(THETA)) * (H**1.5 - (H - y) ** 1.5)
+    # depth clipped at 0: interpolation points of the top facet may lie 1e-16 above y = H
+    # (dolfinx 0.9's mesh coordinates), where (h - y)^1.5 would be NaN
+    depth = np.maximum(H - np.asarray(y, dtype=float), 0.0)
+    return 2.0 / 3.0 * I_THETA / D_G * math.sqrt(G * math.cos(THETA)) * (H**1.5 - depth**1.5)
 
 
 def solve_bagnold(ny: int, comm=None, delta: float = 1e-4, initial_velocity: bool = True):
