@@ -822,7 +822,11 @@ def reversal_markdown(rv: dict, fig: Path | None) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for (mu_p, Q), r in sorted(rv.items()):
-        g0 = " | ".join(f"{r[k]:.2f}" for k in ("dem_gamma0", "refit_gamma0", "nadler_gamma0"))
+        end = float(r["strain"].max())
+        g0 = " | ".join(
+            f"{r[k]:.2f}" if math.isfinite(r[k]) else f"> {end:.1f}"
+            for k in ("dem_gamma0", "refit_gamma0", "nadler_gamma0")
+        )
         out.append(
             f"| {mu_p:g} | {Q:g} | {g0} | "
             f"{r['dem_mu_before']:.3f} | {r['dem_mu_min']:.3f} | {r['dem_mu_after']:.3f} |"
