@@ -813,8 +813,9 @@ def reversal_markdown(rv: dict, fig: Path | None) -> str:
         "(`benchmarks/dem/run_cases.py --reversals`, `granular_fem/data/dem_yade_clumps3d_reversal.csv`). "
         "The model is Nadler's equation under the reversed shear, started from the DEM's own "
         "fabric (the mean over the last half strain unit before the reversal), with the refitted "
-        "and with Nadler's λ, ψ. γ₀ is the strain after the reversal at which A12 changes sign "
-        "(the grains pass the gradient-normal orientation). μ before is its mean over the last "
+        "and with Nadler's λ, ψ. γ₀ is the strain after the reversal at which A12 changes sign, "
+        "i.e. takes the sign of the reversed shear (the grains' mean axis has turned to the new "
+        "shear's side of the flow direction). μ before is its mean over the last "
         "half strain unit before the reversal, μ after over the last strain unit of the run; "
         "min |μ| is the smallest |μ| of a 0.1-strain bin after the reversal.",
         "",
