@@ -638,9 +638,23 @@ def load_states(run_dir: Path, cases: list[dict], key) -> list[dict]:
     return results
 
 
-def check_markdown(production: list[dict], checks: list[dict]) -> str:
-    """The finite-size and seed checks against the production state at the same (Q, mu_p, I*).
+def ladder_position(case: dict) -> tuple:
+    """Where a case sits in its series (the same for every N and seed): I*, stay, ladder."""
+    return (
+        case["Q"],
+        case["mu_p"],
+        case["I"],
+        bool(case.get("extension")),
+        case.get("stay", 1),
+        case.get("ladder", 1),
+    )
 
+
+def check_markdown(production: list[dict], checks: list[dict]) -> str:
+    """The finite-size and seed checks against the production case at the same place of its series.
+
+    Each check state is compared with the production state of the same (Q, mu_p, I*) and the
+    same position along the ladder (ladder_position), i.e. after the same strain history.
     z = (check - production) / sqrt(se_check^2 + se_production^2): |z| > 2 is a difference the
     block errors do not explain.
     """
@@ -654,29 +668,34 @@ def check_markdown(production: list[dict], checks: list[dict]) -> str:
         + ") | CPU s |",
         "|" + "---|" * (9 + len(qs)),
     ]
-    ref = {(r["meta"]["case"]["Q"], r["meta"]["case"]["mu_p"], r["meta"]["case"]["I"]): r for r in production}
-    rows = sorted(checks, key=lambda r: (r["meta"]["case"]["Q"], r["meta"]["case"]["n_clumps"]))
-    for q_shape in sorted({r["meta"]["case"]["Q"] for r in rows}):
-        group = [r for r in rows if r["meta"]["case"]["Q"] == q_shape]
-        c0 = group[0]["meta"]["case"]
-        base = ref.get((c0["Q"], c0["mu_p"], c0["I"]))
-        for r in ([base] if base else []) + group:
-            c = r["meta"]["case"]
-            vals = " | ".join(f"{r[q][0]:.3f} ± {r[q][1]:.3f}" if q in r else "–" for q in qs)
-            if r is base:
-                z = "reference"
-            else:
-                z = ", ".join(
-                    f"{(r[q][0] - base[q][0]) / math.hypot(r[q][1], base[q][1]):+.1f}"
-                    if base is not None and q in r and q in base
-                    else "–"
-                    for q in qs
-                )
-            out.append(
-                f"| {c['Q']:g} | {c['mu_p']:g} | {c['I']:g} | {c['n_clumps']} | {c['seed']} | "
-                f"{window_label(r)} | {vals} | {'yes' if r['stationary'] else '**no**'} | {z} | "
-                f"{r['meta']['done']['cpu_s']:.0f} |"
-            )
+    ref = {ladder_position(r["meta"]["case"]): r for r in production}
+    shown = set()
+
+    def row(r, z):
+        c = r["meta"]["case"]
+        vals = " | ".join(f"{r[q][0]:.3f} ± {r[q][1]:.3f}" if q in r else "–" for q in qs)
+        return (
+            f"| {c['Q']:g} | {c['mu_p']:g} | {c['I']:g} | {c['n_clumps']} | {c['seed']} | "
+            f"{window_label(r)} | {vals} | {'yes' if r['stationary'] else '**no**'} | {z} | "
+            f"{r['meta']['done']['cpu_s']:.0f} |"
+        )
+
+    rows = sorted(
+        checks,
+        key=lambda r: (r["meta"]["case"]["Q"], r["meta"]["case"]["n_clumps"], r["meta"]["case"]["seed"]),
+    )
+    for r in rows:
+        base = ref.get(ladder_position(r["meta"]["case"]))
+        if base is not None and id(base) not in shown:
+            out.append(row(base, "reference"))
+            shown.add(id(base))
+        z = ", ".join(
+            f"{(r[q][0] - base[q][0]) / math.hypot(r[q][1], base[q][1]):+.1f}"
+            if base is not None and q in r and q in base
+            else "–"
+            for q in qs
+        )
+        out.append(row(r, z))
     return "\n".join(out)
 
 
@@ -699,7 +718,8 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true", help="print Markdown tables only")
     ap.add_argument("--update-doc", action="store_true", help="rewrite the tables of docs/dem.md too")
     args = ap.parse_args(argv)
-    results = load_states(args.run_dir, run_cases.production_cases(), run_cases.key)
+    all_results = load_states(args.run_dir, run_cases.production_cases(), run_cases.key)
+    results = all_results
     if not results:
         print("no finished case")
         return 1
@@ -710,7 +730,7 @@ def main(argv=None) -> int:
     if args.markdown:
         print(markdown(results))
         if checks:
-            print("\n" + check_markdown(results, checks))
+            print("\n" + check_markdown(all_results, checks))
         print("\n" + relaxation_markdown(results + checks))
         return 0
     print(table(results))
@@ -718,7 +738,7 @@ def main(argv=None) -> int:
     if args.update_doc:
         text = _replace_between(DOC.read_text(), "tables", markdown(results))
         if checks:
-            text = _replace_between(text, "checks", check_markdown(results, checks))
+            text = _replace_between(text, "checks", check_markdown(all_results, checks))
         text = _replace_between(text, "relaxation", relaxation_markdown(results + checks))
         DOC.write_text(text)
         print("wrote", DOC)
