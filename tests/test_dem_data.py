@@ -189,6 +189,10 @@ def test_case_ladders_are_chains_from_the_isotropic_start():
     assert series == {(q, m) for q in rc.SHAPES for m in rc.FRICTIONS}
     for c in rc.check_cases():
         assert c["I"] == rc.LADDER[0] and (c["n_clumps"], c["seed"]) != (rc.BASE["n_clumps"], rc.BASE["seed"])
+    checks = rc.check_cases()
+    series = rc.group_series([c for c in checks if c.get("stay") == 2], checks)
+    assert len(series) == len(rc.CHECK_SHAPES) * len(rc.CHECK_VARIANTS), "N and seed variants run apart"
+    assert all([c.get("stay", 1) for c in s] == [1, 1, 2] for s in series.values())
     revs = [c for c in rc.reversal_cases() if c.get("reverse")]
     assert len(revs) == len(rc.REVERSAL_SHAPES) * len(rc.FRICTIONS)
     for c in revs:

@@ -185,6 +185,18 @@ def chain(case: dict, cases: list[dict]) -> list[dict]:
     return out
 
 
+def group_series(cases: list[dict], everything: list[dict]) -> dict[tuple, list[dict]]:
+    """The selected cases with their ancestors (a rung needs its parent), one ordered list per series.
+
+    A series is one (mu_p, Q, N, seed): its cases run one after the other, series side by side.
+    """
+    series: dict[tuple, list] = {}
+    for c in cases:
+        s = series.setdefault((c["mu_p"], c["Q"], c["n_clumps"], c["seed"]), [])
+        s.extend(a for a in chain(c, everything) if a not in s)
+    return series
+
+
 def wall_per_cpu(run_dir: Path) -> float:
     """Wall time per CPU second of the most recently finished case (>= 1; the machine's load)."""
     done = sorted(run_dir.glob("*/done.json"), key=lambda p: p.stat().st_mtime)
@@ -402,11 +414,7 @@ def main(argv=None) -> int:
         for c in cases:
             print(key(c), "done" if is_done(c, args.run_dir) else "")
         return 0
-    # a rung needs its parent: each selected case brings its chain of ancestors
-    series: dict[tuple, list] = {}
-    for c in cases:
-        s = series.setdefault((c["mu_p"], c["Q"]), [])
-        s.extend(a for a in chain(c, everything) if a not in s)
+    series = group_series(cases, everything)
     budget = {"used": 0.0, "limit": args.cpu_budget}
     if args.deadline:
         hh, mm = (int(x) for x in args.deadline.split(":"))
