@@ -674,11 +674,14 @@ def transient_chart(tr: dict, fig_dir: Path) -> Path:
         ax.set(
             xlabel="shear strain γ from the start of the shear (I* = 0.1)",
             ylabel="A11",
-            title=f"μ_p = {mu_p:g}: DEM (dots), Nadler's equation from A = 1/3 with the refit λ, ψ "
-            "(line) and Nadler's λ, ψ (dotted)",
+            title=f"μ_p = {mu_p:g}",
         )
-        ax.title.set_fontsize(8)
         ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle(
+        "From the isotropic start: DEM (dots); Nadler's equation from A = 1/3 with the refit λ, ψ (line) "
+        "and Nadler's (dotted)",
+        fontsize=9,
+    )
     return save_figure(fig, fig_dir / "calibration_fabric_transient.png")
 
 
@@ -792,15 +795,15 @@ def reversal_chart(rv: dict, fig_dir: Path) -> Path:
             axes[1, col].plot(r["strain"], r["dem_mu"], "o-", ms=2.5, lw=0.6, color=c, label=f"Q = {Q:g}")
         axes[0, col].axhline(0.0, color="0.6", lw=0.6)
         axes[1, col].axhline(0.0, color="0.6", lw=0.6)
-        axes[0, col].set(
-            ylabel="A12",
-            title=f"μ_p = {mu_p:g}: DEM (dots), Nadler's equation from the DEM's A at the reversal, "
-            "refit λ, ψ (line), Nadler's (dotted)",
-        )
-        axes[0, col].title.set_fontsize(8)
+        axes[0, col].set(ylabel="A12", title=f"μ_p = {mu_p:g}")
         axes[1, col].set(xlabel="shear strain from the reversal (I* = 0.1)", ylabel="μ = T12/|T22| (DEM)")
         axes[0, col].legend(fontsize=7)
         axes[1, col].legend(fontsize=7)
+    fig.suptitle(
+        "Shear reversal: DEM (dots); Nadler's equation from the DEM's A at the reversal with the refit "
+        "λ, ψ (line) and Nadler's (dotted)",
+        fontsize=9,
+    )
     return save_figure(fig, fig_dir / "calibration_reversal.png")
 
 
