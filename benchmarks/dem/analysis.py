@@ -392,12 +392,18 @@ def write_transients(results: list[dict], data_dir: Path = DATA_DIR, header: lis
         "of the bin means; the averaged windows of these stays are in the other two files",
         f"# written {datetime.date.today().isoformat()}",
     ]
+    return _write_series(path, head, rows)
+
+
+SERIES_COLS = ["mu_p", "aspect_ratio", "r_g", "strain", "A11", "A12", "A22", "A33", "A13", "A23", "mu", "phi"]
+
+
+def _write_series(path: Path, head: list[str], rows: list[list[str]]) -> Path:
+    """A strain-series file (transients, reversals): comment header, SERIES_COLS, the rows."""
     with path.open("w", newline="") as fh:
         fh.write("\n".join(head) + "\n")
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(
-            ["mu_p", "aspect_ratio", "r_g", "strain", "A11", "A12", "A22", "A33", "A13", "A23", "mu", "phi"]
-        )
+        w.writerow(SERIES_COLS)
         w.writerows(rows)
     return path
 
@@ -449,14 +455,7 @@ def write_reversals(
         "mu = T12/|T22| (its sign is the shear direction's)",
         f"# written {datetime.date.today().isoformat()}",
     ]
-    with path.open("w", newline="") as fh:
-        fh.write("\n".join(head) + "\n")
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(
-            ["mu_p", "aspect_ratio", "r_g", "strain", "A11", "A12", "A22", "A33", "A13", "A23", "mu", "phi"]
-        )
-        w.writerows(rows)
-    return path
+    return _write_series(path, head, rows)
 
 
 def table(results: list[dict]) -> str:
