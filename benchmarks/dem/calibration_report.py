@@ -654,23 +654,34 @@ def transients(fabfits: dict) -> dict:
     return out
 
 
-def transient_chart(tr: dict, fig_dir: Path) -> Path:
+def _series_chart_setup(series: dict):
+    """pyplot (Agg) and one colour per aspect ratio Q of a {(mu_p, Q): ...} dict."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    Qs = sorted({Q for (_, Q) in tr})
-    colours = dict(zip(Qs, plt.cm.viridis(np.linspace(0.1, 0.9, len(Qs))), strict=True))
+    Qs = sorted({Q for (_, Q) in series})
+    return plt, dict(zip(Qs, plt.cm.viridis(np.linspace(0.1, 0.9, len(Qs))), strict=True))
+
+
+def _dem_against_models(ax, x_dem, dem, x_model, refit, nadler, colour, Q) -> None:
+    """DEM dots, Nadler's equation with the refit λ, ψ (line) and with Nadler's (dotted)."""
+    ax.plot(x_dem, dem, "o", ms=2.5, color=colour, label=f"Q = {Q:g} DEM")
+    ax.plot(x_model, refit, "-", lw=1.2, color=colour)
+    ax.plot(x_model, nadler, ":", lw=1.0, color=colour)
+
+
+def transient_chart(tr: dict, fig_dir: Path) -> Path:
+    plt, colours = _series_chart_setup(tr)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
     for ax, mu_p in zip(axes, (0.0, 0.5), strict=True):
         for (mp, Q), r in sorted(tr.items()):
             if mp != mu_p:
                 continue
-            c = colours[Q]
-            ax.plot(r["strain"], r["dem"], "o", ms=2.5, color=c, label=f"Q = {Q:g} DEM")
-            ax.plot(r["strain"], r["refit"], "-", lw=1.2, color=c)
-            ax.plot(r["strain"], r["nadler"], ":", lw=1.0, color=c)
+            _dem_against_models(
+                ax, r["strain"], r["dem"], r["strain"], r["refit"], r["nadler"], colours[Q], Q
+            )
         ax.set(
             xlabel="shear strain γ from the start of the shear (I* = 0.1)",
             ylabel="A11",
@@ -776,22 +787,23 @@ def reversals(fabfits: dict) -> dict:
 
 
 def reversal_chart(rv: dict, fig_dir: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    Qs = sorted({Q for (_, Q) in rv})
-    colours = dict(zip(Qs, plt.cm.viridis(np.linspace(0.1, 0.9, len(Qs))), strict=True))
+    plt, colours = _series_chart_setup(rv)
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for col, mu_p in enumerate((0.0, 0.5)):
         for (mp, Q), r in sorted(rv.items()):
             if mp != mu_p:
                 continue
             c = colours[Q]
-            axes[0, col].plot(r["strain"], r["dem_A12"], "o", ms=2.5, color=c, label=f"Q = {Q:g} DEM")
-            axes[0, col].plot(r["model_strain"], r["refit_A12"], "-", lw=1.2, color=c)
-            axes[0, col].plot(r["model_strain"], r["nadler_A12"], ":", lw=1.0, color=c)
+            _dem_against_models(
+                axes[0, col],
+                r["strain"],
+                r["dem_A12"],
+                r["model_strain"],
+                r["refit_A12"],
+                r["nadler_A12"],
+                c,
+                Q,
+            )
             axes[1, col].plot(r["strain"], r["dem_mu"], "o-", ms=2.5, lw=0.6, color=c, label=f"Q = {Q:g}")
         axes[0, col].axhline(0.0, color="0.6", lw=0.6)
         axes[1, col].axhline(0.0, color="0.6", lw=0.6)
