@@ -7,13 +7,19 @@ import sys as _sys
 
 from mpi4py import MPI  # first: the PyPI wheel loads libmpi through mpi4py.MPI
 
+from . import fields
 from .boundary import FreeSlip, NormalStress, Traction, Velocity
 from .domain import Domain, box, load_gmsh, rectangle
 from .fabric_field import FabricField
+from .fields import boundary_force, boundary_torque, diagnostics, nodal_values, sample
 from .meshes import load_mesh
+from .output import ProgressLine, XDMFSeries, output_fields
 from .periodic import PeriodicConstraint
+from .problem import FlowProblem, SolverOptions
 from .solver import NonlinearSolver, SolveError
-from .steady import SolverOptions, SteadyFlow, SteadyResult
+from .steady import SteadyFlow, SteadyResult
+from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError
+from .transient import TransientFlow
 
 __all__ = [
     "Domain",
@@ -29,9 +35,24 @@ __all__ = [
     "PeriodicConstraint",
     "NonlinearSolver",
     "SolveError",
+    "FlowProblem",
     "SolverOptions",
     "SteadyFlow",
     "SteadyResult",
+    "TransientFlow",
+    "TimeStepping",
+    "StepInfo",
+    "TransientError",
+    "IllPosedError",
+    "XDMFSeries",
+    "ProgressLine",
+    "output_fields",
+    "fields",
+    "boundary_force",
+    "boundary_torque",
+    "diagnostics",
+    "nodal_values",
+    "sample",
 ]
 
 

@@ -37,84 +37,27 @@ previous solution, and the failure is raised only if that fails too.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
-from .. import _compat as C
 from ..fabric import steady_fabric
-from ..shape import GrainShape
-from ..stress import StressLaw
-from . import forms
-from .boundary import build_boundary_data
-from .domain import Domain
-from .fabric_field import FabricField
-from .periodic import PeriodicConstraint
-from .solver import ITERATIVE_OPTIONS, NonlinearSolver, SolveError
+from .problem import FlowProblem, SolverOptions, collapsed
+from .solver import SolveError
 
 __all__ = ["SolverOptions", "SteadyFlow", "SteadyResult"]
 
 
-@dataclass(frozen=True)
-class SolverOptions:
-    """How a flow problem is discretised and solved.
-
-    Attributes:
-        degree: velocity degree k (pressure k - 1); 2 is Taylor-Hood P2/P1.
-        linear_solver: "direct" (MUMPS LU) or "iterative" (FGMRES with a
-            Schur-complement fieldsplit: AMG on velocity, viscosity-scaled
-            pressure mass matrix).
-        petsc_options: extra PETSc options (without prefix), merged last.
-        prefix: PETSc options prefix; default a unique one per problem.
-        p_min: floor of the pressure the law sees (Pa), see forms.positive_pressure.
-        continuation_factor: ratio between successive δ in continuation.
-        continuation_start: first δ of the continuation (1/s); default 10⁴ δ.
-        fabric_degree: 0 or 1, the DG degree of the fabric field.
-        fabric_tol: fixed-point tolerance on max |ΔA|.
-        fabric_max_it: fixed-point iteration limit.
-        quadrature_degree: quadrature degree of the nonlinear forms; default
-            2k (UFL's own estimate for the μ(I) law is far higher and costly).
-    """
-
-    degree: int = 2
-    linear_solver: str = "direct"
-    petsc_options: Mapping[str, object] | None = None
-    prefix: str | None = None
-    p_min: float = 1e-12
-    continuation_factor: float = 10.0
-    continuation_start: float | None = None
-    fabric_degree: int = 1
-    fabric_tol: float = 1e-9
-    fabric_max_it: int = 40
-    quadrature_degree: int | None = None
-
-    def __post_init__(self) -> None:
-        if self.degree < 2:
-            raise ValueError(
-                f"SolverOptions: degree = {self.degree!r}; Taylor-Hood needs a velocity degree >= 2"
-            )
-        if self.linear_solver not in ("direct", "iterative"):
-            raise ValueError(
-                f"SolverOptions: linear_solver = {self.linear_solver!r}; use 'direct' or 'iterative'"
-            )
-        if not self.continuation_factor > 1:
-            raise ValueError("SolverOptions: continuation_factor must be > 1")
-        if self.fabric_degree not in (0, 1):
-            raise ValueError(f"SolverOptions: fabric_degree = {self.fabric_degree!r}; use 0 or 1")
-
-
 @dataclass
 class SteadyResult:
-    """What a steady solve returns.
+    """What a steady solve returns (copies: a later solve does not change them).
 
     Attributes:
         velocity: v (collapsed Function, name "velocity").
         pressure: p (collapsed Function, name "pressure").
-        fabric: A (DG tensor Function) or None for spheres.
+        fabric: A (DG tensor Function, name "fabric") or None for spheres.
         newton_iterations: Newton iterations of each momentum solve.
         fabric_iterations: fixed-point iterations (0 without fabric).
         fabric_change: max |ΔA| at the last fixed-point iteration.
@@ -130,118 +73,17 @@ class SteadyResult:
     delta_path: list[float] = field(default_factory=list)
 
 
-def _owned_global_dofs(W, sub_index: int) -> np.ndarray:
-    """Global indices of the owned dofs of sub-space ``sub_index`` of a mixed space."""
-    _, local = C.collapse(W.sub(sub_index))
-    local = np.asarray(local, dtype=np.int64)
-    im, bs = W.dofmap.index_map, W.dofmap.index_map_bs
-    owned = local[local < im.size_local * bs]
-    return np.sort(owned + im.local_range[0] * bs).astype(np.int32)
-
-
-class SteadyFlow:
+class SteadyFlow(FlowProblem):
     """A steady flow problem: domain, law, boundary conditions, body force.
 
-    Args:
-        domain: mesh with named boundaries.
-        law: the stress law (core :class:`~granular_fem.stress.StressLaw`).
-        conditions: boundary conditions (Velocity, Traction, NormalStress, FreeSlip).
-        shape: grain shape; None or a sphere (with an isotropic law) carries no fabric.
-        body_force: g, body force per unit mass (vector, m/s²); None for none.
-        density: bulk density ρ (kg/m³) multiplying g; default law.rho_s.
-        options: discretisation and solver options.
-        periodic: optional (slave, master, translation): the slave boundary's
-            fields equal the master's at x + translation (e.g.
-            ("right", "left", (-length, 0))).
+    The arguments are those of :class:`~granular_fem.fem.problem.FlowProblem`;
+    the density defaults to ``law.rho_s``.
     """
 
-    def __init__(
-        self,
-        domain: Domain,
-        law: StressLaw,
-        conditions: Sequence,
-        shape: GrainShape | None = None,
-        body_force: Sequence[float] | None = None,
-        density: float | None = None,
-        options: SolverOptions | None = None,
-        periodic: tuple[str, str, Sequence[float]] | None = None,
-    ):
-        options = options or SolverOptions()
-        law.check_dimension(domain.dim)
-        self.domain, self.law, self.shape, self.options = domain, law, shape, options
-        msh = domain.mesh
-        d = domain.dim
-        if law.needs_fabric and (shape is None or shape.is_sphere):
-            raise ValueError(
-                "SteadyFlow: the law is anisotropic (eta or nu != 0) but no elongated grain shape was "
-                "given; pass shape=GrainShape(r_g) or use StressLaw.isotropic for spheres"
-            )
-        self.has_fabric = law.needs_fabric
-        k = options.degree
-        Pv = C.element("Lagrange", msh, k, (d,))
-        Pp = C.element("Lagrange", msh, k - 1)
-        self.W = C.functionspace(msh, C.mixed_element([Pv, Pp]))
-        self.w = fem.Function(self.W)
-        v, p = ufl.split(self.w)
-        w_test, q = ufl.TestFunctions(self.W)
-        self.delta = fem.Constant(msh, C.ScalarType(law.delta))
-        self.p_min = fem.Constant(msh, C.ScalarType(options.p_min))
+    kind = "SteadyFlow"
 
-        self.fabric = None
-        A = None
-        if self.has_fabric:
-            self.fabric = FabricField(msh, options.fabric_degree)
-            self.fabric.bind_velocity(v)
-            A = self.fabric.A
-
-        self.boundary = build_boundary_data(domain, self.W, conditions, w_test)
-        qdeg = options.quadrature_degree or 2 * k
-        dx = ufl.dx(domain=msh, metadata={"quadrature_degree": qdeg})
-        self.dx = dx
-        T = forms.cauchy_stress(law, v, p, A, self.delta, self.p_min)
-        self.stress = T
-        F = forms.stress_work(T, w_test, dx) + forms.incompressibility(v, q, dx)
-        if body_force is not None:
-            g = fem.Constant(msh, np.asarray(body_force, dtype=C.ScalarType))
-            rho = fem.Constant(msh, C.ScalarType(law.rho_s if density is None else density))
-            F = F - forms.body_force_work(rho, g, w_test, dx)
-        if self.boundary.traction != 0:
-            F = F - self.boundary.traction
-        self.F = F
-
-        solver_opts = dict(ITERATIVE_OPTIONS) if options.linear_solver == "iterative" else {}
-        solver_opts.update(options.petsc_options or {})
-        P, split = None, None
-        if options.linear_solver == "iterative":
-            du, dp = ufl.TrialFunctions(self.W)
-            Dv = ufl.sym(ufl.grad(v))
-            Dd = ufl.sqrt(ufl.inner(Dv, Dv) + self.delta**2)
-            eta_eff = law.c * forms.positive_pressure(p, self.p_min) * law.friction.mu_s * law.phi / (2 * Dd)
-            # the Jacobian itself (its velocity block is the consistent tangent, which
-            # is rank-deficient along N for a rate-independent law, so a Picard
-            # viscous operator preconditions it poorly) minus the scaled pressure
-            # mass: the Schur complement -B A⁻¹ Bᵀ ≈ -M_p/η_eff is negative, and the
-            # matching sign keeps the preconditioned spectrum on one side of 0
-            # (half the Krylov iterations of +M_p/η_eff; docs/steady_3d_scaling.md)
-            P = ufl.derivative(F, self.w) - (1.0 / eta_eff) * dp * q * dx
-            split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
-        self.constraint = None
-        if periodic is not None:
-            slave, master, shift = periodic
-            self.constraint = PeriodicConstraint(
-                domain, self.W, slave, master, shift, self.boundary.dirichlet
-            )
-        self.solver = NonlinearSolver(
-            F,
-            self.w,
-            self.boundary.dirichlet,
-            P=P,
-            prefix=options.prefix,
-            options=solver_opts,
-            fieldsplit=split,
-            constraint=self.constraint,
-        )
-
+    def __init__(self, domain, law, conditions, **kwargs):
+        super().__init__(domain, law, conditions, **kwargs)
         self._default_pressure(conditions)
 
     def _default_pressure(self, conditions) -> None:
@@ -255,19 +97,6 @@ class SteadyFlow:
         P = [c.P for c in conditions if isinstance(c, NormalStress)]
         if P:
             self.set_initial(pressure=max(P))
-
-    # -- initial state -------------------------------------------------------
-    def set_initial(self, velocity=None, pressure: float | None = None) -> None:
-        """Initial guess: a callable x -> (d, n) velocity and/or a uniform pressure."""
-        if velocity is not None:
-            V, vmap = C.collapse(self.W.sub(0))
-            f = fem.Function(V)
-            f.interpolate(velocity)
-            self.w.x.array[vmap] = f.x.array
-        if pressure is not None:
-            _, pmap = C.collapse(self.W.sub(1))
-            self.w.x.array[pmap] = pressure
-        self.w.x.scatter_forward()
 
     # -- solves --------------------------------------------------------------
     def _solve_momentum(self, result: SteadyResult) -> None:
@@ -306,9 +135,7 @@ class SteadyFlow:
 
     def solve(self) -> SteadyResult:
         """Solve the steady problem (with the fabric fixed point if grains are elongated)."""
-        V, vmap = C.collapse(self.W.sub(0))
-        Q, pmap = C.collapse(self.W.sub(1))
-        result = SteadyResult(fem.Function(V), fem.Function(Q), None)
+        result = SteadyResult(None, None, None)
         comm = self.domain.comm
         if not self.has_fabric:
             self._solve_momentum(result)
@@ -335,10 +162,9 @@ class SteadyFlow:
                     "(it drops the transport (v·grad)A): run TransientFlow with advect_fabric=True to "
                     "steady state instead (see this module's docstring)"
                 )
-            result.fabric = self.fabric.A
-        result.velocity.x.array[:] = self.w.x.array[vmap]
-        result.pressure.x.array[:] = self.w.x.array[pmap]
-        result.velocity.name, result.pressure.name = "velocity", "pressure"
+            result.fabric = self.fabric.A.copy()
+            result.fabric.name = "fabric"
+        result.velocity, result.pressure = collapsed(self.w, 0, "velocity"), collapsed(self.w, 1, "pressure")
         self.check_pressure(result)
         return result
 
@@ -366,14 +192,3 @@ class SteadyFlow:
                 "stress, the traction signs or the body force direction"
             )
         return pmin
-
-    def stress_function(self, degree: int | None = None) -> fem.Function:
-        """T (Cauchy stress) interpolated into a DG tensor space (default degree k - 1)."""
-        msh, d = self.domain.mesh, self.domain.dim
-        S = C.functionspace(
-            msh, C.element("DG", msh, self.options.degree - 1 if degree is None else degree, (d, d))
-        )
-        Tf = fem.Function(S)
-        Tf.interpolate(C.expression(self.stress, C.interpolation_points(S), msh))
-        Tf.name = "stress"
-        return Tf

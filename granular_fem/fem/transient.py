@@ -1,11 +1,12 @@
 """Transient incompressible granular flow with pointwise fabric, on any mesh.
 
 Momentum with inertia, BDF1 or BDF2 in time (variable-step BDF2 after a step
-change), Taylor-Hood in space; the fabric A in a DG tensor space, advanced at
-its nodes by the core's integrators (:func:`granular_fem.fabric.advance_fabric`)
-from the velocity gradient at the same nodes. Forms are compiled once; the
-time step, the BDF coefficients and the wall data are ``fem.Constant``s
-changed in place. The time loop is written once, in :meth:`TransientFlow.run`.
+change), Taylor-Hood in space (the core, :class:`~granular_fem.fem.problem.FlowProblem`);
+the fabric A in a DG tensor space, advanced at its nodes by the core's
+integrators (:func:`granular_fem.fabric.advance_fabric`) from the velocity
+gradient at the same nodes. Forms are compiled once; the time step, the BDF
+coefficients and the wall data are ``fem.Constant``s changed in place. The
+time loop is written once, in :meth:`TransientFlow.run`.
 
 Coupling of momentum and fabric (per step, t_n -> t_{n+1} = t_n + Δt):
 
@@ -13,22 +14,10 @@ Coupling of momentum and fabric (per step, t_n -> t_{n+1} = t_n + Δt):
   ``v^{n+1} = M(A^{n+1})`` (the BDF momentum step with the stress at n + 1)
   and ``A^{n+1} = Φ_Δt(A^n; L^{n+1/2})`` with ``L^{n+1/2} = grad (v^n + v^{n+1})/2``
   and Φ the exponential integrator (exact for frozen L, so second order with
-  the midpoint gradient). Iterated until max |ΔA| < ``coupling_tol``; the
-  scheme then has the order of the BDF formula (1 or 2) on smooth solutions,
-  as measured by the tests (against the 0-D model, and by self-convergence on
-  the channel's inhomogeneous transient started past its initial layer:
-  velocity 2.02, fabric 1.86-1.94). Initial data that are not in balance
-  (there: a velocity profile with p and A = 1/d, near whose walls the shear
-  rate is smallest and the power-law μ(I)'s tangent viscosity largest) launch
-  a stiff initial layer, time scales 1e-4 to 1e-3 s. A first step that
-  steps over it has a velocity error that barely shrinks with Δt (1.5e-4 to
-  6.4e-5 from Δt = 3.1e-3 to 3.9e-4); the L-stable BDF damps it, but the
-  fabric integrates L and relaxes only at the rate ψ|D|, so it keeps that
-  error (82 % of the fabric error at t = 0.1 is made in the first step of
-  Δt = 0.0125): observed fabric order 1.2-1.3 until Δt resolves the layer
-  (1.6, then 1.8, halving Δt from 3.9e-4 to 1e-4). Not a defect of the
-  coupling: start from a balanced state (or resolve the layer) where the
-  fabric's order matters (docs/benchmarks.md section 3).
+  the midpoint gradient), iterated until max |ΔA| < ``coupling_tol``: the
+  scheme has the order of the BDF formula on smooth solutions. Initial data
+  out of balance launch a stiff initial layer that the fabric keeps as an
+  error until Δt resolves it (measured orders: docs/benchmarks.md section 3).
 * ``"lagged"``: one pass (the stress uses A^n, then A is advanced with the new
   L): a first-order splitting, one momentum solve per step.
 
@@ -44,8 +33,7 @@ from __future__ import annotations
 
 import time as _time
 import warnings
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 import ufl
@@ -53,137 +41,17 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from .. import _compat as C
-from ..backend import NUMPY, UFL
-from ..fabric import FABRIC_METHODS, FabricError, advance_fabric
-from ..shape import GrainShape
-from ..stress import StressLaw, deviatoric_stress, dissipation_density
+from ..fabric import FabricError, advance_fabric
 from . import forms
-from .boundary import build_boundary_data
-from .domain import Domain
-from .fabric_field import FabricField
-from .periodic import PeriodicConstraint
-from .solver import NonlinearSolver, SolveError
-from .steady import SolverOptions
-
-#: Roughness above which, where the law is ill-posed, the growth is called grid-scale.
-GRID_SCALE_ROUGHNESS = 1e-3
+from .diagnostics import GRID_SCALE_ROUGHNESS, NodalDiagnostics, rate_independent
+from .problem import FlowProblem
+from .solver import SolveError
+from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError, bdf_coefficients
 
 __all__ = ["TimeStepping", "TransientFlow", "TransientError", "StepInfo", "IllPosedError"]
 
 
-class TransientError(RuntimeError):
-    """A time step that failed even after the allowed step halvings."""
-
-
-class IllPosedError(TransientError):
-    """The law is ill-posed for the state reached (backward diffusion in shear)."""
-
-
-@dataclass(frozen=True)
-class TimeStepping:
-    """How a transient problem is advanced in time.
-
-    Attributes:
-        dt: time step Δt (s), > 0.
-        t_end: end time (s), > 0.
-        scheme: "bdf1" or "bdf2" (BDF1 is used for the first step of BDF2).
-        convection: include ρ (grad v) v (off where it vanishes, as in plane shear).
-        fabric_method: the core's integrator, one of fabric.FABRIC_METHODS.
-        fabric_substeps: integrator sub-steps per time step.
-        coupling: "implicit" (fixed point to coupling_tol) or "lagged".
-        coupling_tol: fixed-point tolerance on max |ΔA|.
-        coupling_max_it: fixed-point iteration limit.
-        max_halvings: step halvings allowed when a step fails.
-        on_ill_posed: "stop" (raise IllPosedError) or "warn" when the law is
-            ill-posed for the state reached.
-        advect_fabric: transport A with the flow, (v·grad)A (upwind DG,
-            Strang-split with the pointwise source: fem.advection); off where
-            it vanishes (plane shear), and not with periodic sides.
-        advection_scheme: "sdirk2" (default, 2nd order, L-stable), "cn" or "bdf1".
-    """
-
-    dt: float
-    t_end: float
-    scheme: str = "bdf2"
-    convection: bool = False
-    fabric_method: str = "exp"
-    fabric_substeps: int = 1
-    coupling: str = "implicit"
-    coupling_tol: float = 1e-10
-    coupling_max_it: int = 30
-    max_halvings: int = 6
-    on_ill_posed: str = "stop"
-    advect_fabric: bool = False
-    advection_scheme: str = "sdirk2"
-
-    def __post_init__(self) -> None:
-        for name in ("dt", "t_end", "coupling_tol"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"TimeStepping: {name} = {v!r} must be a positive number")
-        if self.scheme not in ("bdf1", "bdf2"):
-            raise ValueError(f"TimeStepping: scheme = {self.scheme!r}; use 'bdf1' or 'bdf2'")
-        if self.fabric_method not in FABRIC_METHODS:
-            raise ValueError(
-                f"TimeStepping: fabric_method = {self.fabric_method!r}; use one of {FABRIC_METHODS}"
-            )
-        if self.coupling not in ("implicit", "lagged"):
-            raise ValueError(f"TimeStepping: coupling = {self.coupling!r}; use 'implicit' or 'lagged'")
-        if self.advection_scheme not in ("sdirk2", "cn", "bdf1"):
-            raise ValueError(
-                f"TimeStepping: advection_scheme = {self.advection_scheme!r}; use 'sdirk2', 'cn' or 'bdf1'"
-            )
-        if self.on_ill_posed not in ("stop", "warn"):
-            raise ValueError(f"TimeStepping: on_ill_posed = {self.on_ill_posed!r}; use 'stop' or 'warn'")
-        for name in ("fabric_substeps", "coupling_max_it"):
-            v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"TimeStepping: {name} = {v!r} must be a positive integer")
-        if int(self.max_halvings) != self.max_halvings or self.max_halvings < 0:
-            raise ValueError("TimeStepping: max_halvings must be a non-negative integer")
-
-
-@dataclass
-class StepInfo:
-    """Diagnostics of one accepted step.
-
-    Attributes:
-        t: time reached (s).
-        dt: step taken (s).
-        newton_iterations: Newton iterations summed over the coupling passes.
-        coupling_iterations: fixed-point passes.
-        halvings: step halvings needed.
-        min_dissipation: minimum dissipation density over the DG nodes (W/m³).
-        min_dissipation_at: coordinates of that node.
-        ill_posed_fraction: fraction of flowing nodes where ∂τ/∂γ̇ < 0.
-        roughness: the grid-scale roughness R of the velocity (see _NodalDiagnostics).
-        elapsed: wall time of the step (s).
-    """
-
-    t: float
-    dt: float
-    newton_iterations: int
-    coupling_iterations: int
-    halvings: int
-    min_dissipation: float
-    min_dissipation_at: tuple
-    ill_posed_fraction: float
-    roughness: float
-    elapsed: float
-
-
-def bdf_coefficients(order: int, omega: float = 1.0) -> tuple[float, float, float]:
-    """Variable-step BDF coefficients (a0, a1, a2) of dv/dt ≈ (a0 v + a1 v_n + a2 v_{n-1})/Δt.
-
-    BDF1: (1, -1, 0). BDF2 with step ratio ω = Δt_{n+1}/Δt_n:
-    a0 = (1 + 2ω)/(1 + ω), a1 = -(1 + ω), a2 = ω²/(1 + ω); ω = 1 gives (3/2, -2, 1/2).
-    """
-    if order == 1:
-        return 1.0, -1.0, 0.0
-    return (1 + 2 * omega) / (1 + omega), -(1 + omega), omega**2 / (1 + omega)
-
-
-class TransientFlow:
+class TransientFlow(FlowProblem):
     """A transient flow problem.
 
     Args:
@@ -191,118 +59,42 @@ class TransientFlow:
         law: the stress law.
         conditions: boundary conditions by name.
         stepping: time-stepping configuration.
-        shape: grain shape (None, or a sphere with an isotropic law: no fabric).
-        density: bulk density ρ (kg/m³) in the inertia and body-force terms.
-        body_force: g (m/s²) or None.
-        options: spatial discretisation and solver options.
-        periodic: optional (slave, master, translation), as for SteadyFlow.
         inflow_fabric: the fabric entering through inflow boundaries when
             ``stepping.advect_fabric`` (a (d, d) array; default isotropic).
+        **kwargs: shape, body_force, density (default ``law.rho_s``), options,
+            periodic, as for :class:`~granular_fem.fem.problem.FlowProblem`.
     """
 
-    def __init__(
-        self,
-        domain: Domain,
-        law: StressLaw,
-        conditions: Sequence,
-        stepping: TimeStepping,
-        shape: GrainShape | None = None,
-        density: float = 1.0,
-        body_force: Sequence[float] | None = None,
-        options: SolverOptions | None = None,
-        periodic: tuple[str, str, Sequence[float]] | None = None,
-        inflow_fabric=None,
-    ):
-        options = options or SolverOptions()
-        law.check_dimension(domain.dim)
-        if stepping.advect_fabric and periodic is not None:
+    kind = "TransientFlow"
+
+    def __init__(self, domain, law, conditions, stepping: TimeStepping, *, inflow_fabric=None, **kwargs):
+        if stepping.advect_fabric and kwargs.get("periodic") is not None:
             raise ValueError(
                 "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
                 "be fed the inflow fabric); switch advect_fabric off where (v·grad)A = 0, as in plane shear"
             )
-        if not np.isfinite(density) or density <= 0:
-            raise ValueError(f"TransientFlow: density = {density!r} must be positive")
-        if law.needs_fabric and (shape is None or shape.is_sphere):
-            raise ValueError(
-                "TransientFlow: the law is anisotropic (eta or nu != 0) but no elongated grain shape was "
-                "given; pass shape=GrainShape(r_g) or use StressLaw.isotropic for spheres"
-            )
-        self.domain, self.law, self.shape = domain, law, shape
-        self.stepping, self.options = stepping, options
-        msh, d = domain.mesh, domain.dim
-        k = options.degree
-        W = C.functionspace(
-            msh, C.mixed_element([C.element("Lagrange", msh, k, (d,)), C.element("Lagrange", msh, k - 1)])
-        )
-        self.W = W
-        self.w = fem.Function(W)
-        self.w_n = fem.Function(W)
-        self.w_nm1 = fem.Function(W)
+        self.stepping = stepping
+        super().__init__(domain, law, conditions, **kwargs)
         v, p = ufl.split(self.w)
-        v_n, _ = ufl.split(self.w_n)
-        v_nm1, _ = ufl.split(self.w_nm1)
-        w_test, q = ufl.TestFunctions(W)
-        self.dt = fem.Constant(msh, C.ScalarType(stepping.dt))
-        self.a = [fem.Constant(msh, C.ScalarType(c)) for c in bdf_coefficients(1)]
-        self.delta = fem.Constant(msh, C.ScalarType(law.delta))
-        self.p_min = fem.Constant(msh, C.ScalarType(options.p_min))
-        rho = fem.Constant(msh, C.ScalarType(density))
-        qdeg = options.quadrature_degree or 2 * k
-        dx = ufl.dx(domain=msh, metadata={"quadrature_degree": qdeg})
-        self.dx = dx
-
-        self.has_fabric = law.needs_fabric
-        self.fabric = None
-        A = None
-        if self.has_fabric:
-            self.fabric = FabricField(msh, options.fabric_degree)
-            self.fabric.bind_velocity(0.5 * (v + v_n))
-            A = self.fabric.A
         self.advection = None
         if self.has_fabric and stepping.advect_fabric:
             from .advection import FabricAdvection
 
             self.advection = FabricAdvection(
-                self.fabric, 0.5 * (v + v_n), self.dt, scheme=stepping.advection_scheme, inflow=inflow_fabric
+                self.fabric,
+                self._fabric_rate_velocity(v),
+                self.dt,
+                scheme=stepping.advection_scheme,
+                inflow=inflow_fabric,
             )
-        self.boundary = build_boundary_data(domain, W, conditions, w_test)
-        T = forms.cauchy_stress(law, v, p, A, self.delta, self.p_min)
-        self.stress = T
-        F = (
-            forms.inertia_bdf(rho, v, (v_n, v_nm1), self.a, self.dt, w_test, dx)
-            + forms.stress_work(T, w_test, dx)
-            + forms.incompressibility(v, q, dx)
-        )
-        if stepping.convection:
-            F = F + forms.convection(rho, v, w_test, dx)
-        if body_force is not None:
-            g = fem.Constant(msh, np.asarray(body_force, dtype=C.ScalarType))
-            F = F - forms.body_force_work(rho, g, w_test, dx)
-        if self.boundary.traction != 0:
-            F = F - self.boundary.traction
-        self.F = F
-        self.constraint = None
-        if periodic is not None:
-            slave, master, shift = periodic
-            self.constraint = PeriodicConstraint(domain, W, slave, master, shift, self.boundary.dirichlet)
-        self.solver = NonlinearSolver(
-            F,
-            self.w,
-            self.boundary.dirichlet,
-            prefix=options.prefix,
-            options=dict(options.petsc_options or {}),
-            constraint=self.constraint,
-        )
-
-        # pointwise diagnostics at the nodes of a DG0/DG1 space
-        self._diag = _NodalDiagnostics(self, v, p, A)
+        self._diag = NodalDiagnostics(self, v, p, self.fabric.A if self.has_fabric else None)
         self.t = 0.0
         self.step_count = 0
         self._dt_prev: float | None = None
         self.history: list[StepInfo] = []
         self._ill_posed_message = ""
         self._growth_warned = False
-        if domain.dim >= 2 and _rate_independent(law):
+        if domain.dim >= 2 and rate_independent(law):
             warnings.warn(
                 f"TransientFlow: the friction law {type(law.friction).__name__} is rate-independent: in "
                 f"{domain.dim}-D such a μ(I) law is ill-posed for oblique short waves (Barker et al. 2015: "
@@ -312,47 +104,38 @@ class TransientFlow:
                 RuntimeWarning,
                 stacklevel=2,
             )
-        self._integral_cache: dict[tuple, tuple] = {}  # diagnostic integrals: key -> (measure, forms)
+
+    # -- the core's hooks --------------------------------------------------------
+    def _history(self) -> None:
+        """The BDF history w_n, w_{n-1}, the step Δt and the BDF coefficients as Constants."""
+        msh = self.domain.mesh
+        self.w_n = fem.Function(self.W)
+        self.w_nm1 = fem.Function(self.W)
+        self.dt = fem.Constant(msh, C.ScalarType(self.stepping.dt))
+        self.a = [fem.Constant(msh, C.ScalarType(c)) for c in bdf_coefficients(1)]
+
+    def _fabric_rate_velocity(self, v):
+        """The midpoint velocity (v + v_n)/2: its gradient advances A over the step."""
+        v_n, _ = ufl.split(self.w_n)
+        return 0.5 * (v + v_n)
+
+    def _extra_terms(self, v, w_test) -> dict:
+        """The BDF inertia, and the convection ρ (grad v) v if the stepping asks for it."""
+        v_n, _ = ufl.split(self.w_n)
+        v_nm1, _ = ufl.split(self.w_nm1)
+        terms = {"inertia": forms.inertia_bdf(self.rho, v, (v_n, v_nm1), self.a, self.dt, w_test, self.dx)}
+        if self.stepping.convection:
+            terms["convection"] = forms.convection(self.rho, v, w_test, self.dx)
+        return terms
 
     # -- initial state -------------------------------------------------------
     def set_initial(
         self, velocity: Callable | None = None, pressure: float | Callable | None = None, fabric=None
-    ):
-        """Set the initial state.
-
-        Args:
-            velocity: callable x -> (d, n) array.
-            pressure: a number or a callable x -> (n,) array.
-            fabric: (n, d, d) at the DG nodes, or one (d, d) for all.
-        """
-        if velocity is not None:
-            V, vmap = C.collapse(self.W.sub(0))
-            f = fem.Function(V)
-            f.interpolate(velocity)
-            self.w.x.array[vmap] = f.x.array
-        if pressure is not None:
-            Q, pmap = C.collapse(self.W.sub(1))
-            if callable(pressure):
-                f = fem.Function(Q)
-                f.interpolate(pressure)
-                self.w.x.array[pmap] = f.x.array
-            else:
-                self.w.x.array[pmap] = pressure
-        self.w.x.scatter_forward()
+    ) -> None:
+        """Set the initial state (and the BDF history to it); see FlowProblem.set_initial."""
+        super().set_initial(velocity=velocity, pressure=pressure, fabric=fabric)
         for dst in (self.w_n, self.w_nm1):
             dst.x.array[:] = self.w.x.array
-        if fabric is not None:
-            if not self.has_fabric:
-                raise ValueError("set_initial: this problem carries no fabric (isotropic law)")
-            A = np.asarray(fabric, dtype=float)
-            if A.ndim == 2:
-                A = np.broadcast_to(A, (self.fabric.num_nodes, *A.shape))
-            if not np.all(np.isfinite(A)):
-                raise ValueError("set_initial: the initial fabric has NaN or Inf entries")
-            self.fabric.set(A)
-        for name, arr in (("velocity/pressure", self.w.x.array),):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"set_initial: the initial {name} has NaN or Inf entries")
 
     def scale_velocity(self, factor: float) -> None:
         """Multiply the velocity and its BDF history by ``factor`` (e.g. -1: a kinematic reversal)."""
@@ -612,217 +395,8 @@ class TransientFlow:
         self._dt_prev = None if dt_prev < 0 else float(dt_prev)
         self._diag.min_roughness = None if rough0 < 0 else float(rough0)
 
-    # -- fields and diagnostics ----------------------------------------------
+    # -- fields ------------------------------------------------------------------
     @property
     def dissipation_field(self) -> fem.Function:
         """The dissipation density T:D at the DG nodes, updated after every step (W/m³)."""
         return self._diag.D
-
-    def velocity(self) -> fem.Function:
-        """The current velocity (a collapsed copy, named "velocity")."""
-        return _collapsed(self.w, 0, "velocity")
-
-    def pressure(self) -> fem.Function:
-        """The current pressure (a collapsed copy, named "pressure")."""
-        return _collapsed(self.w, 1, "pressure")
-
-    def _integrals(self, key: tuple, make: Callable[[], tuple]) -> tuple:
-        """The compiled forms of a diagnostic integral, compiled on the first call only.
-
-        ``make()`` returns (measure of the region, forms...); the measure is
-        assembled once (the mesh does not move), the forms are kept compiled and
-        re-assembled with the current fields on every call.
-        """
-        cached = self._integral_cache.get(key)
-        if cached is None:
-            comm = self.domain.comm
-            measure, *integrands = make()
-            one = fem.Constant(self.domain.mesh, C.ScalarType(1.0))
-            size = comm.allreduce(fem.assemble_scalar(C.form(one * measure)), op=MPI.SUM)
-            cached = (size, [C.form(f * measure) for f in integrands])
-            self._integral_cache[key] = cached
-        return cached
-
-    def _mean(self, key: tuple, make: Callable[[], tuple]) -> np.ndarray:
-        comm = self.domain.comm
-        size, compiled = self._integrals(key, make)
-        local = np.array([fem.assemble_scalar(f) for f in compiled], dtype=float)
-        return comm.allreduce(local, op=MPI.SUM) / size
-
-    def boundary_traction(self, name: str) -> np.ndarray:
-        """Mean traction T n over boundary ``name`` (Pa), from the stress field.
-
-        Its forms are compiled on the first call for ``name`` and reused.
-        """
-
-        def make():
-            t = ufl.dot(self.stress, ufl.FacetNormal(self.domain.mesh))
-            return (self.domain.ds(name), *(t[i] for i in range(self.domain.dim)))
-
-        return self._mean(("traction", name), make)
-
-    def mean_stress(self) -> np.ndarray:
-        """Volume average of the Cauchy stress (d, d) (forms compiled on the first call)."""
-        d = self.domain.dim
-        return self._mean(
-            ("stress",), lambda: (self.dx, *(self.stress[i, j] for i in range(d) for j in range(d)))
-        ).reshape(d, d)
-
-    def mean_fabric(self) -> np.ndarray:
-        """Volume average of the fabric A (d, d); 1/d for a problem without fabric.
-
-        Forms compiled on the first call and reused.
-        """
-        d = self.domain.dim
-        if not self.has_fabric:
-            return np.eye(d) / d
-        A = self.fabric.A
-        dx = ufl.dx(domain=self.domain.mesh)
-        return self._mean(("fabric",), lambda: (dx, *(A[i, j] for i in range(d) for j in range(d)))).reshape(
-            d, d
-        )
-
-
-def _collapsed(w: fem.Function, i: int, name: str) -> fem.Function:
-    V, vmap = C.collapse(w.function_space.sub(i))
-    f = fem.Function(V)
-    f.x.array[:] = w.x.array[vmap]
-    f.name = name
-    return f
-
-
-class _NodalDiagnostics:
-    """Dissipation density and the rate-sensitivity criterion at the nodes of a DG space.
-
-    The dissipation density T:D is the core's closed formula (UFL namespace);
-    the rate sensitivity N : ∂τ/∂γ̇ at fixed A and p is evaluated with the core's
-    NumPy law from L, A, p at the same nodes (a centred difference in the
-    shear-rate magnitude), so both use the one definition of the law.
-    """
-
-    def __init__(self, flow: TransientFlow, v, p, A):
-        msh = flow.domain.mesh
-        d = flow.domain.dim
-        deg = flow.fabric.degree if flow.fabric is not None else 0
-        self.flow = flow
-        self.S = C.functionspace(msh, C.element("DG", msh, deg, ()))
-        self.T = C.functionspace(msh, C.element("DG", msh, deg, (d, d)))
-        law = forms.law_with_constant_delta(flow.law, flow.delta)
-        p_plus = forms.positive_pressure(p, flow.p_min)
-        self.D = fem.Function(self.S)
-        self.D.name = "dissipation_density"
-        self._D_expr = C.expression(
-            dissipation_density(law, ufl.grad(v), A, p_plus, xp=UFL), C.interpolation_points(self.S), msh
-        )
-        self.L = fem.Function(self.T)
-        self._L_expr = C.expression(ufl.grad(v), C.interpolation_points(self.T), msh)
-        self.P = fem.Function(self.S)
-        self._P_expr = C.expression(p_plus, C.interpolation_points(self.S), msh)
-        self.check_rate = flow.law.nu != 0.0 and flow.law.nu_weight == "rate"
-        self.X = self.S.tabulate_dof_coordinates()
-        # grid-scale roughness: the jump of the velocity gradient across interior
-        # facets relative to the gradient itself, R = sqrt(Σ_F ∫_F h [[∇v]]² dS / ∫ |∇v|² dx);
-        # O(h^k)-small for a resolved flow, O(1) for a grid-scale mode
-        h = fem.Function(C.functionspace(msh, C.element("DG", msh, 0, ())))
-        h.x.array[:] = C.cell_sizes(msh)  # (CellDiameter is not available on curved cells)
-        jump = ufl.jump(ufl.grad(v))
-        self._rough_num = C.form(ufl.avg(h) * ufl.inner(jump, jump) * ufl.dS)
-        self._rough_den = C.form(ufl.inner(ufl.grad(v), ufl.grad(v)) * ufl.dx)
-        self.min_roughness: float | None = None  # the smallest R seen so far
-
-    def roughness(self) -> float:
-        """The grid-scale roughness indicator R of the current velocity."""
-        comm = self.flow.domain.comm
-        num = comm.allreduce(fem.assemble_scalar(self._rough_num), op=MPI.SUM)
-        den = comm.allreduce(fem.assemble_scalar(self._rough_den), op=MPI.SUM)
-        return float(np.sqrt(max(num, 0.0) / den)) if den > 0 else 0.0
-
-    def evaluate(self) -> tuple[float, tuple, float]:
-        comm = self.flow.domain.comm
-        self.D.interpolate(self._D_expr)
-        n_own = self.S.dofmap.index_map.size_local
-        vals = self.D.x.array[:n_own]
-        if vals.size:
-            i = int(np.argmin(vals))
-            local = (float(vals[i]), tuple(self.X[i, : self.flow.domain.dim]))
-        else:
-            local = (np.inf, ())
-        dmin, where = min(comm.allgather(local), key=lambda x: x[0])
-        if not np.isfinite(dmin) and vals.size:
-            raise TransientError("the dissipation density is not finite: the solution has NaN values")
-        frac = 0.0
-        if self.check_rate:
-            frac = self._ill_posed_fraction(n_own)
-        return dmin, where, frac
-
-    def _ill_posed_fraction(self, n_own: int) -> float:
-        flow = self.flow
-        d = flow.domain.dim
-        self.L.interpolate(self._L_expr)
-        self.P.interpolate(self._P_expr)
-        L = self.L.x.array.reshape(-1, d, d)[:n_own]
-        p = self.P.x.array[:n_own]
-        A = flow.fabric.values()[:n_own] if flow.fabric is not None else None
-        D = 0.5 * (L + np.swapaxes(L, 1, 2))
-        nD = np.sqrt(np.einsum("nij,nij->n", D, D))
-        flowing = nD > 100 * flow.law.delta
-        if not np.any(flowing):
-            count, total = 0, 0
-        else:
-            L, p, nD, D = L[flowing], p[flowing], nD[flowing], D[flowing]
-            A = A[flowing] if A is not None else None
-            N = D / nD[:, None, None]
-            eps = 1e-4
-            tp = deviatoric_stress(flow.law, L * (1 + eps), A, p, xp=NUMPY)
-            tm = deviatoric_stress(flow.law, L * (1 - eps), A, p, xp=NUMPY)
-            slope = np.einsum("nij,nij->n", tp - tm, N)  # ∝ N:∂τ/∂γ̇ (positive factor)
-            scale = np.abs(np.einsum("nij,nij->n", tp + tm, N)) + 1e-300
-            count, total = int(np.sum(slope < -1e-9 * scale)), int(len(slope))
-        count = _comm_sum(flow.domain.comm, count)
-        total = _comm_sum(flow.domain.comm, total)
-        return count / total if total else 0.0
-
-    def confinement(self) -> tuple[float, tuple]:
-        """The largest λ_max(τ)/p over the nodes, and where (collective).
-
-        λ_max(τ) ≥ p means a principal Cauchy stress -p + λ_max(τ) ≥ 0: the
-        grains would carry tension there, and no pressure balances a confining
-        normal stress (in the channel: 1 - μS22 ≤ 0, MODEL.md 6.2).
-        """
-        flow = self.flow
-        d = flow.domain.dim
-        n_own = self.S.dofmap.index_map.size_local
-        self.L.interpolate(self._L_expr)
-        self.P.interpolate(self._P_expr)
-        L = self.L.x.array.reshape(-1, d, d)[:n_own]
-        p = self.P.x.array[:n_own]
-        A = flow.fabric.values()[:n_own] if flow.fabric is not None else None
-        local = (-np.inf, ())
-        if len(p):
-            tau = deviatoric_stress(flow.law, L, A, p, xp=NUMPY)
-            ratio = np.linalg.eigvalsh(0.5 * (tau + np.swapaxes(tau, 1, 2)))[:, -1] / p
-            i = int(np.argmax(ratio))
-            local = (float(ratio[i]), tuple(self.X[i, :d]))
-        return max(flow.domain.comm.allgather(local), key=lambda x: x[0])
-
-    def confinement_note(self) -> str:
-        """A sentence for a failure message when the last accepted state nearly lost its confinement."""
-        ratio, where = self.confinement()
-        if not ratio >= 0.9:
-            return ""
-        return (
-            f"; at the last accepted state the largest principal deviatoric stress reached {ratio:.3g} p at "
-            f"x = {np.round(where, 4).tolist()}: where it reaches p a principal Cauchy stress is no longer "
-            "compressive, the grains would carry tension and no pressure balances the confining normal "
-            "stress (in the channel 1 - μS22 ≤ 0; docs/stability.md 9a)"
-        )
-
-
-def _rate_independent(law: StressLaw) -> bool:
-    """Whether the law's μ(I) is the same at every inertial number (dμ/dI = 0)."""
-    I = np.array([1e-4, 1e-2, 1.0])
-    return bool(np.all(np.asarray(law.friction.dmu_dI(I), dtype=float) == 0.0))
-
-
-def _comm_sum(comm, value):
-    return comm.allreduce(value, op=MPI.SUM)

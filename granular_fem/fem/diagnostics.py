@@ -1,0 +1,165 @@
+"""Pointwise diagnostics of a flow: dissipation, rate sensitivity, roughness, confinement.
+
+Evaluated at the nodes of a DG0/DG1 space after every accepted step of a
+transient problem: the dissipation density T:D (thesis 3.14, MODEL.md 3),
+the fraction of flowing nodes where the law is ill-posed (N : ∂τ/∂γ̇ < 0 at
+fixed A and p, MODEL.md 7), the grid-scale roughness of the velocity
+gradient (docs/stability.md 9d) and the largest principal deviatoric stress
+over p (loss of confinement, docs/stability.md 9a).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from .. import _compat as C
+from ..backend import NUMPY, UFL
+from ..stress import StressLaw, deviatoric_stress, dissipation_density
+from . import forms
+from .stepping import TransientError
+
+__all__ = ["GRID_SCALE_ROUGHNESS", "NodalDiagnostics", "rate_independent"]
+
+#: Roughness above which, where the law is ill-posed, the growth is called grid-scale.
+GRID_SCALE_ROUGHNESS = 1e-3
+
+
+class NodalDiagnostics:
+    """Dissipation density and the rate-sensitivity criterion at the nodes of a DG space.
+
+    The dissipation density T:D is the core's closed formula (UFL namespace);
+    the rate sensitivity N : ∂τ/∂γ̇ at fixed A and p is evaluated with the core's
+    NumPy law from L, A, p at the same nodes (a centred difference in the
+    shear-rate magnitude), so both use the one definition of the law.
+    """
+
+    def __init__(self, flow, v, p, A):
+        msh = flow.domain.mesh
+        d = flow.domain.dim
+        deg = flow.fabric.degree if flow.fabric is not None else 0
+        self.flow = flow
+        self.S = C.functionspace(msh, C.element("DG", msh, deg, ()))
+        self.T = C.functionspace(msh, C.element("DG", msh, deg, (d, d)))
+        law = forms.law_with_constant_delta(flow.law, flow.delta)
+        p_plus = forms.positive_pressure(p, flow.p_min)
+        self.D = fem.Function(self.S)
+        self.D.name = "dissipation_density"
+        self._D_expr = C.expression(
+            dissipation_density(law, ufl.grad(v), A, p_plus, xp=UFL), C.interpolation_points(self.S), msh
+        )
+        self.L = fem.Function(self.T)
+        self._L_expr = C.expression(ufl.grad(v), C.interpolation_points(self.T), msh)
+        self.P = fem.Function(self.S)
+        self._P_expr = C.expression(p_plus, C.interpolation_points(self.S), msh)
+        self.check_rate = flow.law.nu != 0.0 and flow.law.nu_weight == "rate"
+        self.X = self.S.tabulate_dof_coordinates()
+        # grid-scale roughness: the jump of the velocity gradient across interior
+        # facets relative to the gradient itself, R = sqrt(Σ_F ∫_F h [[∇v]]² dS / ∫ |∇v|² dx);
+        # O(h^k)-small for a resolved flow, O(1) for a grid-scale mode
+        h = fem.Function(C.functionspace(msh, C.element("DG", msh, 0, ())))
+        h.x.array[:] = C.cell_sizes(msh)  # (CellDiameter is not available on curved cells)
+        jump = ufl.jump(ufl.grad(v))
+        self._rough_num = C.form(ufl.avg(h) * ufl.inner(jump, jump) * ufl.dS)
+        self._rough_den = C.form(ufl.inner(ufl.grad(v), ufl.grad(v)) * ufl.dx)
+        self.min_roughness: float | None = None  # the smallest R seen so far
+
+    def roughness(self) -> float:
+        """The grid-scale roughness indicator R of the current velocity."""
+        comm = self.flow.domain.comm
+        num = comm.allreduce(fem.assemble_scalar(self._rough_num), op=MPI.SUM)
+        den = comm.allreduce(fem.assemble_scalar(self._rough_den), op=MPI.SUM)
+        return float(np.sqrt(max(num, 0.0) / den)) if den > 0 else 0.0
+
+    def evaluate(self) -> tuple[float, tuple, float]:
+        """The minimum dissipation density, where, and the ill-posed fraction (collective)."""
+        comm = self.flow.domain.comm
+        self.D.interpolate(self._D_expr)
+        n_own = self.S.dofmap.index_map.size_local
+        vals = self.D.x.array[:n_own]
+        if vals.size:
+            i = int(np.argmin(vals))
+            local = (float(vals[i]), tuple(self.X[i, : self.flow.domain.dim]))
+        else:
+            local = (np.inf, ())
+        dmin, where = min(comm.allgather(local), key=lambda x: x[0])
+        if not np.isfinite(dmin) and vals.size:
+            raise TransientError("the dissipation density is not finite: the solution has NaN values")
+        frac = 0.0
+        if self.check_rate:
+            frac = self._ill_posed_fraction(n_own)
+        return dmin, where, frac
+
+    def _ill_posed_fraction(self, n_own: int) -> float:
+        flow = self.flow
+        d = flow.domain.dim
+        self.L.interpolate(self._L_expr)
+        self.P.interpolate(self._P_expr)
+        L = self.L.x.array.reshape(-1, d, d)[:n_own]
+        p = self.P.x.array[:n_own]
+        A = flow.fabric.values()[:n_own] if flow.fabric is not None else None
+        D = 0.5 * (L + np.swapaxes(L, 1, 2))
+        nD = np.sqrt(np.einsum("nij,nij->n", D, D))
+        flowing = nD > 100 * flow.law.delta
+        if not np.any(flowing):
+            count, total = 0, 0
+        else:
+            L, p, nD, D = L[flowing], p[flowing], nD[flowing], D[flowing]
+            A = A[flowing] if A is not None else None
+            N = D / nD[:, None, None]
+            eps = 1e-4
+            tp = deviatoric_stress(flow.law, L * (1 + eps), A, p, xp=NUMPY)
+            tm = deviatoric_stress(flow.law, L * (1 - eps), A, p, xp=NUMPY)
+            slope = np.einsum("nij,nij->n", tp - tm, N)  # ∝ N:∂τ/∂γ̇ (positive factor)
+            scale = np.abs(np.einsum("nij,nij->n", tp + tm, N)) + 1e-300
+            count, total = int(np.sum(slope < -1e-9 * scale)), int(len(slope))
+        count = _comm_sum(flow.domain.comm, count)
+        total = _comm_sum(flow.domain.comm, total)
+        return count / total if total else 0.0
+
+    def confinement(self) -> tuple[float, tuple]:
+        """The largest λ_max(τ)/p over the nodes, and where (collective).
+
+        λ_max(τ) ≥ p means a principal Cauchy stress -p + λ_max(τ) ≥ 0: the
+        grains would carry tension there, and no pressure balances a confining
+        normal stress (in the channel: 1 - μS22 ≤ 0, MODEL.md 6.2).
+        """
+        flow = self.flow
+        d = flow.domain.dim
+        n_own = self.S.dofmap.index_map.size_local
+        self.L.interpolate(self._L_expr)
+        self.P.interpolate(self._P_expr)
+        L = self.L.x.array.reshape(-1, d, d)[:n_own]
+        p = self.P.x.array[:n_own]
+        A = flow.fabric.values()[:n_own] if flow.fabric is not None else None
+        local = (-np.inf, ())
+        if len(p):
+            tau = deviatoric_stress(flow.law, L, A, p, xp=NUMPY)
+            ratio = np.linalg.eigvalsh(0.5 * (tau + np.swapaxes(tau, 1, 2)))[:, -1] / p
+            i = int(np.argmax(ratio))
+            local = (float(ratio[i]), tuple(self.X[i, :d]))
+        return max(flow.domain.comm.allgather(local), key=lambda x: x[0])
+
+    def confinement_note(self) -> str:
+        """A sentence for a failure message when the last accepted state nearly lost its confinement."""
+        ratio, where = self.confinement()
+        if not ratio >= 0.9:
+            return ""
+        return (
+            f"; at the last accepted state the largest principal deviatoric stress reached {ratio:.3g} p at "
+            f"x = {np.round(where, 4).tolist()}: where it reaches p a principal Cauchy stress is no longer "
+            "compressive, the grains would carry tension and no pressure balances the confining normal "
+            "stress (in the channel 1 - μS22 ≤ 0; docs/stability.md 9a)"
+        )
+
+
+def rate_independent(law: StressLaw) -> bool:
+    """Whether the law's μ(I) is the same at every inertial number (dμ/dI = 0)."""
+    I = np.array([1e-4, 1e-2, 1.0])
+    return bool(np.all(np.asarray(law.friction.dmu_dI(I), dtype=float) == 0.0))
+
+
+def _comm_sum(comm, value):
+    return comm.allreduce(value, op=MPI.SUM)

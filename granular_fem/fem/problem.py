@@ -1,0 +1,380 @@
+"""The flow-problem core shared by steady and transient problems.
+
+:class:`FlowProblem` owns what every incompressible granular flow problem
+has: the Taylor-Hood space W = P_k^d × P_{k-1}, the state w = (v, p), the
+constants (δ, p_min, ρ), the fabric field, the boundary data, the Cauchy
+stress T, the residual as an explicit sum of the named terms of
+:mod:`granular_fem.fem.forms`, the preconditioner of the iterative solver, the
+SNES solver (the one place that honours ``SolverOptions.linear_solver``), the
+initial state, velocity and pressure access, and one cache of compiled
+diagnostic integrals.
+
+Subclasses say only what differs: :class:`~granular_fem.fem.steady.SteadyFlow`
+(the fabric fixed point, continuation in δ) and
+:class:`~granular_fem.fem.transient.TransientFlow` (the BDF history, the
+coupled step, ``run()``), through three hooks: :meth:`FlowProblem._history`
+(extra states), :meth:`FlowProblem._fabric_rate_velocity` (the velocity whose
+gradient drives the fabric) and :meth:`FlowProblem._extra_terms` (inertia,
+convection).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal, get_args
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from .. import _compat as C
+from ..shape import GrainShape
+from ..stress import StressLaw
+from . import forms
+from .boundary import build_boundary_data
+from .domain import Domain
+from .fabric_field import FabricField
+from .periodic import PeriodicConstraint
+from .solver import ITERATIVE_OPTIONS, NonlinearSolver
+
+__all__ = ["FlowProblem", "LinearSolver", "SolverOptions", "collapsed"]
+
+LinearSolver = Literal["direct", "iterative"]
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """How a flow problem is discretised and solved (steady and transient alike).
+
+    Attributes:
+        degree: velocity degree k (pressure k - 1); 2 is Taylor-Hood P2/P1.
+        linear_solver: "direct" (MUMPS LU) or "iterative" (FGMRES with a
+            Schur-complement fieldsplit: AMG on velocity, viscosity-scaled
+            pressure mass matrix).
+        petsc_options: extra PETSc options (without prefix), merged last.
+        prefix: PETSc options prefix; default a unique one per problem.
+        p_min: floor of the pressure the law sees (Pa), see forms.positive_pressure.
+        continuation_factor: ratio between successive δ in continuation.
+        continuation_start: first δ of the continuation (1/s); default 10⁴ δ.
+        fabric_degree: 0 or 1, the DG degree of the fabric field.
+        fabric_tol: fixed-point tolerance on max |ΔA|.
+        fabric_max_it: fixed-point iteration limit.
+        quadrature_degree: quadrature degree of the nonlinear forms; default
+            2k (UFL's own estimate for the μ(I) law is far higher and costly).
+    """
+
+    degree: int = 2
+    linear_solver: LinearSolver = "direct"
+    petsc_options: Mapping[str, object] | None = None
+    prefix: str | None = None
+    p_min: float = 1e-12
+    continuation_factor: float = 10.0
+    continuation_start: float | None = None
+    fabric_degree: int = 1
+    fabric_tol: float = 1e-9
+    fabric_max_it: int = 40
+    quadrature_degree: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.degree < 2:
+            raise ValueError(
+                f"SolverOptions: degree = {self.degree!r}; Taylor-Hood needs a velocity degree >= 2"
+            )
+        if self.linear_solver not in get_args(LinearSolver):
+            raise ValueError(
+                f"SolverOptions: linear_solver = {self.linear_solver!r}; use 'direct' or 'iterative'"
+            )
+        if not self.continuation_factor > 1:
+            raise ValueError("SolverOptions: continuation_factor must be > 1")
+        if self.fabric_degree not in (0, 1):
+            raise ValueError(f"SolverOptions: fabric_degree = {self.fabric_degree!r}; use 0 or 1")
+
+
+def collapsed(w: fem.Function, i: int, name: str) -> fem.Function:
+    """Sub-function ``i`` of a mixed Function, as a collapsed copy named ``name``."""
+    V, vmap = C.collapse(w.function_space.sub(i))
+    f = fem.Function(V)
+    f.x.array[:] = w.x.array[vmap]
+    f.name = name
+    return f
+
+
+def _owned_global_dofs(W, sub_index: int) -> np.ndarray:
+    """Global indices of the owned dofs of sub-space ``sub_index`` of a mixed space."""
+    _, local = C.collapse(W.sub(sub_index))
+    local = np.asarray(local, dtype=np.int64)
+    im, bs = W.dofmap.index_map, W.dofmap.index_map_bs
+    owned = local[local < im.size_local * bs]
+    return np.sort(owned + im.local_range[0] * bs).astype(np.int32)
+
+
+class FlowProblem:
+    """Incompressible flow with the anisotropic μ(I) stress: what steady and transient share.
+
+    Args:
+        domain: mesh with named boundaries.
+        law: the stress law (:class:`~granular_fem.stress.StressLaw`).
+        conditions: boundary conditions (Velocity, Traction, NormalStress, FreeSlip).
+        shape: grain shape; None or a sphere (with an isotropic law) carries no fabric.
+        body_force: g, body force per unit mass (vector, m/s²); None for none.
+        density: bulk density ρ (kg/m³) in the inertia and body-force terms;
+            default ``law.rho_s``.
+        options: discretisation and solver options.
+        periodic: optional (slave, master, translation): the slave boundary's
+            fields equal the master's at x + translation (e.g.
+            ("right", "left", (-length, 0))).
+    """
+
+    #: the class name used in messages
+    kind = "FlowProblem"
+
+    def __init__(
+        self,
+        domain: Domain,
+        law: StressLaw,
+        conditions: Sequence,
+        *,
+        shape: GrainShape | None = None,
+        body_force: Sequence[float] | None = None,
+        density: float | None = None,
+        options: SolverOptions | None = None,
+        periodic: tuple[str, str, Sequence[float]] | None = None,
+    ):
+        options = options or SolverOptions()
+        law.check_dimension(domain.dim)
+        if law.needs_fabric and (shape is None or shape.is_sphere):
+            raise ValueError(
+                f"{self.kind}: the law is anisotropic (eta or nu != 0) but no elongated grain shape was "
+                "given; pass shape=GrainShape(r_g) or use StressLaw.isotropic for spheres"
+            )
+        rho_value = law.rho_s if density is None else density
+        if not np.isfinite(rho_value) or rho_value <= 0:
+            raise ValueError(f"{self.kind}: density = {rho_value!r} must be positive")
+        self.domain, self.law, self.shape, self.options = domain, law, shape, options
+        self.conditions = tuple(conditions)
+        msh, d, k = domain.mesh, domain.dim, options.degree
+        self.W = C.functionspace(
+            msh, C.mixed_element([C.element("Lagrange", msh, k, (d,)), C.element("Lagrange", msh, k - 1)])
+        )
+        self.w = fem.Function(self.W)
+        self._history()
+        v, p = ufl.split(self.w)
+        w_test, q = ufl.TestFunctions(self.W)
+        self.delta = fem.Constant(msh, C.ScalarType(law.delta))
+        self.p_min = fem.Constant(msh, C.ScalarType(options.p_min))
+        self.rho = fem.Constant(msh, C.ScalarType(rho_value))
+        self.dx = ufl.dx(domain=msh, metadata={"quadrature_degree": options.quadrature_degree or 2 * k})
+
+        self.has_fabric = law.needs_fabric
+        self.fabric: FabricField | None = None
+        A = None
+        if self.has_fabric:
+            self.fabric = FabricField(msh, options.fabric_degree)
+            self.fabric.bind_velocity(self._fabric_rate_velocity(v))
+            A = self.fabric.A
+
+        self.boundary = build_boundary_data(domain, self.W, conditions, w_test)
+        self.stress = forms.cauchy_stress(law, v, p, A, self.delta, self.p_min)
+        self.terms = self._residual_terms(v, p, w_test, q, body_force)
+        self.F = _sum(self.terms)
+
+        self.constraint = None
+        if periodic is not None:
+            slave, master, shift = periodic
+            self.constraint = PeriodicConstraint(
+                domain, self.W, slave, master, shift, self.boundary.dirichlet
+            )
+        self.solver = self._create_solver(v, p, q)
+        self._integral_cache: dict[tuple, tuple] = {}
+
+    # -- hooks for the subclasses ----------------------------------------------
+    def _history(self) -> None:
+        """Create the states besides w that the residual needs (none in a steady problem)."""
+
+    def _fabric_rate_velocity(self, v):
+        """The velocity whose gradient drives the fabric (v itself in a steady problem)."""
+        return v
+
+    def _extra_terms(self, v, w_test) -> dict[str, ufl.Form]:
+        """Residual terms besides stress, incompressibility, body force and traction."""
+        return {}
+
+    # -- the residual and the solver -------------------------------------------
+    def _residual_terms(self, v, p, w_test, q, body_force) -> dict[str, ufl.Form]:
+        """F = inertia + stress_work + incompressibility + convection - body force - traction."""
+        extra = dict(self._extra_terms(v, w_test))
+        terms = {"inertia": extra.pop("inertia")} if "inertia" in extra else {}
+        terms["stress_work"] = forms.stress_work(self.stress, w_test, self.dx)
+        terms["incompressibility"] = forms.incompressibility(v, q, self.dx)
+        terms.update(extra)
+        if body_force is not None:
+            g = fem.Constant(self.domain.mesh, np.asarray(body_force, dtype=C.ScalarType))
+            terms["body_force"] = -forms.body_force_work(self.rho, g, w_test, self.dx)
+        if self.boundary.traction != 0:
+            terms["traction"] = -self.boundary.traction
+        return terms
+
+    def _preconditioner(self, v, p, q):
+        """The iterative solver's preconditioning form and its velocity/pressure index sets.
+
+        The Jacobian itself (its velocity block is the consistent tangent, which
+        is rank-deficient along N for a rate-independent law, so a Picard viscous
+        operator preconditions it poorly) minus the scaled pressure mass: the
+        Schur complement -B A⁻¹ Bᵀ ≈ -M_p/η_eff is negative, and the matching sign
+        keeps the preconditioned spectrum on one side of 0
+        (docs/steady_3d_scaling.md); η_eff = c p μ_s φ / (2 |D|_δ).
+        """
+        law = self.law
+        _, dp = ufl.TrialFunctions(self.W)
+        Dv = ufl.sym(ufl.grad(v))
+        Dd = ufl.sqrt(ufl.inner(Dv, Dv) + self.delta**2)
+        eta_eff = law.c * forms.positive_pressure(p, self.p_min) * law.friction.mu_s * law.phi / (2 * Dd)
+        P = ufl.derivative(self.F, self.w) - (1.0 / eta_eff) * dp * q * self.dx
+        split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
+        return P, split
+
+    def _create_solver(self, v, p, q) -> NonlinearSolver:
+        """SNES on F with the options of ``options.linear_solver`` (the same for every problem kind)."""
+        options = self.options
+        solver_opts = dict(ITERATIVE_OPTIONS) if options.linear_solver == "iterative" else {}
+        solver_opts.update(options.petsc_options or {})
+        P, split = (None, None)
+        if options.linear_solver == "iterative":
+            P, split = self._preconditioner(v, p, q)
+        return NonlinearSolver(
+            self.F,
+            self.w,
+            self.boundary.dirichlet,
+            P=P,
+            prefix=options.prefix,
+            options=solver_opts,
+            fieldsplit=split,
+            constraint=self.constraint,
+        )
+
+    # -- initial state -----------------------------------------------------------
+    def set_initial(
+        self,
+        velocity: Callable | None = None,
+        pressure: float | Callable | None = None,
+        fabric: np.ndarray | None = None,
+    ) -> None:
+        """Set the initial state (the initial guess of a steady problem).
+
+        Args:
+            velocity: callable x -> (d, n) array.
+            pressure: a number or a callable x -> (n,) array.
+            fabric: (n, d, d) at the DG nodes, or one (d, d) for all.
+        """
+        if velocity is not None:
+            V, vmap = C.collapse(self.W.sub(0))
+            f = fem.Function(V)
+            f.interpolate(velocity)
+            self.w.x.array[vmap] = f.x.array
+        if pressure is not None:
+            Q, pmap = C.collapse(self.W.sub(1))
+            if callable(pressure):
+                f = fem.Function(Q)
+                f.interpolate(pressure)
+                self.w.x.array[pmap] = f.x.array
+            else:
+                self.w.x.array[pmap] = pressure
+        self.w.x.scatter_forward()
+        if fabric is not None:
+            if not self.has_fabric:
+                raise ValueError("set_initial: this problem carries no fabric (isotropic law)")
+            A = np.asarray(fabric, dtype=float)
+            if A.ndim == 2:
+                A = np.broadcast_to(A, (self.fabric.num_nodes, *A.shape))
+            if not np.all(np.isfinite(A)):
+                raise ValueError("set_initial: the initial fabric has NaN or Inf entries")
+            self.fabric.set(A)
+        if not np.all(np.isfinite(self.w.x.array)):
+            raise ValueError("set_initial: the initial velocity/pressure has NaN or Inf entries")
+
+    # -- fields ------------------------------------------------------------------
+    def velocity(self) -> fem.Function:
+        """The current velocity (a collapsed copy, named "velocity")."""
+        return collapsed(self.w, 0, "velocity")
+
+    def pressure(self) -> fem.Function:
+        """The current pressure (a collapsed copy, named "pressure")."""
+        return collapsed(self.w, 1, "pressure")
+
+    def stress_function(self, degree: int | None = None) -> fem.Function:
+        """T (Cauchy stress) interpolated into a DG tensor space (default degree k - 1)."""
+        msh, d = self.domain.mesh, self.domain.dim
+        S = C.functionspace(
+            msh, C.element("DG", msh, self.options.degree - 1 if degree is None else degree, (d, d))
+        )
+        Tf = fem.Function(S)
+        Tf.interpolate(C.expression(self.stress, C.interpolation_points(S), msh))
+        Tf.name = "stress"
+        return Tf
+
+    # -- diagnostic integrals (one cache) ---------------------------------------
+    def integrals(self, key: tuple, make: Callable[[], tuple]) -> tuple[float, list]:
+        """The compiled forms of a diagnostic integral, compiled on the first call only.
+
+        ``make()`` returns (measure of the region, integrands...); the size of
+        the region is assembled once (the mesh does not move), the integrands
+        are kept compiled and re-assembled with the current fields on every call.
+        Returns (size of the region, compiled forms).
+        """
+        cached = self._integral_cache.get(key)
+        if cached is None:
+            comm = self.domain.comm
+            measure, *integrands = make()
+            one = fem.Constant(self.domain.mesh, C.ScalarType(1.0))
+            size = comm.allreduce(fem.assemble_scalar(C.form(one * measure)), op=MPI.SUM)
+            cached = (size, [C.form(f * measure) for f in integrands])
+            self._integral_cache[key] = cached
+        return cached
+
+    def integrate(self, key: tuple, make: Callable[[], tuple]) -> np.ndarray:
+        """The integrals of :meth:`integrals` with the current fields (summed over ranks)."""
+        _, compiled = self.integrals(key, make)
+        local = np.array([fem.assemble_scalar(f) for f in compiled], dtype=float)
+        return self.domain.comm.allreduce(local, op=MPI.SUM)
+
+    def _mean(self, key: tuple, make: Callable[[], tuple]) -> np.ndarray:
+        size, _ = self.integrals(key, make)
+        return self.integrate(key, make) / size
+
+    def boundary_traction(self, name: str) -> np.ndarray:
+        """Mean traction T n over boundary ``name`` (Pa), from the stress field."""
+
+        def make():
+            t = ufl.dot(self.stress, ufl.FacetNormal(self.domain.mesh))
+            return (self.domain.ds(name), *(t[i] for i in range(self.domain.dim)))
+
+        return self._mean(("traction", name), make)
+
+    def mean_stress(self) -> np.ndarray:
+        """Volume average of the Cauchy stress (d, d)."""
+        d = self.domain.dim
+        return self._mean(
+            ("stress",), lambda: (self.dx, *(self.stress[i, j] for i in range(d) for j in range(d)))
+        ).reshape(d, d)
+
+    def mean_fabric(self) -> np.ndarray:
+        """Volume average of the fabric A (d, d); 1/d for a problem without fabric."""
+        d = self.domain.dim
+        if not self.has_fabric:
+            return np.eye(d) / d
+        A = self.fabric.A
+        dx = ufl.dx(domain=self.domain.mesh)
+        return self._mean(("fabric",), lambda: (dx, *(A[i, j] for i in range(d) for j in range(d)))).reshape(
+            d, d
+        )
+
+
+def _sum(terms: Mapping[str, ufl.Form]) -> ufl.Form:
+    """The residual as the sum of its named terms, in their order."""
+    values = list(terms.values())
+    total = values[0]
+    for term in values[1:]:
+        total = total + term
+    return total
