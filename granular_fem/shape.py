@@ -16,6 +16,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .fabric.model import NadlerFabric
 
 __all__ = ["GrainShape", "tumbling_parameter", "diffusion_parameter"]
 
@@ -81,3 +85,12 @@ class GrainShape:
     def is_sphere(self) -> bool:
         """True when no fabric needs to be carried (r_g = 0)."""
         return self.r_g == 0.0
+
+    def fabric_model(self) -> NadlerFabric:
+        """Nadler's fabric model with this shape's λ, ψ (:meth:`granular_fem.fabric.NadlerFabric.from_shape`).
+
+        For spheres (λ = 0) its ``needs_fabric`` is False.
+        """
+        from .fabric.model import NadlerFabric
+
+        return NadlerFabric.from_shape(self)

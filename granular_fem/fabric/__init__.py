@@ -6,7 +6,10 @@ population evolves by (Nadler, Guillard & Einav 2018; thesis eq. 2.9 and 3.32,
 
     dA/dt = W A - A W + λ (D A + A D - 2 (A:D) A) - ψ |D| (A - 1/d)
 
-The modules, bottom up:
+Callers hold a :class:`FabricModel` (``rhs``, ``advance``, ``steady``,
+``needs_fabric``); :class:`NadlerFabric` is the equation above and
+:class:`RateFactorFabric` the same equation with its rate scaled by k. The
+modules, bottom up:
 
 * :mod:`~granular_fem.fabric.layout`: the component storage of symmetric tensors;
 * :mod:`~granular_fem.fabric.equation`: the right-hand side (NumPy and UFL), the
@@ -15,7 +18,10 @@ The modules, bottom up:
   the PSD guarantee;
 * :mod:`~granular_fem.fabric.exponential`: the exact exponential update;
 * :mod:`~granular_fem.fabric.advance`: :func:`advance_fabric`, the public integrator;
-* :mod:`~granular_fem.fabric.steady`: :func:`steady_fabric`.
+* :mod:`~granular_fem.fabric.steady`: :func:`steady_fabric`;
+* :mod:`~granular_fem.fabric.model`: :class:`FabricModel`, :class:`NadlerFabric`,
+  the registry :data:`FABRIC_MODELS`; one file per further model
+  (:mod:`~granular_fem.fabric.rate_factor`).
 
 All of it is mesh-free (NumPy only; the right-hand sides also accept UFL).
 """
@@ -43,6 +49,8 @@ from .exponential import _EXP_ACTION_MAX as _EXP_ACTION_MAX
 from .exponential import _exp_action_plan as _exp_action_plan
 from .exponential import _exp_generator as _exp_generator
 from .layout import SYM_COMPONENTS, pack_fabric, unpack_fabric
+from .model import FABRIC_MODELS, FabricModel, NadlerFabric, fabric_model
+from .rate_factor import RateFactorFabric
 from .steady import SteadyFabric, steady_fabric
 
 __all__ = [
@@ -67,4 +75,9 @@ __all__ = [
     "project_psd",
     "psd_safe_timestep",
     "steady_fabric",
+    "FabricModel",
+    "NadlerFabric",
+    "RateFactorFabric",
+    "FABRIC_MODELS",
+    "fabric_model",
 ]
