@@ -59,7 +59,9 @@ def _exact(t_end: float):
     cfg = ShearChannel(r_g=0.5)
     law, shape = _law()
     ref = run_homogeneous(
-        HomogeneousConfig(law, shape, SimpleShear(cfg.shear_rate, 2), t_end, 1e-3, wall_pressure=cfg.P_wall)
+        HomogeneousConfig(
+            law, shape.fabric_model(), SimpleShear(cfg.shear_rate, 2), t_end, 1e-3, wall_pressure=cfg.P_wall
+        )
     )
     return ref.t, ref.T[:, 0, 1], cfg.P_wall
 
@@ -175,7 +177,7 @@ def mol_runs(rtols, t_ref, T_ref, P: float, repeats: int) -> list[dict]:
     for rtol in rtols:
         cfg = ChannelConfig(
             law,
-            shape,
+            shape.fabric_model(),
             t_end=STRAIN,
             n_cells=4,
             height=2.0,

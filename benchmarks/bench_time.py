@@ -128,7 +128,9 @@ def linear_start(dts, repeats: int) -> list[dict]:
     law, shape = channel_law(cfg)
     dt_ref = min(dts) / 4
     ref = run_homogeneous(
-        HomogeneousConfig(law, shape, SimpleShear(cfg.shear_rate, 2), t_end, dt_ref, wall_pressure=cfg.P_wall)
+        HomogeneousConfig(
+            law, shape.fabric_model(), SimpleShear(cfg.shear_rate, 2), t_end, dt_ref, wall_pressure=cfg.P_wall
+        )
     )
     rows = []
     for dt in dts:

@@ -168,7 +168,7 @@ def _mode_run(law, shape, m: int, N: int, rho: float, P: float, strain_end: floa
     """channel1d's semi-discrete equations from the linear start plus eps sin(mπy/H); mode amplitude."""
     cfg = c1.ChannelConfig(
         law,
-        shape,
+        shape.fabric_model(),
         t_end=strain_end,
         n_cells=N,
         height=H_CH,
@@ -323,7 +323,7 @@ def grid_noise_part(quick: bool) -> dict:
         for N in Ns:
             cfg = c1.ChannelConfig(
                 law,
-                shape,
+                shape.fabric_model(),
                 t_end=1.0,
                 n_cells=N,
                 height=H_CH,

@@ -639,7 +639,9 @@ def main(argv: list[str] | None = None) -> int:
             n_ref = args.ref_cells or N
             if n_ref not in references:
                 ref = run_channel(
-                    ChannelConfig(law, shape, t_end=t_end, n_cells=n_ref, start=args.start, n_output=601)
+                    ChannelConfig(
+                        law, shape.fabric_model(), t_end=t_end, n_cells=n_ref, start=args.start, n_output=601
+                    )
                 )
                 references[n_ref] = (ref.t, ref.T12_wall)
             t_ref, T_ref = references[n_ref]

@@ -24,7 +24,9 @@ div v = 0 holds identically) and ``L = grad v = (∂v1/∂y) e1⊗e2``:
 
       ∂A/∂t = W A - A W + λ (D A + A D - 2 (A:D) A) - ψ |D| (A - 1/2)   (3)
 
-  (:func:`granular_fem.fabric.fabric_rhs`, thesis 2.9/3.32).
+  (thesis 2.9/3.32), or the right-hand side of any other fabric model
+  (:class:`granular_fem.fabric.FabricModel`, ``rhs``; it must keep tr A = 1,
+  since A22 = 1 - A11 is not integrated).
 
 In simple shear the law gives ``S22 = c φ ν w (A22 - 1/2)`` (the η-term has no
 22 component there) and ``S12 = c φ [n (1 + η (A11 + A22)) + ν w A12]`` with
@@ -103,7 +105,7 @@ import numpy as np
 from scipy import sparse
 from scipy.integrate import solve_ivp
 
-from .fabric import fabric_rhs
+from .fabric import FabricModel
 from .friction import ConstantFriction, FrictionLaw
 from .shape import GrainShape
 from .stress import (
@@ -204,7 +206,8 @@ class ChannelConfig:
 
     Attributes:
         law: the stress law (:class:`~granular_fem.stress.StressLaw`).
-        shape: the grain shape; gives Nadler's λ, ψ (:class:`~granular_fem.shape.GrainShape`).
+        fabric: the fabric model (:class:`~granular_fem.fabric.FabricModel`), e.g.
+            ``shape.fabric_model()`` for Nadler's equation with the shape's λ, ψ.
         t_end: final time, > 0 (strain = |V_top - V_bottom| t/H).
         n_cells: number of cells N, ≥ 2 (velocity at N + 1 nodes, fabric at N centres).
         height: channel height H, > 0.
@@ -231,7 +234,7 @@ class ChannelConfig:
     """
 
     law: StressLaw
-    shape: GrainShape
+    fabric: FabricModel
     t_end: float
     n_cells: int = 200
     height: float = 1.0
@@ -254,8 +257,11 @@ class ChannelConfig:
         owner = "ChannelConfig"
         if not isinstance(self.law, StressLaw):
             raise ValueError(f"{owner}: law = {self.law!r} must be a granular_fem.stress.StressLaw")
-        if not isinstance(self.shape, GrainShape):
-            raise ValueError(f"{owner}: shape = {self.shape!r} must be a granular_fem.shape.GrainShape")
+        if not isinstance(self.fabric, FabricModel):
+            raise ValueError(
+                f"{owner}: fabric = {self.fabric!r} must be a granular_fem.fabric.FabricModel "
+                "(e.g. GrainShape(r_g).fabric_model())"
+            )
         for name in ("t_end", "height", "p_wall", "rho", "rtol", "atol"):
             object.__setattr__(self, name, positive(owner, name, getattr(self, name)))
         object.__setattr__(self, "max_step", positive(owner, "max_step", self.max_step, allow_inf=True))
@@ -440,8 +446,7 @@ class _Semidiscrete:
         self.h = cfg.h
         self.law = cfg.law
         self.unit_law = _unit_friction_law(cfg.law)
-        self.lam = float(cfg.shape.lam)
-        self.psi = float(cfg.shape.psi)
+        self.fabric = cfg.fabric
         self.constant_mu = isinstance(cfg.law.friction, ConstantFriction)
         self.p_guess = np.full(self.N, cfg.p_wall)
         self.walls = (cfg.v_bottom, cfg.v_top)
@@ -482,7 +487,7 @@ class _Semidiscrete:
             _, T12 = self.stress(L, A)
         except ValueError as err:
             raise ChannelBreakdownError(f"run_channel: at t = {t:.6g}: {err}") from err
-        dA = fabric_rhs(A, L, self.lam, self.psi)
+        dA = self.fabric.rhs(A, L)
         out = np.empty(self.size)
         out[0::3] = dA[:, 0, 0]
         out[1::3] = dA[:, 0, 1]

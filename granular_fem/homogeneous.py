@@ -23,21 +23,22 @@ Pressure, one of two modes:
   (``p = P_wall/(1 - μ_s g22)``), solved by Newton otherwise
   (``I ∝ p^{-1/2}``).
 
-Time stepping: the fabric is advanced with :func:`granular_fem.fabric.advance_fabric`
-with L frozen at each step's midpoint, and step boundaries are placed on
-every breakpoint of L(t) (the reversal time): exact to round-off for
-piecewise-constant flows with ``method="exp"``, of the method's order for
-constant L, and second order for smooth L(t) whatever the method (the
-frozen-midpoint error; "exp" is then the exponential midpoint rule, and RK4
-gains nothing over it), which is how the FE solver advances the fabric too
-(L frozen over each time step). The strain is
+Time stepping: the fabric is advanced by the fabric model's ``advance``
+(:class:`granular_fem.fabric.FabricModel`; for Nadler's equation
+:func:`granular_fem.fabric.advance_fabric`) with L frozen at each step's
+midpoint, and step boundaries are placed on every breakpoint of L(t) (the
+reversal time): exact to round-off for piecewise-constant flows with
+``method="exp"``, of the method's order for constant L, and second order for
+smooth L(t) whatever the method (the frozen-midpoint error; "exp" is then the
+exponential midpoint rule, and RK4 gains nothing over it), which is how the FE
+solver advances the fabric too (L frozen over each time step). The strain is
 the accumulated ``∫ γ̇ dt`` with ``γ̇ = sqrt(2)|D|`` (no δ), so that runs that
 differ only in the shear rate have identical strain grids. Stresses are
 evaluated at the output times with L(t) taken right-continuous (at a reversal
 the reversed L).
 
-For spheres (isotropic law and r_g = 0) no fabric is carried: A stays 1/d
-exactly.
+For spheres (isotropic law and a fabric model without ``needs_fabric``, e.g.
+Nadler's with λ = 0) no fabric is carried: A stays at its start, 1/d by default.
 """
 
 from __future__ import annotations
@@ -50,9 +51,8 @@ from typing import Protocol
 
 import numpy as np
 
-from .fabric import FABRIC_METHODS, advance_fabric, check_fabric, isotropic_fabric
+from .fabric import FABRIC_METHODS, FabricMethod, FabricModel, check_fabric, isotropic_fabric
 from .friction import ConstantFriction
-from .shape import GrainShape
 from .stress import (
     NonDissipativeWarning,
     StressLaw,
@@ -280,7 +280,8 @@ class HomogeneousConfig:
 
     Attributes:
         law: the stress law (:class:`granular_fem.stress.StressLaw`).
-        shape: the grain shape (λ, ψ of the fabric equation).
+        fabric: the fabric model (:class:`granular_fem.fabric.FabricModel`), e.g.
+            ``NadlerFabric.from_shape(GrainShape(r_g))`` or ``GrainShape(r_g).fabric_model()``.
         flow: the prescribed L(t) (:class:`SimpleShear`, :class:`ShearReversal`,
             :class:`PlanarExtension`, :class:`RigidRotation`, :class:`CustomFlow`).
         t_end: duration (s), > 0.
@@ -289,26 +290,29 @@ class HomogeneousConfig:
         wall_pressure: confining normal stress P_wall (Pa, > 0): T22 = -P_wall.
             Give exactly one of ``pressure`` and ``wall_pressure``.
         A0: initial fabric ((dim, dim), tr = 1, PSD); default isotropic 1/d.
-        method: fabric integrator, one of :data:`granular_fem.fabric.FABRIC_METHODS`.
+        method: fabric integrator (:data:`granular_fem.fabric.FabricMethod`).
         substeps: fabric substeps per time step.
     """
 
     law: StressLaw
-    shape: GrainShape
+    fabric: FabricModel
     flow: Flow
     t_end: float
     dt: float
     pressure: float | Callable[[float], float] | None = None
     wall_pressure: float | None = None
     A0: np.ndarray | None = field(default=None, compare=False)
-    method: str = "exp"
+    method: FabricMethod = "exp"
     substeps: int = 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.law, StressLaw):
             raise ValueError(f"HomogeneousConfig: law = {self.law!r} must be a StressLaw")
-        if not isinstance(self.shape, GrainShape):
-            raise ValueError(f"HomogeneousConfig: shape = {self.shape!r} must be a GrainShape")
+        if not isinstance(self.fabric, FabricModel):
+            raise ValueError(
+                f"HomogeneousConfig: fabric = {self.fabric!r} must be a FabricModel "
+                "(e.g. GrainShape(r_g).fabric_model())"
+            )
         dim = getattr(self.flow, "dim", None)
         if not (callable(getattr(self.flow, "L", None)) and dim in (2, 3)):
             raise ValueError(f"HomogeneousConfig: flow = {self.flow!r} has no L(t) or a dim other than 2, 3")
@@ -349,8 +353,8 @@ class HomogeneousConfig:
 
     @property
     def carries_fabric(self) -> bool:
-        """False for spheres with the isotropic law: A is then 1/d and not integrated."""
-        return not (self.law.is_isotropic and self.shape.r_g == 0.0)
+        """False for the isotropic law with a model that keeps 1/d (spheres): A is then not integrated."""
+        return not (self.law.is_isotropic and not self.fabric.needs_fabric)
 
 
 @dataclass(frozen=True)
@@ -491,7 +495,7 @@ def run_homogeneous(config: HomogeneousConfig) -> HomogeneousResult:
     A = np.empty((nt, d, d))
     A[0] = isotropic_fabric(d) if config.A0 is None else config.A0
     strain = np.zeros(nt)
-    lam, psi = config.shape.lam, config.shape.psi
+    fabric = config.fabric
     carry = config.carries_fabric
     for k in range(nt - 1):
         h = float(t[k + 1] - t[k])
@@ -499,7 +503,7 @@ def run_homogeneous(config: HomogeneousConfig) -> HomogeneousResult:
         Dm = 0.5 * (Lm + Lm.T)
         strain[k + 1] = strain[k] + math.sqrt(2.0 * float((Dm * Dm).sum())) * h
         if carry:
-            A[k + 1] = advance_fabric(A[k], Lm, h, lam, psi, method=config.method, substeps=config.substeps)
+            A[k + 1] = fabric.advance(A[k], Lm, h, method=config.method, substeps=config.substeps)
         else:
             A[k + 1] = A[k]
     A_law = A if config.law.needs_fabric else None

@@ -47,7 +47,9 @@ POWER = PowerLawFriction(0.4, 1.0, 1.0)  # well-posed rate dependence for the fr
 def homogeneous(law, shape, t_end, n, flow=None):
     """The 0-D model (its exact exponential fabric update) on the channel's output grid."""
     flow = SimpleShear(GAMMA_DOT) if flow is None else flow
-    cfg = HomogeneousConfig(law, shape, flow, t_end=t_end, dt=t_end / (n - 1), wall_pressure=P_WALL)
+    cfg = HomogeneousConfig(
+        law, shape.fabric_model(), flow, t_end=t_end, dt=t_end / (n - 1), wall_pressure=P_WALL
+    )
     return run_homogeneous(cfg)
 
 
@@ -59,7 +61,7 @@ def homogeneous(law, shape, t_end, n, flow=None):
 def test_linear_start_equals_0d_model(r_g, weight):
     law, shape = thesis_channel_law(r_g, weight)
     # 16 cells: with the "rate" weight, round-off grows at the grid scale on fine grids (see below)
-    cfg = ChannelConfig(law, shape, t_end=2.0, n_cells=16, n_output=41, rtol=1e-10, atol=1e-12)
+    cfg = ChannelConfig(law, shape.fabric_model(), t_end=2.0, n_cells=16, n_output=41, rtol=1e-10, atol=1e-12)
     res = run_channel(cfg)
     ref = homogeneous(law, shape, 2.0, 41)
     np.testing.assert_allclose(res.t, ref.t, atol=1e-12)
@@ -81,7 +83,7 @@ def test_field_reversal_equals_0d_reversal():
     law, shape = thesis_channel_law(0.5, "unit")
     cfg = ChannelConfig(
         law,
-        shape,
+        shape.fabric_model(),
         t_end=4.0,
         t_reversal=2.0,
         reversal_mode="field",
@@ -103,7 +105,15 @@ def test_momentum_balance_with_the_wall_tractions():
     """d/dt ∫ ρ v1 dy = T12(H) - T12(0): the wall stresses are the tractions the walls exert."""
     law, shape = thesis_channel_law(0.5, "unit", friction=POWER, d_g=0.1, delta=1e-3)
     cfg = ChannelConfig(
-        law, shape, t_end=0.5, n_cells=20, v_top=-0.5, perturbation=0.05, n_output=501, rtol=1e-10, atol=1e-12
+        law,
+        shape.fabric_model(),
+        t_end=0.5,
+        n_cells=20,
+        v_top=-0.5,
+        perturbation=0.05,
+        n_output=501,
+        rtol=1e-10,
+        atol=1e-12,
     )
     res = run_channel(cfg)
     momentum = cfg.rho * cfg.h * res.v[:, 1:-1].sum(axis=1)  # node control volumes of width h
@@ -119,7 +129,9 @@ def test_momentum_balance_with_the_wall_tractions():
 def test_spheres_keep_isotropic_fabric_and_T12_equals_mu_P(start):
     law, shape = thesis_channel_law(0.0, "unit")
     assert shape.lam == 0.0 and law.is_isotropic
-    cfg = ChannelConfig(law, shape, t_end=1.0, n_cells=20, start=start, n_output=11, method="BDF")
+    cfg = ChannelConfig(
+        law, shape.fabric_model(), t_end=1.0, n_cells=20, start=start, n_output=11, method="BDF"
+    )
     res = run_channel(cfg)
     assert np.all(res.A == 0.5 * np.eye(2))  # exactly: RHS(1/2) = 0 for λ = 0
     # isotropic law in simple shear: τ22 = 0, so p = P_wall, and T12 = sqrt(2) μ p N12 (→ -μ P_wall)
@@ -136,7 +148,7 @@ def test_spheres_keep_isotropic_fabric_and_T12_equals_mu_P(start):
 @pytest.mark.parametrize(("r_g", "A11", "A12"), [(0.5, 0.8244, 0.1448), (0.2, 0.6881, 0.1204)])
 def test_steady_fabric_from_the_linear_start(r_g, A11, A12):
     law, shape = thesis_channel_law(r_g, "unit")
-    res = run_channel(ChannelConfig(law, shape, t_end=12.0, n_cells=4, n_output=25))
+    res = run_channel(ChannelConfig(law, shape.fabric_model(), t_end=12.0, n_cells=4, n_output=25))
     A = res.A[-1]
     # the thesis's walls shear with ∂v1/∂y < 0, so A12 < 0 (the reference value is for γ̇ > 0)
     np.testing.assert_allclose(A[:, 0, 0], A11, atol=1e-4)
@@ -150,7 +162,7 @@ def test_steady_fabric_from_the_linear_start(r_g, A11, A12):
 def test_reversed_walls_flip_the_steady_fabric():
     law, shape = thesis_channel_law(0.5, "unit")
     cfg = ChannelConfig(
-        law, shape, t_end=24.0, t_reversal=12.0, reversal_mode="field", n_cells=4, n_output=25
+        law, shape.fabric_model(), t_end=24.0, t_reversal=12.0, reversal_mode="field", n_cells=4, n_output=25
     )
     A = run_channel(cfg).A[-1, 0]
     assert A[0, 0] == pytest.approx(0.8244, abs=1e-4) and A[0, 1] == pytest.approx(+0.1448, abs=1e-4)
@@ -186,7 +198,9 @@ def test_rate_weight_grows_grid_scale_noise_and_unit_does_not():
     out = {}
     for weight in ("unit", "rate"):
         law, shape = thesis_channel_law(0.5, weight)
-        cfg = ChannelConfig(law, shape, t_end=1.0, n_cells=32, n_output=11, perturbation=1e-10, max_step=0.01)
+        cfg = ChannelConfig(
+            law, shape.fabric_model(), t_end=1.0, n_cells=32, n_output=11, perturbation=1e-10, max_step=0.01
+        )
         res = run_channel(cfg)
         out[weight] = np.abs(res.v - res.v[0]).max(axis=1)
     assert out["unit"].max() < 1e-8
@@ -196,7 +210,9 @@ def test_rate_weight_grows_grid_scale_noise_and_unit_does_not():
 def test_rate_weight_from_rest_has_no_confined_pressure():
     law, shape = thesis_channel_law(0.5, "rate")
     with pytest.raises(ChannelBreakdownError, match="no positive pressure"):
-        run_channel(ChannelConfig(law, shape, t_end=1.0, n_cells=20, start="rest", method="BDF"))
+        run_channel(
+            ChannelConfig(law, shape.fabric_model(), t_end=1.0, n_cells=20, start="rest", method="BDF")
+        )
 
 
 # --- from rest with constant μ: degenerate, localised in the wall cells ------------------------
@@ -206,14 +222,16 @@ def test_constant_mu_from_rest_localises_in_the_wall_cells():
     law, shape = thesis_channel_law(0.0, "unit")
     widths = []
     for N in (20, 40):
-        res = run_channel(ChannelConfig(law, shape, t_end=1.0, n_cells=N, start="rest", method="BDF"))
+        res = run_channel(
+            ChannelConfig(law, shape.fabric_model(), t_end=1.0, n_cells=N, start="rest", method="BDF")
+        )
         widths.append(band_width(res))
         gd = np.abs(res.gamma_dot[-1])
         assert gd[0] > 0.9 * N and gd[-1] > 0.9 * N  # the wall velocity jump sits in one cell
         assert np.abs(res.v[-1, 2:-2]).max() < 1e-2  # the interior stays (nearly) at rest
     np.testing.assert_allclose(widths, [2 / 20, 2 / 40])  # band = 2h: no grid convergence
     # not unique: the linear profile is steady too, with the same wall stress
-    lin = run_channel(ChannelConfig(law, shape, t_end=1.0, n_cells=40))
+    lin = run_channel(ChannelConfig(law, shape.fabric_model(), t_end=1.0, n_cells=40))
     np.testing.assert_allclose(lin.T12_wall[-1], res.T12_wall[-1], rtol=1e-9)
     assert np.abs(lin.v[-1] - res.v[-1]).max() > 0.4
 
@@ -225,7 +243,9 @@ def test_grid_convergence_from_rest_power_law():
     law, shape = thesis_channel_law(0.5, "unit", friction=POWER, d_g=0.1, delta=1e-3)
     out = {}
     for N in (20, 40, 80):
-        cfg = ChannelConfig(law, shape, t_end=0.5, n_cells=N, start="rest", n_output=3, rtol=1e-8, atol=1e-10)
+        cfg = ChannelConfig(
+            law, shape.fabric_model(), t_end=0.5, n_cells=N, start="rest", n_output=3, rtol=1e-8, atol=1e-10
+        )
         res = run_channel(cfg)
         k = N // 5  # node y = 0.2
         A_mid = 0.5 * (res.A[-1, N // 2 - 1] + res.A[-1, N // 2])  # cell-centre average at y = 0.5
@@ -241,7 +261,11 @@ def test_grid_convergence_from_rest_power_law():
 def test_integrators_agree():
     law, shape = thesis_channel_law(0.5, "unit", friction=POWER, d_g=0.1, delta=1e-3)
     runs = [
-        run_channel(ChannelConfig(law, shape, t_end=0.2, n_cells=10, start="rest", n_output=3, method=m))
+        run_channel(
+            ChannelConfig(
+                law, shape.fabric_model(), t_end=0.2, n_cells=10, start="rest", n_output=3, method=m
+            )
+        )
         for m in ("LSODA", "Radau", "BDF")
     ]
     for r in runs[1:]:
@@ -282,7 +306,9 @@ def test_fd_components_equal_the_library():
 
 def test_fd_matches_reference_at_first_order_in_dt():
     law, shape = thesis_channel_law(0.5, "unit")
-    ref = run_channel(ChannelConfig(law, shape, t_end=3.0, n_cells=8, n_output=601, rtol=1e-11, atol=1e-13))
+    ref = run_channel(
+        ChannelConfig(law, shape.fabric_model(), t_end=3.0, n_cells=8, n_output=601, rtol=1e-11, atol=1e-13)
+    )
     errs = []
     for dt in (0.02, 0.01, 0.005):
         for flux in ("product", "conservative"):
@@ -347,7 +373,7 @@ def test_fd_blows_up_beyond_its_linear_step_limit():
 
 def test_config_validation():
     law, shape = thesis_channel_law(0.5)
-    good = ChannelConfig(law, shape, t_end=1.0)
+    good = ChannelConfig(law, shape.fabric_model(), t_end=1.0)
     for bad in (
         {"t_end": 0.0},
         {"n_cells": 1},

@@ -40,7 +40,9 @@ def reference():
     from granular_fem.channel1d import ChannelConfig, run_channel
 
     law, shape = _law()
-    return run_channel(ChannelConfig(law, shape, T_END, n_cells=320, start="rest", n_output=101))
+    return run_channel(
+        ChannelConfig(law, shape.fabric_model(), T_END, n_cells=320, start="rest", n_output=101)
+    )
 
 
 def _fe(ny, dt):

@@ -36,7 +36,9 @@ SHEAR = SimpleShear(1.0)
 def run(law=THESIS_2D["unit"], shape=R05, flow=SHEAR, t_end=8.0, dt=0.01, **kw):
     if "pressure" not in kw and "wall_pressure" not in kw:
         kw["pressure"] = 1.0
-    return run_homogeneous(HomogeneousConfig(law=law, shape=shape, flow=flow, t_end=t_end, dt=dt, **kw))
+    return run_homogeneous(
+        HomogeneousConfig(law=law, fabric=shape.fabric_model(), flow=flow, t_end=t_end, dt=dt, **kw)
+    )
 
 
 @pytest.mark.parametrize("method", ["exp", "rk4"])
@@ -243,11 +245,13 @@ def test_dissipation_equals_T_colon_D_for_isochoric_flow():
 
 def test_config_validation():
     with pytest.raises(ValueError, match="exactly one of pressure"):
-        HomogeneousConfig(law=THESIS_2D["unit"], shape=R05, flow=SimpleShear(), t_end=1.0, dt=0.1)
+        HomogeneousConfig(
+            law=THESIS_2D["unit"], fabric=R05.fabric_model(), flow=SimpleShear(), t_end=1.0, dt=0.1
+        )
     with pytest.raises(ValueError, match="exactly one of pressure"):
         HomogeneousConfig(
             law=THESIS_2D["unit"],
-            shape=R05,
+            fabric=R05.fabric_model(),
             flow=SimpleShear(),
             t_end=1.0,
             dt=0.1,
@@ -256,12 +260,17 @@ def test_config_validation():
         )
     with pytest.raises(ValueError, match="dt"):
         HomogeneousConfig(
-            law=THESIS_2D["unit"], shape=R05, flow=SimpleShear(), t_end=1.0, dt=0.0, pressure=1.0
+            law=THESIS_2D["unit"],
+            fabric=R05.fabric_model(),
+            flow=SimpleShear(),
+            t_end=1.0,
+            dt=0.0,
+            pressure=1.0,
         )
     with pytest.raises(ValueError, match="method"):
         HomogeneousConfig(
             law=THESIS_2D["unit"],
-            shape=R05,
+            fabric=R05.fabric_model(),
             flow=SimpleShear(),
             t_end=1.0,
             dt=0.1,
@@ -275,7 +284,7 @@ def test_config_validation():
     with pytest.raises(ValueError):
         HomogeneousConfig(
             law=THESIS_2D["unit"],
-            shape=R05,
+            fabric=R05.fabric_model(),
             flow=SimpleShear(),
             t_end=1.0,
             dt=0.1,

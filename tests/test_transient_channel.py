@@ -44,7 +44,13 @@ def _reference(cfg, t_end, dt, method="exp"):
     law, shape = channel_law(cfg)
     return run_homogeneous(
         HomogeneousConfig(
-            law, shape, SimpleShear(cfg.shear_rate, 2), t_end, dt, wall_pressure=cfg.P_wall, method=method
+            law,
+            shape.fabric_model(),
+            SimpleShear(cfg.shear_rate, 2),
+            t_end,
+            dt,
+            wall_pressure=cfg.P_wall,
+            method=method,
         )
     )
 
