@@ -26,6 +26,7 @@ from granular_fem.fabric import (
     fabric_rhs,
     isotropic_fabric,
     pack_fabric,
+    project_psd,
     psd_safe_timestep,
     steady_fabric,
     unpack_fabric,
@@ -437,3 +438,20 @@ def test_invalid_arguments_are_rejected_clearly():
     for method in FABRIC_METHODS:  # a corrupt input is not passed on silently
         with pytest.raises(FabricStepError, match="point 2"):
             advance_fabric(bad, L, 0.01, 0.5, 0.5, method=method)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_project_psd_clips_negative_eigenvalues_and_keeps_fabrics(d):
+    """Unit-trace eigenvalues (0.7 + e, 0.3, -e) (2-D: (1 + e, -e)) become (0.7 + e, 0.3, 0)/(1 + e)
+    on the same eigenvectors; a fabric is left unchanged to round-off."""
+    rng = np.random.default_rng(21)
+    Q, _ = np.linalg.qr(rng.normal(size=(d, d)))
+    e = 1e-9
+    w = np.array([0.7 + e, 0.3, -e]) if d == 3 else np.array([1.0 + e, -e])
+    A = Q @ np.diag(w) @ Q.T
+    assert np.linalg.eigvalsh(A)[0] < -PSD_TOL
+    P = project_psd(A[None])[0]
+    check_fabric(P, tol=1e-14)
+    np.testing.assert_allclose(P, Q @ np.diag(np.maximum(w, 0.0) / (1.0 + e)) @ Q.T, atol=1e-15)
+    F = random_fabrics(rng, 20, d)
+    np.testing.assert_allclose(project_psd(F), F, atol=2e-15)
