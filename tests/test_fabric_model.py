@@ -54,12 +54,6 @@ def random_gradients(rng, n: int, d: int) -> np.ndarray:
     return L
 
 
-def shear(d: int) -> np.ndarray:
-    L = np.zeros((d, d))
-    L[0, 1] = 1.0
-    return L
-
-
 def nadler_by_hand(A, L, lam, psi):
     """Nadler's RHS (thesis eq. 2.9) with plain matrix products, independent of the package."""
     d = A.shape[0]
