@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from granular_fem.fabric import NadlerFabric
+
 pytestmark = pytest.mark.fem
 
 dolfinx = pytest.importorskip("dolfinx")
@@ -97,7 +99,7 @@ def _rotate(
     adv = FabricAdvection(fabric, v, dt, scheme=scheme, psd=psd, petsc_options=petsc_options)
     defect, points = 0.0, 0
     for _ in range(steps):
-        d = strang_step(adv, fabric, L, dt, LAM, PSI, method="exp")
+        d = strang_step(adv, fabric, L, dt, NadlerFabric(LAM, PSI), method="exp")
         defect, points = max(defect, d["trace_defect"]), points + d["psd_points"]
     t.value = QUARTER
     err = _l2(comm, fabric.A - _exact(x, t, True, **kw))
@@ -180,7 +182,7 @@ def _cellular(steps: int, splitting: str, msh, t_end: float = 0.5):
     adv = FabricAdvection(fabric, v, dt, scheme="sdirk2")
     step = {"strang": strang_step, "lie": lie_step}[splitting]
     for _ in range(steps):
-        step(adv, fabric, L, dt, LAM, PSI)
+        step(adv, fabric, L, dt, NadlerFabric(LAM, PSI))
     adv.destroy()
     return fabric
 

@@ -104,7 +104,7 @@ from petsc4py import PETSc
 from ufl.algorithms import estimate_total_polynomial_degree
 
 from .. import _compat as C
-from ..fabric import PSD_TOL, FabricError, advance_fabric
+from ..fabric import PSD_TOL, FabricError, FabricMethod, FabricModel, project_psd
 from .fabric_field import FabricField
 
 __all__ = [
@@ -595,10 +595,7 @@ class FabricAdvection:
                 f"{lmin:.3g}); refine the mesh, or use psd='project'"
             )
         if bad.size and self.psd == "project":
-            w, V = np.linalg.eigh(A[bad])
-            w = np.maximum(w, 0.0)
-            w /= w.sum(axis=1, keepdims=True)
-            A[bad] = np.einsum("nik,nk,njk->nij", V, w, V)
+            A[bad] = project_psd(A[bad])
         return {
             "trace_defect": defect,
             "min_eigenvalue": lmin,
@@ -664,8 +661,10 @@ def _merge(parts: list[dict]) -> dict:
     return out
 
 
-def _source(fabric: FabricField, L, dt: float, lam: float, psi: float, method: str, substeps: int) -> None:
-    fabric.set(advance_fabric(fabric.values(), L, dt, lam, psi, method=method, substeps=substeps))
+def _source(
+    fabric: FabricField, L, dt: float, model: FabricModel, method: FabricMethod, substeps: int
+) -> None:
+    fabric.set(model.advance(fabric.values(), L, dt, method=method, substeps=substeps))
 
 
 def strang_step(
@@ -673,9 +672,8 @@ def strang_step(
     fabric: FabricField,
     L,
     dt: float,
-    lam: float,
-    psi: float,
-    method: str = "exp",
+    model: FabricModel,
+    method: FabricMethod = "exp",
     substeps: int = 1,
 ) -> dict:
     """One Strang-split step of the full fabric equation, in place: transport Δt/2, source Δt, transport Δt/2.
@@ -685,9 +683,9 @@ def strang_step(
         A^{n+1} = T(Δt/2) S(Δt) T(Δt/2) A^n
 
     with T the upwind-DG transport (:meth:`FabricAdvection.apply`) and S the
-    pointwise source ``W A - A W + λ(D A + A D - 2(A:D)A) - ψ|D|(A - 1/d)``
-    integrated by :func:`granular_fem.fabric.advance_fabric` with L frozen over
-    the step. Second order in Δt if both parts are (``scheme`` "cn" or
+    pointwise source (the model's right-hand side, for Nadler's
+    ``W A - A W + λ(D A + A D - 2(A:D)A) - ψ|D|(A - 1/d)``) integrated by
+    ``model.advance`` with L frozen over the step. Second order in Δt if both parts are (``scheme`` "cn" or
     "sdirk2", ``method`` "exp" with a midpoint L); the inflow data of the
     transport substeps is the physical inflow fabric, whose splitting error is
     confined to the inflow boundary layer. Each transport substep keeps
@@ -700,8 +698,7 @@ def strang_step(
         L: velocity gradient at the fabric's nodes, (n, d, d) or one (d, d) (1/s),
             e.g. ``fabric.velocity_gradient()`` of the midpoint velocity.
         dt: step Δt (s).
-        lam: Nadler's tumbling parameter λ.
-        psi: Nadler's rotary-diffusion parameter ψ.
+        model: the fabric model whose source is integrated (e.g. NadlerFabric).
         method: the pointwise integrator, one of :data:`granular_fem.fabric.FABRIC_METHODS`.
         substeps: its substeps per step.
 
@@ -712,7 +709,7 @@ def strang_step(
     if fabric is not advection.fabric:
         raise ValueError("strang_step: advection transports a different FabricField")
     first = advection.apply(0.5 * dt)
-    _source(fabric, L, dt, lam, psi, method, substeps)
+    _source(fabric, L, dt, model, method, substeps)
     second = advection.apply(0.5 * dt)
     return _merge([first, second])
 
@@ -722,9 +719,8 @@ def lie_step(
     fabric: FabricField,
     L,
     dt: float,
-    lam: float,
-    psi: float,
-    method: str = "exp",
+    model: FabricModel,
+    method: FabricMethod = "exp",
     substeps: int = 1,
 ) -> dict:
     """One Lie-split step, in place: source Δt, then transport Δt (first order in Δt).
@@ -737,5 +733,5 @@ def lie_step(
     """
     if fabric is not advection.fabric:
         raise ValueError("lie_step: advection transports a different FabricField")
-    _source(fabric, L, dt, lam, psi, method, substeps)
+    _source(fabric, L, dt, model, method, substeps)
     return _merge([advection.apply(dt)])

@@ -30,6 +30,8 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from .. import _compat as C
+from ..fabric import FabricModel
+from ..material import Material
 from ..shape import GrainShape
 from ..stress import StressLaw
 from . import forms
@@ -115,9 +117,13 @@ class FlowProblem:
 
     Args:
         domain: mesh with named boundaries.
-        law: the stress law (:class:`~granular_fem.stress.StressLaw`).
+        law: the material (:class:`~granular_fem.material.Material`: stress law and
+            fabric model), or a stress law alone with ``shape`` or ``fabric``.
         conditions: boundary conditions (Velocity, Traction, NormalStress, FreeSlip).
-        shape: grain shape; None or a sphere (with an isotropic law) carries no fabric.
+        shape: grain shape, for a stress law given alone: Nadler's fabric equation
+            with the shape's λ, ψ; None or a sphere (with an isotropic law)
+            carries no fabric.
+        fabric: the fabric model, for a stress law given alone (instead of shape).
         body_force: g, body force per unit mass (vector, m/s²); None for none.
         density: bulk density ρ (kg/m³) in the inertia and body-force terms;
             default ``law.rho_s``.
@@ -133,22 +139,22 @@ class FlowProblem:
     def __init__(
         self,
         domain: Domain,
-        law: StressLaw,
+        law: StressLaw | Material,
         conditions: Sequence,
         *,
         shape: GrainShape | None = None,
+        fabric: FabricModel | None = None,
         body_force: Sequence[float] | None = None,
         density: float | None = None,
         options: SolverOptions | None = None,
         periodic: tuple[str, str, Sequence[float]] | None = None,
     ):
         options = options or SolverOptions()
+        material = _material(self.kind, law, shape, fabric)
+        law = material.law
         law.check_dimension(domain.dim)
-        if law.needs_fabric and (shape is None or shape.is_sphere):
-            raise ValueError(
-                f"{self.kind}: the law is anisotropic (eta or nu != 0) but no elongated grain shape was "
-                "given; pass shape=GrainShape(r_g) or use StressLaw.isotropic for spheres"
-            )
+        self.material = material
+        self.fabric_model = material.fabric
         rho_value = law.rho_s if density is None else density
         if not np.isfinite(rho_value) or rho_value <= 0:
             raise ValueError(f"{self.kind}: density = {rho_value!r} must be positive")
@@ -369,6 +375,22 @@ class FlowProblem:
         return self._mean(("fabric",), lambda: (dx, *(A[i, j] for i in range(d) for j in range(d)))).reshape(
             d, d
         )
+
+
+def _material(kind: str, law, shape: GrainShape | None, fabric: FabricModel | None) -> Material:
+    """The problem's material from a Material, or from a stress law with a shape or a fabric model."""
+    if isinstance(law, Material):
+        if shape is not None or fabric is not None:
+            raise ValueError(
+                f"{kind}: a Material carries its fabric model; pass no shape= or fabric= with it"
+            )
+        return law
+    if shape is not None and fabric is not None:
+        raise ValueError(f"{kind}: pass shape= or fabric=, not both")
+    try:
+        return Material(law, fabric) if fabric is not None else Material.of_shape(law, shape)
+    except ValueError as exc:
+        raise ValueError(f"{kind}: {exc}".replace("Material: ", "")) from None
 
 
 def _sum(terms: Mapping[str, ufl.Form]) -> ufl.Form:

@@ -43,7 +43,6 @@ import numpy as np
 from dolfinx import fem
 from mpi4py import MPI
 
-from ..fabric import steady_fabric
 from .problem import FlowProblem, SolverOptions, collapsed
 from .solver import SolveError
 
@@ -140,11 +139,10 @@ class SteadyFlow(FlowProblem):
         if not self.has_fabric:
             self._solve_momentum(result)
         else:
-            lam, psi = self.shape.lam, self.shape.psi
             for it in range(1, self.options.fabric_max_it + 1):
                 self._solve_momentum(result)
                 A_old = self.fabric.values()
-                A_new = steady_fabric(self.fabric.velocity_gradient(), lam, psi)
+                A_new = self.fabric_model.steady(self.fabric.velocity_gradient())
                 n_own = self.fabric.num_owned
                 change = float(np.max(np.abs(A_new - A_old)[:n_own], initial=0.0))
                 change = comm.allreduce(change, op=MPI.MAX)

@@ -3,7 +3,7 @@
 Momentum with inertia, BDF1 or BDF2 in time (variable-step BDF2 after a step
 change), Taylor-Hood in space (the core, :class:`~granular_fem.fem.problem.FlowProblem`);
 the fabric A in a DG tensor space, advanced at its nodes by the core's
-integrators (:func:`granular_fem.fabric.advance_fabric`) from the velocity
+model (``FabricModel.advance``, Nadler's equation by default) from the velocity
 gradient at the same nodes. Forms are compiled once; the time step, the BDF
 coefficients and the wall data are ``fem.Constant``s changed in place. The
 time loop is written once, in :meth:`TransientFlow.run`.
@@ -41,7 +41,7 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from .. import _compat as C
-from ..fabric import FabricError, advance_fabric
+from ..fabric import FabricError
 from . import forms
 from .diagnostics import GRID_SCALE_ROUGHNESS, NodalDiagnostics, rate_independent
 from .problem import FlowProblem
@@ -173,7 +173,6 @@ class TransientFlow(FlowProblem):
         newton = 0
         if not self.has_fabric:
             return self.solver.solve(), 1
-        lam, psi = self.shape.lam, self.shape.psi
         passes = 1 if st.coupling == "lagged" else st.coupling_max_it
         comm = self.domain.comm
         n_own = self.fabric.num_owned
@@ -182,8 +181,8 @@ class TransientFlow(FlowProblem):
             A_prev = self.fabric.values()
             L_mid = self.fabric.velocity_gradient()
             if self.advection is None:
-                A_new = advance_fabric(
-                    A_n, L_mid, dt, lam, psi, method=st.fabric_method, substeps=st.fabric_substeps
+                A_new = self.fabric_model.advance(
+                    A_n, L_mid, dt, method=st.fabric_method, substeps=st.fabric_substeps
                 )
             else:
                 from .advection import strang_step
@@ -195,8 +194,7 @@ class TransientFlow(FlowProblem):
                     self.fabric,
                     L_mid,
                     dt,
-                    lam,
-                    psi,
+                    self.fabric_model,
                     method=st.fabric_method,
                     substeps=st.fabric_substeps,
                 )
