@@ -40,39 +40,12 @@ def _imports():
 
 
 def channel_flow(law, shape, ny: int, nx: int, stepping, start: str = "rest"):
-    """The shear-channel scene with any law (mirrors scenes.shear_channel.build_shear_channel)."""
-    from mpi4py import MPI
+    """The shear-channel scene (scenes.shear_channel) with any law, on ny x nx cells."""
+    from granular_fem.material import Material
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
 
-    from granular_fem.fem import NormalStress, Velocity, rectangle
-    from granular_fem.fem.transient import TransientFlow
-
-    H, length, V, P = 2.0, 0.25, 1.0, 0.1
-    domain = rectangle(MPI.COMM_WORLD, length, H, nx, ny)
-    conditions = [
-        Velocity("bottom", (V,), (0,)),
-        Velocity("top", (-V,), (0,)),
-        NormalStress("bottom", P),
-        NormalStress("top", P),
-    ]
-    flow = TransientFlow(
-        domain,
-        law,
-        conditions,
-        stepping,
-        shape=shape if law.needs_fabric else None,
-        periodic=("right", "left", (-length, 0.0)),
-    )
-
-    def rest(x):
-        v = np.zeros((2, x.shape[1]))
-        v[0] = np.where(np.isclose(x[1], 0.0), V, np.where(np.isclose(x[1], H), -V, 0.0))
-        return v
-
-    def linear(x):
-        return np.vstack([V * (1.0 - 2.0 * x[1] / H), np.zeros_like(x[0])])
-
-    flow.set_initial(velocity=rest if start == "rest" else linear, pressure=P)
-    return flow
+    cfg = ShearChannel(ny=ny, nx=nx, start=start)
+    return build_shear_channel(cfg, stepping, material=Material.of_shape(law, shape))
 
 
 def _profile(flow):

@@ -15,6 +15,7 @@ from .fields import boundary_force, boundary_torque, diagnostics, nodal_values, 
 from .meshes import load_mesh
 from .output import ProgressLine, XDMFSeries, output_fields
 from .periodic import PeriodicConstraint
+from .probes import BoundaryMean, MeanFabric, Probe, VolumeMean, WallForce, WallTraction, recorder
 from .problem import FlowProblem, SolverOptions
 from .solver import NonlinearSolver, SolveError
 from .steady import SteadyFlow, SteadyResult
@@ -53,6 +54,13 @@ __all__ = [
     "diagnostics",
     "nodal_values",
     "sample",
+    "Probe",
+    "WallTraction",
+    "WallForce",
+    "BoundaryMean",
+    "VolumeMean",
+    "MeanFabric",
+    "recorder",
 ]
 
 

@@ -10,6 +10,9 @@ over p (loss of confinement, docs/stability.md 9a).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import numpy as np
 import ufl
 from dolfinx import fem
@@ -21,10 +24,69 @@ from ..stress import StressLaw, deviatoric_stress, dissipation_density
 from . import forms
 from .stepping import TransientError
 
-__all__ = ["GRID_SCALE_ROUGHNESS", "NodalDiagnostics", "rate_independent"]
+__all__ = [
+    "GRID_SCALE_ROUGHNESS",
+    "NodalDiagnostics",
+    "StateEvent",
+    "rate_independent",
+    "negative_dissipation",
+    "grid_scale_growth",
+    "ill_posed",
+    "ill_posed_growth",
+]
 
 #: Roughness above which, where the law is ill-posed, the growth is called grid-scale.
 GRID_SCALE_ROUGHNESS = 1e-3
+
+
+@dataclass(frozen=True)
+class StateEvent:
+    """The first time a run's state left what the law and the mesh can be trusted with.
+
+    Attributes:
+        t: time at which the criterion first fired (s).
+        kind: which criterion: "negative_dissipation", "grid_scale_growth" or "ill_posed".
+        message: what was seen, and what to change.
+    """
+
+    t: float
+    kind: Literal["negative_dissipation", "grid_scale_growth", "ill_posed"]
+    message: str
+
+
+def negative_dissipation(dmin: float, where: tuple, t: float) -> str:
+    """The message of a negative dissipation density T:D < 0 (thesis 3.14 fails; MODEL.md 3)."""
+    return (
+        f"negative dissipation density T:D = {dmin:.3e} W/m³ at x = {np.round(where, 4).tolist()}, "
+        f"t = {t:.4g}: the law does negative work there (MODEL.md 3); StepInfo.min_dissipation has it"
+    )
+
+
+def grid_scale_growth(t: float, r_min: float, rough: float) -> str:
+    """The message of grid-scale growth where the law is not ill-posed in the rate (docs/stability.md 9d)."""
+    return (
+        f"grid-scale growth at t = {t:.4g}: the velocity-gradient roughness rose from {r_min:.2e} to "
+        f"{rough:.2e} (fabric softening or oblique short waves, docs/stability.md 9d); values from here on "
+        "depend on the mesh: refine it to check; the run continues"
+    )
+
+
+def ill_posed(t: float, frac: float) -> str:
+    """The message of a law ill-posed in the rate (dτ/dγ̇ < 0 at fixed p and A; MODEL.md 7)."""
+    return (
+        f"the law is ill-posed for the state at t = {t:.4g}: dτ/dγ̇ < 0 at fixed p and fabric at "
+        f"{100 * frac:.1f} % of the flowing nodes (the 'rate' ν-weight with ν < 0; MODEL.md 7, "
+        "docs/stability.md); use nu_weight='unit', or on_ill_posed='warn' to continue"
+    )
+
+
+def ill_posed_growth(t: float, r_min: float, rough: float, frac: float) -> str:
+    """The message of grid-scale growth while the law is ill-posed: the run stops."""
+    return (
+        f"grid-scale growth at t = {t:.4g}: roughness {r_min:.2e} -> {rough:.2e} while the law is "
+        f"ill-posed at {100 * frac:.0f} % of the flowing nodes (dτ/dγ̇ < 0, MODEL.md 7); the solution is "
+        "no longer meaningful and was not continued"
+    )
 
 
 class NodalDiagnostics:

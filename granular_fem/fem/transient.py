@@ -42,8 +42,8 @@ from mpi4py import MPI
 
 from .. import _compat as C
 from ..fabric import FabricError
-from . import forms
-from .diagnostics import GRID_SCALE_ROUGHNESS, NodalDiagnostics, rate_independent
+from . import diagnostics, forms
+from .diagnostics import GRID_SCALE_ROUGHNESS, NodalDiagnostics, StateEvent, rate_independent
 from .problem import FlowProblem
 from .solver import SolveError
 from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError, bdf_coefficients
@@ -92,8 +92,8 @@ class TransientFlow(FlowProblem):
         self.step_count = 0
         self._dt_prev: float | None = None
         self.history: list[StepInfo] = []
+        self.events: list[StateEvent] = []
         self._ill_posed_message = ""
-        self._growth_warned = False
         if domain.dim >= 2 and rate_independent(law):
             warnings.warn(
                 f"TransientFlow: the friction law {type(law.friction).__name__} is rate-independent: in "
@@ -245,57 +245,49 @@ class TransientFlow(FlowProblem):
         self.t += dt
         self.step_count += 1
         dmin, where, frac = self._diag.evaluate()
-        if dmin < 0 and not any(h.min_dissipation < 0 for h in self.history):
-            warnings.warn(
-                f"negative dissipation density T:D = {dmin:.3e} W/m³ at x = {np.round(where, 4).tolist()}, "
-                f"t = {self.t:.4g}: the law does negative work there (thesis 3.14 fails; MODEL.md 3). "
-                "StepInfo.min_dissipation reports it every step.",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-        rough = self._diag.roughness()
-        r_min = self._diag.min_roughness
-        self._diag.min_roughness = rough if r_min is None else min(r_min, rough)
-        growing = r_min is not None and rough > GRID_SCALE_ROUGHNESS and rough > 100 * r_min
-        if growing and frac > 0:
-            raise IllPosedError(
-                f"grid-scale growth detected at t = {self.t:.4g}: the velocity-gradient roughness rose from "
-                f"{r_min:.2e} (its smallest value so far) to {rough:.2e} while the law is ill-posed for the "
-                f"state ({100 * frac:.0f} % of the flowing nodes have dτ/dγ̇ < 0 at fixed p and fabric: the "
-                "'rate' ν-weight with ν < 0, MODEL.md section 7); the solution is no longer meaningful and "
-                "was not continued"
-            )
-        if growing and not self._growth_warned:
-            self._growth_warned = True
-            warnings.warn(
-                f"grid-scale growth at t = {self.t:.4g}: the velocity-gradient roughness rose from "
-                f"{r_min:.2e} to {rough:.2e}, while dτ/dγ̇ > 0 at fixed p and fabric everywhere. Likely "
-                "causes: fabric softening (τ12 falling along the fabric path at a rate-independent μ) or "
-                "oblique short waves (a rate-independent μ is ill-posed in 2-D/3-D, Barker et al. 2015); "
-                "docs/stability.md 9d. "
-                "Refine the mesh to see whether the pattern is resolved; the run continues.",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-        if frac > 0:
-            msg = (
-                f"the law is ill-posed for the state at t = {self.t:.4g}: dτ/dγ̇ < 0 at fixed p and fabric "
-                f"at {100 * frac:.1f} % of the flowing nodes (the 'rate' ν-weight with ν < 0 makes the "
-                "shear stress fall as the shear rate rises: backward diffusion, growth at the grid "
-                "scale; MODEL.md section 7; the criterion at fixed p is conservative for layered waves "
-                "under a confining wall stress, granular_fem.wellposed.shear_rate_sensitivity(hold='T22')). "
-                "Use nu_weight='unit', or on_ill_posed='warn' to continue a homogeneous flow that hides it."
-            )
-            self._ill_posed_message = msg
-            if self.stepping.on_ill_posed == "stop":
-                raise IllPosedError(msg)
-            if not any(h.ill_posed_fraction > 0 for h in self.history):
-                warnings.warn(msg, RuntimeWarning, stacklevel=2)
+        rough = self._assess_state(dmin, where, frac)
         info = StepInfo(
             self.t, dt, newton, passes, halvings, dmin, where, frac, rough, _time.perf_counter() - t0
         )
         self.history.append(info)
         return info
+
+    def _assess_state(self, dmin: float, where: tuple, frac: float) -> float:
+        """Record, warn about or stop at a state the law cannot be trusted in; return the roughness.
+
+        Three criteria (docs/stability.md): negative dissipation (thesis 3.14),
+        grid-scale growth of the velocity gradient (roughness up 100-fold from
+        its smallest value and above GRID_SCALE_ROUGHNESS) and ill-posedness
+        (dτ/dγ̇ < 0 at fixed p and fabric). Each is recorded once in
+        :attr:`events` with the time it first fired.
+        """
+        if dmin < 0:
+            self._event("negative_dissipation", diagnostics.negative_dissipation(dmin, where, self.t))
+        rough = self._diag.roughness()
+        r_min = self._diag.min_roughness
+        self._diag.min_roughness = rough if r_min is None else min(r_min, rough)
+        growing = r_min is not None and rough > GRID_SCALE_ROUGHNESS and rough > 100 * r_min
+        if growing and frac > 0:
+            message = diagnostics.ill_posed_growth(self.t, r_min, rough, frac)
+            self._event("grid_scale_growth", message, warn=False)
+            raise IllPosedError(message)
+        if growing:
+            self._event("grid_scale_growth", diagnostics.grid_scale_growth(self.t, r_min, rough))
+        if frac > 0:
+            self._ill_posed_message = diagnostics.ill_posed(self.t, frac)
+            if self.stepping.on_ill_posed == "stop":
+                self._event("ill_posed", self._ill_posed_message, warn=False)
+                raise IllPosedError(self._ill_posed_message)
+            self._event("ill_posed", self._ill_posed_message)
+        return rough
+
+    def _event(self, kind: str, message: str, warn: bool = True) -> None:
+        """Record the first time a criterion fires (and warn once about it)."""
+        if any(e.kind == kind for e in self.events):
+            return
+        self.events.append(StateEvent(self.t, kind, message))
+        if warn:
+            warnings.warn(message, RuntimeWarning, stacklevel=4)
 
     # -- the time loop -------------------------------------------------------
     def run(

@@ -28,8 +28,10 @@ from mpi4py import MPI
 from ..channel1d import channel_parameters
 from ..fem import NormalStress, SolverOptions, Velocity, rectangle
 from ..fem.domain import Domain
+from ..fem.probes import MeanFabric, WallTraction
 from ..fem.transient import TimeStepping, TransientFlow
 from ..friction import ConstantFriction
+from ..material import Material
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields
@@ -38,6 +40,7 @@ __all__ = [
     "ShearChannel",
     "ChannelRun",
     "channel_law",
+    "channel_material",
     "build_shear_channel",
     "set_wall_speed",
     "run_channel",
@@ -135,18 +138,35 @@ def channel_law(cfg: ShearChannel) -> tuple[StressLaw, GrainShape]:
     return StressLaw.thesis_2d(friction, phi, eta, nu_weight=cfg.nu_weight, delta=cfg.delta), shape
 
 
+def channel_material(cfg: ShearChannel) -> Material:
+    """The channel's material: :func:`channel_law` with Nadler's fabric equation for the shape."""
+    law, shape = channel_law(cfg)
+    return Material.of_shape(law, shape)
+
+
 def build_shear_channel(
     cfg: ShearChannel,
     stepping: TimeStepping,
     options: SolverOptions | None = None,
     domain: Domain | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
+    material: Material | None = None,
 ) -> TransientFlow:
-    """The transient problem of the channel, initialised (call ``.run()`` on it)."""
+    """The transient problem of the channel, initialised (call ``.run()`` on it).
+
+    Args:
+        cfg: the channel's configuration.
+        stepping: how it is advanced in time.
+        options: discretisation and solver options.
+        domain: the mesh (default: the rectangle of ``cfg``), with boundaries
+            "bottom", "top", "left", "right", left and right periodic.
+        comm: the communicator of the built-in mesh.
+        material: the grains (default :func:`channel_material` of ``cfg``).
+    """
     if domain is None:
         domain = rectangle(comm, cfg.length, cfg.height, cfg.nx, cfg.ny)
     domain.require(["bottom", "top", "left", "right"])
-    law, shape = channel_law(cfg)
+    material = channel_material(cfg) if material is None else material
     V = cfg.V_wall
     conditions = [
         Velocity("bottom", (V,), (0,)),
@@ -160,10 +180,9 @@ def build_shear_channel(
     y0 = comm.allreduce(x[:, 1].min(initial=np.inf), op=MPI.MIN)
     flow = TransientFlow(
         domain,
-        law,
+        material,
         conditions,
         stepping,
-        shape=shape if law.needs_fabric else None,
         density=cfg.density,
         options=options,
         periodic=("right", "left", (xmin - xmax, 0.0)),
@@ -224,11 +243,6 @@ class ChannelRun:
         }
 
 
-def _mean_fabric(flow: TransientFlow) -> np.ndarray:
-    """The volume-averaged fabric (2, 2) (TransientFlow.mean_fabric: forms compiled once)."""
-    return flow.mean_fabric()
-
-
 def run_channel(
     cfg: ShearChannel,
     stepping: TimeStepping,
@@ -238,6 +252,7 @@ def run_channel(
     write_every: int = 1,
     progress=None,
     comm: MPI.Comm = MPI.COMM_WORLD,
+    material: Material | None = None,
 ) -> ChannelRun:
     """Run the channel to ``total_strain`` (reversing at cfg.reversal_strain), recording its history.
 
@@ -248,7 +263,7 @@ def run_channel(
     from ..fem.output import FIELD_NAMES, XDMFSeries, fabric_fields
     from ..fem.transient import TransientError
 
-    flow = build_shear_channel(cfg, stepping, options, comm=comm)
+    flow = build_shear_channel(cfg, stepping, options, comm=comm, material=material)
     run = ChannelRun(cfg, reversal_strain=cfg.reversal_strain)
     rate = abs(cfg.shear_rate)
     writer = None
@@ -264,13 +279,15 @@ def run_channel(
         writer = XDMFSeries(writer_path, flow.domain.mesh, fields)
         writer.write(0.0)
 
+    wall, fabric = WallTraction("top wall mean T n [Pa]", boundary="top"), MeanFabric("mean fabric")
+
     def record(f: TransientFlow, info) -> None:
-        tr = f.boundary_traction("top")
+        tr = wall.record(f)
         run.t.append(f.t)
         run.strain.append(rate * f.t)
         run.wall_T12.append(tr[0])
         run.wall_T22.append(tr[1])
-        run.A.append(_mean_fabric(f))
+        run.A.append(fabric.record(f))
         if info is not None:
             run.newton.append(info.newton_iterations)
             run.min_dissipation.append(info.min_dissipation)
