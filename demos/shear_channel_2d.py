@@ -11,7 +11,9 @@
 # with τ the thesis's 2-D law (3.12, ν = η) in the library's normalisation
 # (MODEL.md 3). r_g ∈ {0, 0.2, 0.5}; both ν weights ("unit", the default,
 # and the thesis's "rate"); two starts (the thesis's linear profile, and
-# rest); after steady state the shear is reversed. Outputs go to
+# rest); after steady state the shear is reversed. Every number is flagged
+# where it is not a converged, steady value (see the summary's "breakdown",
+# "steady_state" and "mesh_check"). Outputs go to
 # results/shear_channel_2d/: XDMF per case, the charts (thesis Figs.
 # 3.5-3.10), summary.json.
 #
@@ -34,7 +36,14 @@ from mpi4py import MPI
 
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.plots import channel_figure
-from granular_fem.scenes.shear_channel import ShearChannel, run_channel, summarise
+from granular_fem.scenes.shear_channel import (
+    ShearChannel,
+    mesh_check,
+    reference_1d,
+    run_channel,
+    summarise,
+    verdict,
+)
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
@@ -45,28 +54,59 @@ comm = MPI.COMM_WORLD
 out = pathlib.Path(args.out)
 
 # %% parameters
+# The forward shear runs until the steady-state test passes (T12/P and the
+# mean fabric vary by less than 1e-3 over one strain unit), at most to
+# `forward` strain units, then reverses for `after` strain units. From rest
+# the first half strain unit is run with a step h/H times smaller, which
+# resolves the early transient in the wall cells. Every value is taken from
+# the history before the first grid-scale growth or ill-posedness (the
+# breakdown); the case r_g = 0.5 "unit" is repeated on a mesh twice as fine,
+# and the linear starts are compared with the independent 1-D reference.
 ny, dt = (8, 0.1) if quick else (16, 0.05)
-forward, total = (2.0, 3.0) if quick else (5.0, 10.0)
+forward, after = (3.0, 1.0) if quick else (25.0, 5.0)
 cases = [(0.0, "unit")] + [(r, w) for r in (0.2, 0.5) for w in ("unit", "rate")]
+refined = [] if quick else [(0.5, "unit")]
+
+
+def run_case(r_g: float, weight: str, start: str, ny: int) -> dict:
+    """One channel run; its summary (values before the breakdown, steady only where the test passes)."""
+    cfg = ShearChannel(r_g=r_g, nu_weight=weight, start=start, ny=ny, reversal_strain=forward)
+    # the homogeneous linear start hides the rate weight's ill-posedness: continue and report it
+    stepping = TimeStepping(dt=dt, t_end=1.0, on_ill_posed="warn" if start == "linear" else "stop")
+    label = (f"r_g={r_g} {weight} {start}" if r_g else f"r_g=0 {start}") + (
+        f" ny={ny}" if ny != base_ny else ""
+    )
+    xdmf = out / f"{label.replace(' ', '_').replace('=', '')}.xdmf"
+    t0 = time.perf_counter()
+    run = run_channel(
+        cfg,
+        stepping,
+        after,
+        writer_path=xdmf,
+        write_every=4,
+        until_steady=True,
+        start_dt=dt / ny if start == "rest" else None,
+    )
+    s = summarise(run) | {"wall_time_s": time.perf_counter() - t0, "ny": ny, "dt": dt}
+    if start == "linear" and r_g > 0 and not quick:
+        s["reference_1d"] = reference_1d(cfg, forward)
+    runs.setdefault(start, {})[label] = run
+    summary[label] = s
+    if comm.rank == 0:
+        print(f"{label:28s} {verdict(s):70s} {s['wall_time_s']:6.1f} s", flush=True)
+    return s
+
 
 # %% runs
+base_ny = ny
 summary, runs = {}, {}
 for start in ("linear", "rest"):
-    runs[start] = {}
     for r_g, weight in cases:
-        cfg = ShearChannel(r_g=r_g, nu_weight=weight, start=start, ny=ny, reversal_strain=forward)
-        # the homogeneous linear start hides the rate weight's ill-posedness: continue and report it
-        stepping = TimeStepping(dt=dt, t_end=1.0, on_ill_posed="warn" if start == "linear" else "stop")
-        label = f"r_g={r_g} {weight} {start}" if r_g else f"r_g=0 {start}"
-        t0 = time.perf_counter()
-        xdmf = out / f"{label.replace(' ', '_').replace('=', '')}.xdmf"
-        run = run_channel(cfg, stepping, total, writer_path=xdmf, write_every=4)
-        runs[start][label] = run
-        summary[label] = summarise(run) | {"wall_time_s": time.perf_counter() - t0, "ny": ny, "dt": dt}
-        if comm.rank == 0:
-            s = summary[label]
-            t12 = s.get("steady_wall_T12_over_P", float("nan"))
-            print(f"{label:24s} {s['status'][:60]:60s} T12/P {t12:+.4f} {s['wall_time_s']:.1f} s", flush=True)
+        run_case(r_g, weight, start, ny)
+    for r_g, weight in refined:
+        coarse = summary[f"r_g={r_g} {weight} {start}"]
+        fine = run_case(r_g, weight, start, 2 * ny)
+        summary[f"r_g={r_g} {weight} {start}"]["mesh_check"] = mesh_check(coarse, fine, 2 * ny)
 
 # %% outputs
 if comm.rank == 0:
@@ -74,7 +114,7 @@ if comm.rank == 0:
         channel_figure(
             rs,
             out / f"channel_{start}_start.png",
-            f"shear channel, {start} start, reversal at strain {forward}",
+            f"shear channel, {start} start, reversal at steady state (at most strain {forward})",
         )
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     print(f"wrote {out}/summary.json and the charts")

@@ -42,8 +42,8 @@ from mpi4py import MPI
 
 from .. import _compat as C
 from ..fabric import FabricError
-from . import diagnostics, forms
-from .diagnostics import GRID_SCALE_ROUGHNESS, NodalDiagnostics, StateEvent, rate_independent
+from . import forms, monitors
+from .monitors import GRID_SCALE_ROUGHNESS, NodalDiagnostics, StateEvent, rate_independent
 from .problem import FlowProblem
 from .solver import SolveError
 from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError, bdf_coefficients
@@ -94,9 +94,9 @@ class TransientFlow(FlowProblem):
         self.history: list[StepInfo] = []
         self.events: list[StateEvent] = []
         self._ill_posed_message = ""
-        if domain.dim >= 2 and rate_independent(law):
+        if domain.dim >= 2 and rate_independent(self.law):
             warnings.warn(
-                f"TransientFlow: the friction law {type(law.friction).__name__} is rate-independent: in "
+                f"TransientFlow: the friction law {type(self.law.friction).__name__} is rate-independent: in "
                 f"{domain.dim}-D such a μ(I) law is ill-posed for oblique short waves (Barker et al. 2015: "
                 "C = μ² > 0), so a flow that leaves homogeneous plane shear may not converge under mesh "
                 "refinement (docs/stability.md 8, 9d). A rate-dependent μ(I) (Jop, power law, Barker-Gray) "
@@ -262,19 +262,19 @@ class TransientFlow(FlowProblem):
         :attr:`events` with the time it first fired.
         """
         if dmin < 0:
-            self._event("negative_dissipation", diagnostics.negative_dissipation(dmin, where, self.t))
+            self._event("negative_dissipation", monitors.negative_dissipation(dmin, where, self.t))
         rough = self._diag.roughness()
         r_min = self._diag.min_roughness
         self._diag.min_roughness = rough if r_min is None else min(r_min, rough)
         growing = r_min is not None and rough > GRID_SCALE_ROUGHNESS and rough > 100 * r_min
         if growing and frac > 0:
-            message = diagnostics.ill_posed_growth(self.t, r_min, rough, frac)
+            message = monitors.ill_posed_growth(self.t, r_min, rough, frac)
             self._event("grid_scale_growth", message, warn=False)
             raise IllPosedError(message)
         if growing:
-            self._event("grid_scale_growth", diagnostics.grid_scale_growth(self.t, r_min, rough))
+            self._event("grid_scale_growth", monitors.grid_scale_growth(self.t, r_min, rough))
         if frac > 0:
-            self._ill_posed_message = diagnostics.ill_posed(self.t, frac)
+            self._ill_posed_message = monitors.ill_posed(self.t, frac)
             if self.stepping.on_ill_posed == "stop":
                 self._event("ill_posed", self._ill_posed_message, warn=False)
                 raise IllPosedError(self._ill_posed_message)
@@ -295,22 +295,36 @@ class TransientFlow(FlowProblem):
         t_end: float | None = None,
         callback: Callable[[TransientFlow, StepInfo], None] | None = None,
         progress: Callable[[TransientFlow, StepInfo], None] | None = None,
+        until: Callable[[TransientFlow, StepInfo], bool] | None = None,
+        dt: float | None = None,
     ) -> list[StepInfo]:
         """March to t_end (default stepping.t_end); call ``callback`` after every step.
 
         The last step is shortened to land on t_end exactly. This is the only
         time loop of the package: scenes pass callbacks (outputs, wall reversal
         via :meth:`BoundaryData.set_velocity`, diagnostics) instead of copying it.
+
+        Args:
+            t_end: the end time (s).
+            callback: called after every accepted step.
+            progress: called after the callback (a progress line).
+            until: a predicate checked after every step: True stops the run
+                before t_end (e.g. a steady-state test).
+            dt: the step for this call (default ``stepping.dt``).
         """
         t_end = self.stepping.t_end if t_end is None else t_end
+        step = self.stepping.dt if dt is None else dt
+        if not (np.isfinite(step) and step > 0):
+            raise ValueError(f"run: dt = {dt!r} must be a positive number")
         eps = 1e-12 * max(1.0, abs(t_end))
         while self.t < t_end - eps:
-            dt = min(self.stepping.dt, t_end - self.t)
-            info = self.step(dt)
+            info = self.step(min(step, t_end - self.t))
             if callback is not None:
                 callback(self, info)
             if progress is not None:
                 progress(self, info)
+            if until is not None and until(self, info):
+                break
         return self.history
 
     # -- checkpoint and restart ----------------------------------------------

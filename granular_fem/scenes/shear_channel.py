@@ -45,6 +45,13 @@ __all__ = [
     "set_wall_speed",
     "run_channel",
     "summarise",
+    "breakdown",
+    "steady_state",
+    "reference_1d",
+    "mesh_check",
+    "verdict",
+    "STEADY_WINDOW",
+    "STEADY_TOL",
     "THESIS_R05",
 ]
 
@@ -220,8 +227,11 @@ class ChannelRun:
         A: volume-averaged fabric (nt, 2, 2).
         newton: Newton iterations per step.
         min_dissipation: minimum dissipation density per step (W/m³).
+        roughness: grid-scale roughness of the velocity gradient per step.
         status: "completed" or the reason the run stopped.
         reversal_strain: strain of the reversal (None if none).
+        events: the first time each state criterion fired (TransientFlow.events):
+            grid-scale growth, ill-posedness, negative dissipation.
     """
 
     config: ShearChannel
@@ -232,8 +242,10 @@ class ChannelRun:
     A: list = field(default_factory=list)
     newton: list = field(default_factory=list)
     min_dissipation: list = field(default_factory=list)
+    roughness: list = field(default_factory=list)
     status: str = "completed"
     reversal_strain: float | None = None
+    events: list = field(default_factory=list)
 
     def arrays(self) -> dict:
         """The history as NumPy arrays."""
@@ -253,12 +265,34 @@ def run_channel(
     progress=None,
     comm: MPI.Comm = MPI.COMM_WORLD,
     material: Material | None = None,
+    until_steady: bool = False,
+    start_dt: float | None = None,
+    start_strain: float = 0.5,
 ) -> ChannelRun:
     """Run the channel to ``total_strain`` (reversing at cfg.reversal_strain), recording its history.
 
     An ill-posed or failed run is not an exception here: the history up to
     the failure is returned with ``status`` naming the cause (and nothing
     non-finite in it).
+
+    Args:
+        cfg: the channel.
+        stepping: the time stepping (its dt is the step after the start).
+        total_strain: the strain at which the run ends; with ``until_steady``
+            the strain sheared after the reversal.
+        options: discretisation and solver options.
+        writer_path: an XDMF file for the fields, or None.
+        write_every: write the fields every this many steps.
+        progress: a progress callback (e.g. ProgressLine).
+        comm: the communicator of the built-in mesh.
+        material: the grains (default :func:`channel_material`).
+        until_steady: shear forward until the steady-state test
+            (:func:`steady_state`) passes, at most to ``cfg.reversal_strain``,
+            then reverse there (the reversal strain reached is recorded).
+        start_dt: the step over the first ``start_strain`` (default dt): from
+            rest the wall cells shear at |ΔV|/h first, and a step that resolves
+            that early transient is h/H times the later one.
+        start_strain: the strain run with ``start_dt``.
     """
     from ..fem.output import FIELD_NAMES, XDMFSeries, fabric_fields
     from ..fem.transient import TransientError
@@ -291,14 +325,27 @@ def run_channel(
         if info is not None:
             run.newton.append(info.newton_iterations)
             run.min_dissipation.append(info.min_dissipation)
+            run.roughness.append(info.roughness)
         if writer is not None and info is not None and f.step_count % write_every == 0:
             writer.write(f.t)
+
+    def steady(f: TransientFlow, info) -> bool:
+        h = run.arrays()
+        return steady_state(h["strain"], h["wall_T12"] / cfg.P_wall, h["A"], h["strain"][-1])["reached"]
 
     record(flow, None)
     t_rev = cfg.time_of_strain(cfg.reversal_strain) if cfg.reversal_strain is not None else None
     t_end = cfg.time_of_strain(total_strain)
+    if until_steady and t_rev is None:
+        raise ValueError("run_channel: until_steady needs cfg.reversal_strain (the longest forward shear)")
     try:
-        if t_rev is not None and t_rev < t_end:
+        if start_dt is not None:
+            flow.run(min(cfg.time_of_strain(start_strain), t_rev or t_end), callback=record, dt=start_dt)
+        if until_steady:
+            flow.run(t_rev, callback=record, progress=progress, until=steady)
+            run.reversal_strain = rate * flow.t
+            t_rev, t_end = flow.t, flow.t + t_end
+        if t_rev is not None and (until_steady or t_rev < t_end):
             flow.run(t_rev, callback=record, progress=progress)
             set_wall_speed(flow, -cfg.V_wall)
             if cfg.reversal == "field":
@@ -306,33 +353,93 @@ def run_channel(
         flow.run(t_end, callback=record, progress=progress)
     except TransientError as exc:
         run.status = f"stopped at t = {flow.t:.4g}: {exc}"
+    run.events = list(flow.events)
     return run
 
 
+#: The steady-state test: over the last STEADY_WINDOW strain units of the forward
+#: shear, T12/P and every component of the mean fabric vary by less than STEADY_TOL.
+STEADY_WINDOW, STEADY_TOL = 1.0, 1e-3
+
+#: The state criteria after which a channel's values depend on the mesh.
+BREAKDOWN_KINDS = ("grid_scale_growth", "ill_posed")
+
+
+def breakdown(run: ChannelRun) -> dict | None:
+    """Where the run left the state the mesh can resolve: the first grid-scale growth or ill-posedness."""
+    rate = abs(run.config.shear_rate)
+    events = [e for e in run.events if e.kind in BREAKDOWN_KINDS]
+    if not events:
+        return None
+    first = min(events, key=lambda e: e.t)
+    return {"t": first.t, "strain": rate * first.t, "criterion": first.kind, "message": first.message}
+
+
+def steady_state(strain: np.ndarray, T12: np.ndarray, A: np.ndarray, end: float) -> dict:
+    """The steady-state test on the history up to strain ``end`` (STEADY_WINDOW, STEADY_TOL)."""
+    window = (strain >= end - STEADY_WINDOW - 1e-12) & (strain <= end + 1e-12)
+    if strain[0] > end - STEADY_WINDOW or window.sum() < 2:
+        return {
+            "reached": False,
+            "window": [end - STEADY_WINDOW, end],
+            "reason": "history shorter than the window",
+        }
+    t12_range = float(np.ptp(T12[window]))
+    a_range = float(np.max(np.ptp(A[window].reshape(window.sum(), -1), axis=0)))
+    return {
+        "reached": bool(t12_range < STEADY_TOL and a_range < STEADY_TOL),
+        "window": [end - STEADY_WINDOW, end],
+        "T12_over_P_range": t12_range,
+        "A_range": a_range,
+        "tolerance": STEADY_TOL,
+    }
+
+
 def summarise(run: ChannelRun) -> dict:
-    """The summary numbers of a run (MODEL.md 6.2; issue list of the scene)."""
+    """The summary numbers of a run (MODEL.md 6.2), each trusted or flagged.
+
+    Values are taken from the history before the breakdown (the first
+    grid-scale growth or ill-posedness, :func:`breakdown`), where the mesh
+    resolves the flow; "steady" values only where the steady-state test
+    (:func:`steady_state`) passes before the breakdown and the reversal.
+    Otherwise the key holds None and ``final_*`` the value at the end of the
+    forward shear, with ``final_values_grid_dependent`` saying whether the
+    breakdown came first.
+    """
     h = run.arrays()
     cfg = run.config
     P = cfg.P_wall
     strain = h["strain"]
     forward = strain <= (run.reversal_strain if run.reversal_strain is not None else np.inf) + 1e-12
     if forward.sum() < 2:
-        return {"status": run.status}
-    A = h["A"][forward]
-    T12 = h["wall_T12"][forward] / P
+        return {"status": run.status, "breakdown": breakdown(run)}
+    broken = breakdown(run)
+    trusted = forward & (strain <= (broken["strain"] if broken else np.inf) - 1e-12)
+    trusted[0] = True
+    A_fwd, T12_fwd = h["A"][forward], h["wall_T12"][forward] / P
+    A, T12, s_tr = h["A"][trusted], h["wall_T12"][trusted] / P, strain[trusted]
+    end = float(s_tr[-1])
+    steady = steady_state(s_tr, T12, A, end)
     eig = np.linalg.eigvalsh(A[-1])[::-1]
-    dA11 = A[:, 0, 0] - A[0, 0, 0]
+    dA11 = A_fwd[:, 0, 0] - A_fwd[0, 0, 0]
     target = 0.95 * dA11[-1]
     reach = np.flatnonzero(np.abs(dA11) >= abs(target) - 1e-15) if abs(dA11[-1]) > 1e-12 else []
     i_min = int(np.argmin(np.abs(T12)))
     out = {
         "status": run.status,
-        "steady_A_eigenvalues": eig.tolist(),
-        "steady_A11_A12_A22": [A[-1, 0, 0], A[-1, 0, 1], A[-1, 1, 1]],
-        "steady_wall_T12_over_P": float(T12[-1]),
+        "breakdown": broken,
+        "trusted_until_strain": end,
+        "steady_state": steady,
+        "steady_A_eigenvalues": eig.tolist() if steady["reached"] else None,
+        "steady_A11_A12_A22": [A[-1, 0, 0], A[-1, 0, 1], A[-1, 1, 1]] if steady["reached"] else None,
+        "steady_wall_T12_over_P": float(T12[-1]) if steady["reached"] else None,
+        "final_wall_T12_over_P": float(T12_fwd[-1]),
+        "forward_end_strain": float(strain[forward][-1]),
+        "final_A_eigenvalues": np.linalg.eigvalsh(A_fwd[-1])[::-1].tolist(),
+        "final_values_grid_dependent": broken is not None,
         "min_wall_abs_T12_over_P": float(abs(T12[i_min])),
-        "strain_of_min": float(strain[forward][i_min]),
-        "strain_to_95pct_A11": float(strain[forward][reach[0]]) if len(reach) else None,
+        "strain_of_min": float(s_tr[i_min]),
+        "strain_to_95pct_A11": float(strain[forward][reach[0]]) if len(reach) and steady["reached"] else None,
         "newton_per_step_mean": float(np.mean(h["newton"])) if len(h["newton"]) else 0.0,
         "newton_per_step_max": int(np.max(h["newton"])) if len(h["newton"]) else 0,
         "min_dissipation": float(np.min(h["min_dissipation"])) if len(h["min_dissipation"]) else None,
@@ -340,7 +447,78 @@ def summarise(run: ChannelRun) -> dict:
     }
     if run.reversal_strain is not None and (~forward).any():
         Ar = h["A"][~forward]
-        out["after_reversal_A11_A12_A22"] = [Ar[-1, 0, 0], Ar[-1, 0, 1], Ar[-1, 1, 1]]
-        out["after_reversal_wall_T12_over_P"] = float(h["wall_T12"][~forward][-1] / P)
-        out["min_abs_A12_after_reversal"] = float(np.min(np.abs(Ar[:, 0, 1])))
+        after = {
+            "after_reversal_A11_A12_A22": [Ar[-1, 0, 0], Ar[-1, 0, 1], Ar[-1, 1, 1]],
+            "after_reversal_wall_T12_over_P": float(h["wall_T12"][~forward][-1] / P),
+            "min_abs_A12_after_reversal": float(np.min(np.abs(Ar[:, 0, 1]))),
+        }
+        out.update(after)
+        out["after_reversal_grid_dependent"] = broken is not None
     return out
+
+
+def reference_1d(cfg: ShearChannel, strain: float, n_cells: int = 64) -> dict:
+    """The independent 1-D reference (:mod:`granular_fem.channel1d`) of the channel, to ``strain``.
+
+    The steady values where its own history passes the steady-state test, else
+    its values at ``strain`` with ``steady_state.reached`` False.
+    """
+    from ..channel1d import ChannelConfig
+    from ..channel1d import run_channel as run_1d
+
+    material = channel_material(cfg)
+    res = run_1d(
+        ChannelConfig(
+            material.law,
+            material.fabric or GrainShape(0.0).fabric_model(),
+            t_end=cfg.time_of_strain(strain),
+            n_cells=n_cells,
+            height=cfg.height,
+            v_bottom=cfg.V_wall,
+            v_top=-cfg.V_wall,
+            p_wall=cfg.P_wall,
+            rho=cfg.density,
+            start=cfg.start,
+            n_output=max(2, int(20 * strain) + 1),
+        )
+    )
+    T12, A = res.T12_wall / cfg.P_wall, res.A.mean(axis=1)
+    steady = steady_state(res.strain, T12, A, float(res.strain[-1]))
+    return {
+        "n_cells": n_cells,
+        "steady_state": steady,
+        "wall_T12_over_P": float(T12[-1]),
+        "A_eigenvalues": np.linalg.eigvalsh(A[-1])[::-1].tolist(),
+        "strain": float(res.strain[-1]),
+    }
+
+
+def mesh_check(coarse: dict, fine: dict, ny_fine: int, rtol: float = 1e-2) -> dict:
+    """Whether a run's trusted values agree with a run on a finer mesh (relative difference < rtol)."""
+    out: dict = {"ny_fine": ny_fine, "rtol": rtol}
+    for key in ("steady_wall_T12_over_P", "min_wall_abs_T12_over_P"):
+        a, b = coarse.get(key), fine.get(key)
+        out[key] = None if a is None or b is None else {"coarse": a, "fine": b, "rel": abs(a - b) / abs(b)}
+    rels = [v["rel"] for k, v in out.items() if isinstance(v, dict)]
+    both_steady = (
+        coarse.get("steady_wall_T12_over_P") is not None and fine.get("steady_wall_T12_over_P") is not None
+    )
+    out["converged"] = bool(both_steady and rels and max(rels) < rtol)
+    return out
+
+
+def verdict(s: dict) -> str:
+    """One line: the steady wall stress where it is trusted, else what was reached and why not."""
+    if s.get("steady_wall_T12_over_P") is not None:
+        text = f"steady T12/P {s['steady_wall_T12_over_P']:+.4f} by strain {s['trusted_until_strain']:.2f}"
+    elif "final_wall_T12_over_P" in s:
+        text = f"NOT steady: T12/P {s['final_wall_T12_over_P']:+.4f} at strain {s['forward_end_strain']:.2f}"
+    else:
+        text = "no forward history"
+    if s.get("breakdown"):
+        b = s["breakdown"]
+        why = "the law ill-posed" if b["criterion"] == "ill_posed" else "grid-scale growth"
+        text += f"; {why} from strain {b['strain']:.2f}: later values not converged"
+    if not s["status"].startswith("completed"):
+        text += f"; {s['status'][:40]}"
+    return text
