@@ -34,7 +34,14 @@ versions. The differences, by topic:
   (:func:`vtk_mesh`);
 * quadrature elements: 0.5 has no interpolation points for them, so
   pointwise data is evaluated at basix quadrature points with
-  ``Expression.eval`` (see :func:`quadrature_points`).
+  ``Expression.eval`` (see :func:`quadrature_points`);
+* cell-to-dof maps: ``V.dofmap.list`` and ``mesh.geometry.dofmap`` are
+  AdjacencyLists on 0.5 and (num_cells, dofs_per_cell) arrays on 0.7+;
+  0.11 deprecates ``geometry.dofmap`` for ``geometry.dofmaps[0]``
+  (:func:`cell_dofs`, :func:`geometry_dofs`). The input cell numbering,
+  ``mesh.topology.original_cell_index`` (owned cells, then ghosts), has the
+  same name on 0.5-0.11; 0.10+ refuse it on mixed-topology meshes
+  (:func:`original_cell_index`).
 
 Importing this module imports dolfinx (it sits on the finite-element floor).
 """
@@ -70,6 +77,9 @@ __all__ = [
     "gmsh_model_to_mesh",
     "basix_cell",
     "collapse",
+    "cell_dofs",
+    "geometry_dofs",
+    "original_cell_index",
     "atan2",
     "cell_sizes",
     "geometry_degree",
@@ -164,6 +174,41 @@ def collapse(sub) -> tuple[fem.FunctionSpace, np.ndarray]:
     if isinstance(m, (list, tuple)) and len(m) and isinstance(m[0], np.ndarray):
         m = np.concatenate(m)
     return V, np.asarray(m, dtype=np.int32)
+
+
+def _as_table(adjacency) -> np.ndarray:
+    """A constant-degree adjacency (AdjacencyList on 0.5, 2-D array on 0.7+) as a 2-D int array."""
+    if isinstance(adjacency, np.ndarray):
+        return adjacency.reshape(adjacency.shape[0], -1)
+    n = adjacency.num_nodes
+    flat = np.asarray(adjacency.array)
+    return flat.reshape(n, -1) if n else flat.reshape(0, 0)
+
+
+def cell_dofs(V: fem.FunctionSpace) -> np.ndarray:
+    """The (num_local_cells, dofs_per_cell) table of V's dof blocks per cell (owned cells, then ghosts).
+
+    Entries are block indices: dof ``block * V.dofmap.bs + k`` is component k.
+    """
+    return _as_table(V.dofmap.list)
+
+
+def geometry_dofs(mesh) -> np.ndarray:
+    """The (num_local_cells, nodes_per_cell) table of geometry nodes (rows of ``mesh.geometry.x``)."""
+    geometry = mesh.geometry
+    dofmaps = getattr(geometry, "dofmaps", None)  # 0.11 (which deprecates dofmap)
+    if dofmaps is not None:
+        return _as_table(dofmaps[0])
+    return _as_table(geometry.dofmap)
+
+
+def original_cell_index(mesh) -> np.ndarray:
+    """Each local cell's index in the mesh as it was input (owned cells, then ghosts), as int64.
+
+    This numbering does not depend on the partition, so data keyed by it can be
+    read on any number of ranks.
+    """
+    return np.asarray(mesh.topology.original_cell_index, dtype=np.int64)
 
 
 def petsc_vec(u: fem.Function) -> PETSc.Vec:

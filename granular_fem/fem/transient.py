@@ -57,7 +57,7 @@ from ..backend import NUMPY, UFL
 from ..fabric import FABRIC_METHODS, FabricError, advance_fabric
 from ..shape import GrainShape
 from ..stress import StressLaw, deviatoric_stress, dissipation_density
-from . import forms
+from . import checkpoint, forms
 from .boundary import build_boundary_data
 from .domain import Domain
 from .fabric_field import FabricField
@@ -542,75 +542,12 @@ class TransientFlow:
 
     # -- checkpoint and restart ----------------------------------------------
     def save_checkpoint(self, path) -> None:
-        """Write the full state (fields, BDF history, fabric, wall data, clock) to ``path``.
-
-        One ``.npz`` per rank plus nothing else; written to a temporary name and
-        renamed, so a run killed while writing keeps the previous checkpoint.
-        A restart needs the same mesh and the same number of ranks.
-        """
-        import os
-        import pathlib
-
-        path = pathlib.Path(path)
-        comm = self.domain.comm
-        if comm.rank == 0:
-            path.mkdir(parents=True, exist_ok=True)
-        comm.barrier()
-        state = {
-            "w": self.w.x.array,
-            "w_n": self.w_n.x.array,
-            "w_nm1": self.w_nm1.x.array,
-            "clock": np.array(
-                [
-                    self.t,
-                    self.step_count,
-                    -1.0 if self._dt_prev is None else self._dt_prev,
-                    -1.0 if self._diag.min_roughness is None else self._diag.min_roughness,
-                ]
-            ),
-            "ranks": np.array([comm.size]),
-        }
-        if self.has_fabric:
-            state["fabric"] = self.fabric.A.x.array
-        for name, holder in self.boundary.velocity_values.items():
-            state[f"bc:{name}"] = holder.x.array
-        for name, const in self.boundary.loads.items():
-            state[f"load:{name}"] = np.atleast_1d(const.value)
-        tmp = path / f".rank{comm.rank}.tmp.npz"
-        np.savez(tmp, **state)
-        os.replace(tmp, path / f"rank{comm.rank}.npz")
-        comm.barrier()
+        """Write the full state to the checkpoint directory ``path`` (:func:`.checkpoint.save_checkpoint`)."""
+        checkpoint.save_checkpoint(self, path)
 
     def load_checkpoint(self, path) -> None:
-        """Restore a state written by :meth:`save_checkpoint` (same mesh, same ranks)."""
-        import pathlib
-
-        comm = self.domain.comm
-        file = pathlib.Path(path) / f"rank{comm.rank}.npz"
-        ok = file.is_file()
-        if not all(comm.allgather(ok)):
-            raise FileNotFoundError(
-                f"load_checkpoint: no complete checkpoint at {str(path)!r} for {comm.size} ranks"
-            )
-        data = np.load(file)
-        if int(data["ranks"][0]) != comm.size or data["w"].shape != self.w.x.array.shape:
-            raise ValueError(
-                f"load_checkpoint: the checkpoint at {str(path)!r} was written by "
-                f"{int(data['ranks'][0])} ranks for another partition; restart with the same mesh "
-                f"and {int(data['ranks'][0])} ranks"
-            )
-        for f, key in ((self.w, "w"), (self.w_n, "w_n"), (self.w_nm1, "w_nm1")):
-            f.x.array[:] = data[key]
-        if self.has_fabric:
-            self.fabric.A.x.array[:] = data["fabric"]
-        for name, holder in self.boundary.velocity_values.items():
-            holder.x.array[:] = data[f"bc:{name}"]
-        for name, const in self.boundary.loads.items():
-            const.value = data[f"load:{name}"].reshape(np.shape(const.value))
-        t, steps, dt_prev, rough0 = data["clock"]
-        self.t, self.step_count = float(t), int(steps)
-        self._dt_prev = None if dt_prev < 0 else float(dt_prev)
-        self._diag.min_roughness = None if rough0 < 0 else float(rough0)
+        """Restore a state written by :meth:`save_checkpoint` (:func:`.checkpoint.load_checkpoint`)."""
+        checkpoint.load_checkpoint(self, path)
 
     # -- fields and diagnostics ----------------------------------------------
     @property
