@@ -48,3 +48,135 @@ def test_missing_checkpoint_is_a_clear_error(mpi_tmp_path):
     flow = _flow()
     with pytest.raises(FileNotFoundError, match="no complete checkpoint"):
         flow.load_checkpoint(mpi_tmp_path / "nothing")
+
+
+# -- a damaged, mixed or foreign checkpoint is refused on every rank before any value is loaded --------
+
+
+def _small_flow(length: float = 0.25):
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    cfg = ShearChannel(r_g=0.5, ny=4, nx=1, start="rest", length=length)
+    return build_shear_channel(cfg, TimeStepping(dt=0.05, t_end=0.1))
+
+
+def _piece_of_last_rank(path):
+    """The file that holds the last rank's data (any file format: rank<r>.npz or <token>.rank<r>.npz)."""
+    from mpi4py import MPI
+
+    r = MPI.COMM_WORLD.size - 1
+    (piece,) = sorted(path.glob(f"*rank{r}.npz"))
+    return piece
+
+
+def _state(flow):
+    arrays = [flow.w.x.array, flow.w_n.x.array, flow.w_nm1.x.array, flow.fabric.A.x.array]
+    return [a.copy() for a in arrays], flow.t, flow.step_count
+
+
+def _unchanged(flow, before) -> bool:
+    arrays, t, steps = _state(flow)
+    return (
+        t == before[1]
+        and steps == before[2]
+        and all(np.array_equal(a, b) for a, b in zip(arrays, before[0], strict=True))
+    )
+
+
+def test_pieces_from_different_steps_are_refused(mpi_tmp_path):
+    """A kill between the ranks' writes used to leave rank files of two steps, loaded as one state."""
+    from mpi4py import MPI
+
+    flow = _small_flow()
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "step1")
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "step2")
+    MPI.COMM_WORLD.barrier()
+    if MPI.COMM_WORLD.rank == 0:  # the last rank's piece of step 2 replaced by its piece of step 1
+        _piece_of_last_rank(mpi_tmp_path / "step2").write_bytes(
+            _piece_of_last_rank(mpi_tmp_path / "step1").read_bytes()
+        )
+    MPI.COMM_WORLD.barrier()
+    fresh = _small_flow()
+    before = _state(fresh)
+    with pytest.raises(RuntimeError, match="from step 1 .*not 2.*different saves"):
+        fresh.load_checkpoint(mpi_tmp_path / "step2")
+    assert _unchanged(fresh, before)
+
+
+def test_a_truncated_piece_is_refused(mpi_tmp_path):
+    """A truncated piece used to raise a raw BadZipFile."""
+    from mpi4py import MPI
+
+    flow = _small_flow()
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "ck")
+    MPI.COMM_WORLD.barrier()
+    if MPI.COMM_WORLD.rank == 0:
+        piece = _piece_of_last_rank(mpi_tmp_path / "ck")
+        piece.write_bytes(piece.read_bytes()[: piece.stat().st_size // 2])
+    MPI.COMM_WORLD.barrier()
+    fresh = _small_flow()
+    before = _state(fresh)
+    with pytest.raises(RuntimeError, match="truncated or damaged"):
+        fresh.load_checkpoint(mpi_tmp_path / "ck")
+    assert _unchanged(fresh, before)
+
+
+def test_a_missing_piece_is_refused(mpi_tmp_path):
+    from mpi4py import MPI
+
+    flow = _small_flow()
+    flow.save_checkpoint(mpi_tmp_path / "ck")
+    MPI.COMM_WORLD.barrier()
+    if MPI.COMM_WORLD.rank == 0:
+        _piece_of_last_rank(mpi_tmp_path / "ck").unlink()
+    MPI.COMM_WORLD.barrier()
+    with pytest.raises(RuntimeError, match="missing its piece"):
+        _small_flow().load_checkpoint(mpi_tmp_path / "ck")
+
+
+def test_pieces_without_their_manifest_are_no_checkpoint(mpi_tmp_path):
+    """A writer killed before its first manifest leaves pieces that must not be read."""
+    from mpi4py import MPI
+
+    flow = _small_flow()
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "ck")
+    MPI.COMM_WORLD.barrier()
+    if MPI.COMM_WORLD.rank == 0:
+        (mpi_tmp_path / "ck" / "manifest.json").unlink(missing_ok=True)
+    MPI.COMM_WORLD.barrier()
+    with pytest.raises(FileNotFoundError, match="no complete checkpoint.*writer was interrupted"):
+        _small_flow().load_checkpoint(mpi_tmp_path / "ck")
+
+
+def test_a_foreign_mesh_is_refused(mpi_tmp_path):
+    """Same cell and dof counts, other coordinates: used to load silently."""
+    flow = _small_flow(length=0.25)
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "ck")
+    other = _small_flow(length=0.3)
+    before = _state(other)
+    with pytest.raises(RuntimeError, match="written for another mesh"):
+        other.load_checkpoint(mpi_tmp_path / "ck")
+    assert _unchanged(other, before)
+
+
+def test_a_new_save_replaces_the_last_and_removes_its_files(mpi_tmp_path):
+    from mpi4py import MPI
+
+    flow = _small_flow()
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "ck")
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "ck")
+    names = sorted(p.name for p in (mpi_tmp_path / "ck").iterdir())
+    assert len(names) == MPI.COMM_WORLD.size + 1 and "manifest.json" in names
+    fresh = _small_flow()
+    fresh.load_checkpoint(mpi_tmp_path / "ck")
+    assert fresh.step_count == 2 and fresh.t == flow.t
+    assert np.array_equal(fresh.w.x.array, flow.w.x.array)
+    assert np.array_equal(fresh.fabric.A.x.array, flow.fabric.A.x.array)
