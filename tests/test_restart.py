@@ -180,3 +180,36 @@ def test_a_new_save_replaces_the_last_and_removes_its_files(mpi_tmp_path):
     assert fresh.step_count == 2 and fresh.t == flow.t
     assert np.array_equal(fresh.w.x.array, flow.w.x.array)
     assert np.array_equal(fresh.fabric.A.x.array, flow.fabric.A.x.array)
+
+
+def test_another_dof_order_within_cells_is_refused(mpi_tmp_path):
+    """Rows whose dof order is not the reader's give a shared dof two values: refused, not loaded."""
+    import hashlib
+    import io
+    import json
+
+    from mpi4py import MPI
+
+    flow = _small_flow()
+    flow.step()
+    flow.save_checkpoint(mpi_tmp_path / "ck")
+    MPI.COMM_WORLD.barrier()
+    if MPI.COMM_WORLD.rank == 0:  # swap the first and last dof of every cell's w row, checksums kept right
+        ck = mpi_tmp_path / "ck"
+        manifest = json.loads((ck / "manifest.json").read_text())
+        for entry in manifest["pieces"]:
+            with np.load(ck / entry[0]) as z:
+                arrays = {k: z[k] for k in z.files}
+            arrays["f:w"][:, [0, -1]] = arrays["f:w"][:, [-1, 0]]
+            buffer = io.BytesIO()
+            np.savez(buffer, **arrays)
+            data = buffer.getvalue()
+            (ck / entry[0]).write_bytes(data)
+            entry[1:] = [len(data), hashlib.sha256(data).hexdigest()]
+        (ck / "manifest.json").write_text(json.dumps(manifest))
+    MPI.COMM_WORLD.barrier()
+    fresh = _small_flow()
+    before = _state(fresh)
+    with pytest.raises(RuntimeError, match="one dof two values"):
+        fresh.load_checkpoint(mpi_tmp_path / "ck")
+    assert _unchanged(fresh, before)

@@ -47,6 +47,7 @@ import io
 import json
 import os
 import pathlib
+import re
 import uuid
 from dataclasses import asdict, dataclass
 
@@ -70,6 +71,8 @@ MANIFEST = "manifest.json"
 FAULT_ENV = "GRANULAR_FEM_CHECKPOINT_FAULT"
 _FAULT_EXIT_CODE = 86
 _DOC = "docs/reliability.md, 'Faults during a run'"
+#: The files a save writes (pieces, temporary names): the only files it deletes.
+_OWN_FILE = re.compile(r"^(\.?\d{8,}-[0-9a-f]{12}\.rank\d+\.npz(\.tmp)?|\.manifest\.json\.tmp)$")
 
 
 class CheckpointError(RuntimeError):
@@ -308,6 +311,7 @@ def save_checkpoint(flow, path) -> Manifest:
     functions = _functions(flow)
     arrays = {"cells": _input_cells(msh)[:n_own].astype(np.int64)}
     for name, f in functions.items():
+        f.x.scatter_forward()  # ghosts equal to their owners', so a dof shared by cells has one value
         arrays[f"f:{name}"] = f.x.array[_dof_index(f, cells)].reshape(n_own, _width(f))
     meta = {"token": token, "step": int(flow.step_count), "t": float(flow.t), "rank": comm.rank}
     arrays["meta"] = np.array(json.dumps(meta))
@@ -345,7 +349,7 @@ def save_checkpoint(flow, path) -> Manifest:
             _fsync_dir(path)
             keep = {p[0] for p in pieces} | {MANIFEST}
             for old in path.iterdir():
-                if old.name not in keep and (old.suffix in (".npz", ".tmp") or old.name.endswith(".npz.tmp")):
+                if old.name not in keep and _OWN_FILE.match(old.name):
                     old.unlink(missing_ok=True)
         except OSError as exc:
             error = exc
@@ -466,11 +470,25 @@ def load_checkpoint(flow, path) -> Manifest:
         error = exc
     _agree(comm, error)
 
+    # Place the rows into copies first: a dof shared by several cells must get the same value from
+    # each (else the dof order within a cell is not the writer's), checked before the flow changes.
     _, n_local = _num_cells(msh)
     index = _input_cells(msh)
     cells = np.arange(min(n_local, index.size), dtype=np.int32)
+    placed, consistent = {}, True
     for name, f in functions.items():
-        f.x.array[_dof_index(f, cells)] = values[name][index[: cells.size]]
+        dofs, rows = _dof_index(f, cells), values[name][index[: cells.size]]
+        new = f.x.array.copy()
+        new[dofs] = rows
+        consistent &= bool(np.array_equal(new[dofs], rows))
+        placed[name] = new
+    if not all(comm.allgather(consistent)):
+        raise CheckpointError(
+            f"the checkpoint at {str(path)!r} gives one dof two values: the order of the dofs within a "
+            "cell differs from the writer's (another element or dolfinx version); nothing was loaded"
+        )
+    for name, f in functions.items():
+        f.x.array[:] = placed[name]
         f.x.scatter_forward()
     for name, const in flow.boundary.loads.items():
         const.value = np.asarray(manifest.scalars[f"load:{name}"]).reshape(np.shape(const.value))
