@@ -134,7 +134,7 @@ def test_a_missing_piece_is_refused(mpi_tmp_path):
     if MPI.COMM_WORLD.rank == 0:
         _piece_of_last_rank(mpi_tmp_path / "ck").unlink()
     MPI.COMM_WORLD.barrier()
-    with pytest.raises(RuntimeError, match="missing its piece"):
+    with pytest.raises(RuntimeError, match="is missing its piece of rank"):
         _small_flow().load_checkpoint(mpi_tmp_path / "ck")
 
 

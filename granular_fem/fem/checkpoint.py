@@ -363,11 +363,11 @@ def save_checkpoint(flow, path) -> Manifest:
 def _read_manifest(path: pathlib.Path) -> Manifest:
     file = path / MANIFEST
     if not file.is_file():
-        stray = sorted(p.name for p in path.glob("*.npz")) if path.is_dir() else []
+        stray = len(list(path.glob("*.npz"))) if path.is_dir() else 0
         if stray:
             raise CheckpointNotFoundError(
-                f"no complete checkpoint at {str(path)!r}: it has pieces ({', '.join(stray[:3])}"
-                f"{', ...' if len(stray) > 3 else ''}) but no {MANIFEST}, which is written last: the "
+                f"no complete checkpoint at {str(path)!r}: it has {stray} piece file(s) but no {MANIFEST}, "
+                f"which is written last: the "
                 f"writer was interrupted, or the files are of an older format; restart from an earlier "
                 f"checkpoint ({_DOC})"
             )
@@ -386,12 +386,13 @@ def _read_manifest(path: pathlib.Path) -> Manifest:
 def _read_pieces(path: pathlib.Path, manifest: Manifest) -> dict[str, np.ndarray]:
     """Every piece, checked against the manifest, as global arrays sorted by input cell index."""
     parts = []
-    for file_name, size, digest in manifest.pieces:
+    for rank, (file_name, size, digest) in enumerate(manifest.pieces):
         file = path / file_name
+        piece = f"its piece of rank {rank} (of {manifest.ranks})"
         if not file.is_file():
             raise CheckpointError(
-                f"the checkpoint at {str(path)!r} (step {manifest.step}) is missing its piece {file_name!r} "
-                f"(of {manifest.ranks}): files were deleted or not copied whole; {_DOC}"
+                f"the checkpoint at {str(path)!r} (step {manifest.step}) is missing {piece}: files were "
+                f"deleted or not copied whole; {_DOC}"
             )
         data = file.read_bytes()
         if len(data) != size or hashlib.sha256(data).hexdigest() != digest:
@@ -404,8 +405,8 @@ def _read_pieces(path: pathlib.Path, manifest: Manifest) -> dict[str, np.ndarray
             except Exception:  # noqa: BLE001  (any failure to parse means a damaged file)
                 other = f": {len(data)} bytes of {size}, truncated or damaged"
             raise CheckpointError(
-                f"the checkpoint at {str(path)!r} (step {manifest.step}) has a piece {file_name!r} that is "
-                f"not the one its manifest recorded{other or ' (checksum differs)'}; the pieces come from "
+                f"the checkpoint at {str(path)!r} (step {manifest.step}): {piece} is not the one its "
+                f"manifest recorded{other or ' (checksum differs)'}; the pieces come from "
                 f"different saves or a file was damaged: restart from another checkpoint; {_DOC}"
             )
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
