@@ -61,6 +61,7 @@ __all__ = [
     "CheckpointNotFoundError",
     "MeshFingerprint",
     "Manifest",
+    "mesh_fingerprint",
     "save_checkpoint",
     "load_checkpoint",
     "read_checkpoint",
@@ -184,15 +185,13 @@ def _num_cells(msh) -> tuple[int, int]:
 
 def _input_cells(msh) -> np.ndarray:
     """The input index of every local cell (owned, then ghosts), checked to exist."""
-    _, n_local = _num_cells(msh)
+    n_own, _ = _num_cells(msh)
     index = C.original_cell_index(msh)
-    if index.size < n_local:
-        n_own, _ = _num_cells(msh)
-        if index.size < n_own:
-            raise CheckpointError(
-                "checkpoint: this mesh carries no input cell numbering (original_cell_index), which "
-                "checkpoints are keyed by; build the mesh with dolfinx's create_mesh or a mesh generator"
-            )
+    if index.size < n_own:  # ghosts may lack it (then they are filled by a scatter)
+        raise CheckpointError(
+            "checkpoint: this mesh carries no input cell numbering (original_cell_index), which "
+            "checkpoints are keyed by; build the mesh with dolfinx's create_mesh or a mesh generator"
+        )
     return index
 
 
@@ -206,7 +205,8 @@ def mesh_fingerprint(msh) -> MeshFingerprint:
     lo = np.min(comm.allgather(np.min(msh.geometry.x, axis=0, initial=np.inf)), axis=0)
     hi = np.max(comm.allgather(np.max(msh.geometry.x, axis=0, initial=-np.inf)), axis=0)
     extent = float(np.max(hi - lo)) or 1.0
-    q = np.rint((x - lo) / extent * 2.0**30).astype(np.int64).reshape(n_own, -1).view(np.uint64)
+    q = np.rint((x - lo) / extent * 2.0**30).astype(np.int64)
+    q = q.reshape(q.shape[0], q.shape[1] * q.shape[2]).view(np.uint64)
     with np.errstate(over="ignore"):
         h = (cells + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
         for k in range(q.shape[1]):
@@ -225,7 +225,7 @@ def mesh_fingerprint(msh) -> MeshFingerprint:
 # -- collective error handling ----------------------------------------------------------------
 
 
-def _agree(comm, error: BaseException | None, kind: type[CheckpointError] = CheckpointError) -> None:
+def _agree(comm, error: BaseException | None) -> None:
     """Raise the first rank's error on every rank (so no rank is left waiting in a collective call)."""
     messages = comm.allgather(None if error is None else (type(error).__name__, str(error)))
     failed = [(r, m) for r, m in enumerate(messages) if m is not None]
@@ -238,7 +238,7 @@ def _agree(comm, error: BaseException | None, kind: type[CheckpointError] = Chec
         raise CheckpointNotFoundError(text) from error
     if name == CheckpointError.__name__:
         raise CheckpointError(text) from error
-    raise kind(f"{text} ({name} on rank {rank})") from error
+    raise CheckpointError(f"{text} ({name} on rank {rank})") from error
 
 
 def _fault(stage: str, rank: int, count: int) -> bool:
@@ -343,6 +343,7 @@ def save_checkpoint(flow, path) -> Manifest:
     error = None
     if comm.rank == 0:
         try:
+            _fsync_dir(path)  # the pieces' renames reach the disk before the manifest that names them
             _write_atomic(
                 path / MANIFEST, manifest.to_json().encode(), fault=_fault("manifest", 0, _save_count)
             )
