@@ -287,8 +287,9 @@ def run_channel(
         comm: the communicator of the built-in mesh.
         material: the grains (default :func:`channel_material`).
         until_steady: shear forward until the steady-state test
-            (:func:`steady_state`) passes, at most to ``cfg.reversal_strain``,
-            then reverse there (the reversal strain reached is recorded).
+            (:func:`steady_state`) passes, or one strain unit past a breakdown
+            (:func:`breakdown`), at most to ``cfg.reversal_strain``, then
+            reverse there (the reversal strain reached is recorded).
         start_dt: the step over the first ``start_strain`` (default dt): from
             rest the wall cells shear at |ΔV|/h first, and a step that resolves
             that early transient is h/H times the later one.
@@ -330,8 +331,12 @@ def run_channel(
             writer.write(f.t)
 
     def steady(f: TransientFlow, info) -> bool:
+        """Steady, or one strain unit past the breakdown (later values would be grid-dependent)."""
         h = run.arrays()
-        return steady_state(h["strain"], h["wall_T12"] / cfg.P_wall, h["A"], h["strain"][-1])["reached"]
+        if steady_state(h["strain"], h["wall_T12"] / cfg.P_wall, h["A"], h["strain"][-1])["reached"]:
+            return True
+        broken = [e.t for e in f.events if e.kind in BREAKDOWN_KINDS]
+        return bool(broken) and rate * (f.t - min(broken)) >= 1.0
 
     record(flow, None)
     t_rev = cfg.time_of_strain(cfg.reversal_strain) if cfg.reversal_strain is not None else None
