@@ -34,12 +34,24 @@ versions. The differences, by topic:
   (:func:`vtk_mesh`);
 * quadrature elements: 0.5 has no interpolation points for them, so
   pointwise data is evaluated at basix quadrature points with
-  ``Expression.eval`` (see :func:`quadrature_points`).
+  ``Expression.eval`` (see :func:`quadrature_points`);
+* logging of the form compiler: every version's JIT builds its C code through
+  setuptools' distutils, which logs each compiler command at INFO on the root
+  logger (and sets the root level to INFO while it builds); FFCx 0.5 also calls
+  ``logging.basicConfig()`` and ``logging.captureWarnings(True)`` at import, so
+  a first run printed hundreds of ``INFO:root:`` lines and every Python warning
+  as a ``WARNING:py.warnings:`` line. :func:`quiet_form_compiler` (run once,
+  at import) drops the build's INFO records and gives warnings back to the
+  ``warnings`` module; a user's own loggers and levels are left as they are.
 
 Importing this module imports dolfinx (it sits on the finite-element floor).
 """
 
 from __future__ import annotations
+
+import logging
+import pathlib
+import warnings
 
 import basix
 import dolfinx
@@ -76,6 +88,7 @@ __all__ = [
     "XDMF_PADS_2D_TENSORS",
     "vtk_mesh",
     "versions",
+    "quiet_form_compiler",
 ]
 
 DOLFINX_VERSION: tuple[int, int] = tuple(
@@ -308,3 +321,36 @@ def gmsh_model_to_mesh(model, comm, rank: int, gdim: int):
 
     data = gmshio.model_to_mesh(model, comm, rank, gdim=gdim, **kwargs)
     return data.mesh, data.cell_tags, data.facet_tags
+
+
+class _BuildLogFilter(logging.Filter):
+    """Drop the INFO/DEBUG records that distutils logs on the root logger while the JIT compiles."""
+
+    _PACKAGES = frozenset({"distutils", "_distutils", "setuptools"})
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.WARNING or record.name != "root":
+            return True
+        return not self._PACKAGES.intersection(pathlib.PurePath(record.pathname).parts)
+
+
+def quiet_form_compiler() -> None:
+    """Silence the form compiler's build log and let Python warnings be warnings (idempotent).
+
+    A filter on the root logger drops the records below WARNING that come from
+    distutils/setuptools (the C compiler commands of the JIT): a logger's filter
+    sees only records logged on that logger itself, so records of the user's
+    named loggers, the user's own root-logger records and every warning or error
+    pass unchanged, and no level is changed. On dolfinx 0.5 (FFCx 0.5, whose
+    import turns ``logging.captureWarnings`` on) warnings are handed back to
+    the ``warnings`` module, so they print as ``UserWarning: ...`` and follow
+    the warning filters.
+    """
+    root = logging.getLogger()
+    if not any(isinstance(f, _BuildLogFilter) for f in root.filters):
+        root.addFilter(_BuildLogFilter())
+    if _OLD and getattr(warnings.showwarning, "__module__", None) == "logging":
+        logging.captureWarnings(False)
+
+
+quiet_form_compiler()

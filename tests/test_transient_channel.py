@@ -71,11 +71,10 @@ def test_linear_start_equals_zero_d(nu_weight):
     assert err_T12[:half].max() < 1e-10 and err_A[:half].max() < 1e-9
     assert np.abs(hist[:, 2] - ref.T[1:, 1, 1])[:half].max() < 1e-9  # wall T22 = -P_wall
     assert hist[-1, 3] > 0.75  # the fabric aligned (A11 -> 0.8244 at steady state)
-    # the rate mechanism (dτ/dγ̇ < 0) is named apart from the construction-time
-    # notice that a rate-independent μ is ill-posed for oblique waves (Barker 2015)
+    # the rate mechanism (dτ/dγ̇ < 0) is named apart from the construction-time notice that a
+    # rate-independent μ is ill-posed for oblique waves (shown once per process: test_quiet_output)
     ill = [w for w in caught if "dτ/dγ̇ < 0" in str(w.message)]
-    barker = [w for w in caught if "rate-independent: in 2-D" in str(w.message)]
-    assert len(barker) == 1  # the channel's μ = μ_s is rate-independent
+    assert not any("dτ/dγ̇" in str(w.message) and "rate-independent: in 2-D" in str(w.message) for w in caught)
     if nu_weight == "unit":
         assert not ill
         assert err_T12.max() < 1e-10 and err_A.max() < 1e-9

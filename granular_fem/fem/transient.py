@@ -71,6 +71,10 @@ GRID_SCALE_ROUGHNESS = 1e-3
 __all__ = ["TimeStepping", "TransientFlow", "TransientError", "StepInfo", "IllPosedError"]
 
 
+#: notices shown once per process (a catch_warnings block resets Python's own once-registries)
+_SHOWN: set[str] = set()
+
+
 class TransientError(RuntimeError):
     """A time step that failed even after the allowed step halvings."""
 
@@ -302,13 +306,13 @@ class TransientFlow:
         self.history: list[StepInfo] = []
         self._ill_posed_message = ""
         self._growth_warned = False
-        if domain.dim >= 2 and _rate_independent(law):
+        if domain.dim >= 2 and _rate_independent(law) and "rate-independent" not in _SHOWN:
+            _SHOWN.add("rate-independent")
             warnings.warn(
-                f"TransientFlow: the friction law {type(law.friction).__name__} is rate-independent: in "
-                f"{domain.dim}-D such a μ(I) law is ill-posed for oblique short waves (Barker et al. 2015: "
-                "C = μ² > 0), so a flow that leaves homogeneous plane shear may not converge under mesh "
-                "refinement (docs/stability.md 8, 9d). A rate-dependent μ(I) (Jop, power law, Barker-Gray) "
-                "inside its well-posed window avoids it.",
+                f"TransientFlow: friction law {type(law.friction).__name__} is rate-independent: in "
+                f"{domain.dim}-D it is ill-posed for short oblique waves, so fields may not converge under "
+                "refinement; use a rate-dependent μ(I) (Jop, power law, Barker-Gray) to avoid it "
+                "(docs/stability.md 8). Shown once.",
                 RuntimeWarning,
                 stacklevel=2,
             )
