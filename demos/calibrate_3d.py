@@ -35,7 +35,10 @@ import time
 
 from mpi4py import MPI
 
+from granular_fem.fem import abort_on_error
 from granular_fem.scenes.calibration_box import CalibrationBox, plot_calibration, run_calibration_box
+
+abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--quick", action="store_true", help="coarse box, one FE state per r_g, for tests")

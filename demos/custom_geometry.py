@@ -53,6 +53,7 @@ from granular_fem.fem import (
     SteadyFlow,
     Traction,
     Velocity,
+    abort_on_error,
     fields,
     load_gmsh,
     load_mesh,
@@ -71,6 +72,8 @@ from granular_fem.friction import PowerLawFriction
 from granular_fem.plots import history_chart
 from granular_fem.shape import GrainShape
 from granular_fem.stress import StressLaw
+
+abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = argparse.ArgumentParser(description="the annular shear cell: a template for a geometry of your own")
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")

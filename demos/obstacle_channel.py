@@ -34,7 +34,7 @@ import time
 
 from mpi4py import MPI
 
-from granular_fem.fem import quicklook
+from granular_fem.fem import abort_on_error, quicklook
 from granular_fem.fem.output import ProgressLine
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.scenes.obstacle_channel import (
@@ -43,6 +43,8 @@ from granular_fem.scenes.obstacle_channel import (
     fabric_samples,
     run_obstacle_channel,
 )
+
+abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = argparse.ArgumentParser(description="A cylinder towed through elongated grains (fabric advected)")
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")

@@ -32,9 +32,12 @@ import time
 
 from mpi4py import MPI
 
+from granular_fem.fem import abort_on_error
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.plots import channel_figure
 from granular_fem.scenes.shear_channel import ShearChannel, run_channel, summarise
+
+abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")

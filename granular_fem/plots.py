@@ -1,7 +1,9 @@
 """Charts of histories (matplotlib, off-screen): the channel's Figures 3.5-3.10 and more.
 
-Imports matplotlib lazily with the Agg backend, so it works without a display
-and on any rank (call it on rank 0 only).
+Figures are ``matplotlib.figure.Figure`` objects drawn straight to PNG, outside
+pyplot: no backend is selected and no global state changes, so the charts work
+without a display, on any rank (call them on rank 0 only) and beside a user's
+interactive session.
 """
 
 from __future__ import annotations
@@ -16,23 +18,23 @@ _COLOURS = {0.0: "tab:gray", 0.2: "tab:blue", 0.5: "tab:red"}
 _STYLES = {"unit": "-", "rate": "--"}
 
 
-def _plt():
-    import matplotlib
+def _figure(**kwargs):
+    """A matplotlib Figure that belongs to no pyplot window (matplotlib imported lazily)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(**kwargs)
 
 
 def save_figure(fig, path, dpi: int = 110) -> pathlib.Path:
-    """Lay out, write (creating the folder) and close a matplotlib figure; return its path."""
-    plt = _plt()
+    """Lay out and write (creating the folder) a matplotlib figure, closing it if pyplot made it."""
     fig.tight_layout()
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    if getattr(fig.canvas, "manager", None) is not None:  # a pyplot figure: free its window
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
     return path
 
 
@@ -44,8 +46,8 @@ def channel_figure(runs: dict, path: str | pathlib.Path, title: str) -> pathlib.
         path: PNG file to write.
         title: figure title.
     """
-    plt = _plt()
-    fig, ax = plt.subplots(2, 2, figsize=(11, 8))
+    fig = _figure(figsize=(11, 8))
+    ax = fig.subplots(2, 2)
     for label, run in runs.items():
         h = run.arrays()
         if len(h["t"]) < 2:
@@ -78,8 +80,8 @@ def channel_figure(runs: dict, path: str | pathlib.Path, title: str) -> pathlib.
 
 def work_precision(curves: dict, path, xlabel: str, ylabel: str, title: str, loglog: bool = True):
     """A work-precision chart: label -> (x values, y values), one curve each."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    fig = _figure(figsize=(6.5, 4.5))
+    ax = fig.subplots()
     for label, (x, y) in curves.items():
         ax.plot(np.asarray(x), np.asarray(y), "o-", label=label)
     if loglog:
@@ -105,12 +107,12 @@ def history_chart(
         xlabel: the x axis label.
         ncols: panels per row.
     """
-    plt = _plt()
     t = np.asarray(t, dtype=float)
     n = max(len(series), 1)
     ncols = min(ncols, n)
     nrows = -(-n // ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5.5 * ncols, 3.4 * nrows), squeeze=False)
+    fig = _figure(figsize=(5.5 * ncols, 3.4 * nrows))
+    axes = fig.subplots(nrows, ncols, squeeze=False)
     for ax, (name, values) in zip(axes.ravel(), series.items(), strict=False):
         curves = values if isinstance(values, dict) else {None: values}
         for label, y in curves.items():

@@ -86,3 +86,47 @@ build_shear_channel(cfg, TimeStepping(dt=0.1, t_end=0.1))
     out = _run(script, tmp_path)
     assert out.count("is rate-independent") == 1, out
     assert "Jop, power law, Barker-Gray" in out  # says what to change
+
+
+def test_importing_and_plotting_change_no_process_state(tmp_path):
+    # under 2 ranks (where the old import installed an excepthook); plots draw outside pyplot
+    import shutil
+
+    mpiexec = os.environ.get("GRANULAR_FEM_MPIEXEC") or shutil.which("mpirun")
+    if not mpiexec:
+        pytest.skip("no MPI launcher")
+    script = tmp_path / "imports.py"
+    script.write_text(
+        textwrap.dedent(
+            f"""
+            import sys
+            import numpy as np
+            import granular_fem.fem
+            import granular_fem.scenes.calibration_box, granular_fem.scenes.obstacle_channel
+            from granular_fem import plots
+            assert sys.excepthook is sys.__excepthook__, "sys.excepthook replaced at import"
+            plots.history_chart(np.arange(3.0), {{"y": np.arange(3.0)}}, r"{tmp_path}/chart.png")
+            assert "matplotlib.pyplot" not in sys.modules, "pyplot (a backend) selected by a chart"
+            print("unchanged")
+            """
+        )
+    )
+    env = dict(
+        os.environ,
+        OMPI_ALLOW_RUN_AS_ROOT="1",
+        OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+        OMPI_MCA_rmaps_base_oversubscribe="1",
+        PYTHONPATH=str(ROOT),
+        OMP_NUM_THREADS="1",
+    )
+    proc = subprocess.run(
+        [mpiexec, "-n", "2", "-x", "PYTHONPATH", sys.executable, str(script)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.count("unchanged") == 2

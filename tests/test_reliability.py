@@ -168,9 +168,11 @@ def FIELD(name):
 _FAULT_SCRIPT = textwrap.dedent(
     """
     from mpi4py import MPI
+    from granular_fem.fem import abort_on_error
     from granular_fem.fem.transient import TimeStepping
     from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
     comm = MPI.COMM_WORLD
+    abort_on_error()
     flow = build_shear_channel(ShearChannel(ny=4, nx=1), TimeStepping(dt=0.1, t_end=10.0))
     def fault(f, info):
         if comm.rank == 1 and f.step_count == 2:
@@ -182,7 +184,7 @@ _FAULT_SCRIPT = textwrap.dedent(
 
 @pytest.mark.fem
 def test_an_exception_on_one_rank_aborts_all_ranks(tmp_path):
-    """Under `python -m mpi4py` a fault on one rank ends the job, with its message, without a hang."""
+    """With `abort_on_error()` a fault on one rank ends the job, with its message, without a hang."""
     pytest.importorskip("dolfinx")
     import shutil
 

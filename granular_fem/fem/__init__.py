@@ -1,6 +1,8 @@
 """The finite-element floor: meshes with named boundaries, forms, SNES, problems.
 
 Everything here imports dolfinx (through :mod:`granular_fem._compat`).
+Importing it changes no process-wide state; an MPI script that must end every
+rank when one rank raises calls :func:`abort_on_error` once.
 """
 
 import sys as _sys
@@ -32,29 +34,38 @@ __all__ = [
     "SolverOptions",
     "SteadyFlow",
     "SteadyResult",
+    "abort_on_error",
 ]
 
 
-def _abort_on_uncaught_exception(exc_type, exc, tb) -> None:
-    """Print the failing rank's traceback once, then abort every rank.
+def abort_on_error(comm=None) -> None:
+    """Make an uncaught exception on any rank abort every rank (call once, at the top of a script).
 
-    Without this, an exception on one rank leaves the others waiting in a
-    collective, and PETSc's finalisation at exit (itself collective) hangs the
-    failing rank too; ``python -m mpi4py`` alone does not help, since it
-    aborts only at interpreter exit, after that finalisation.
+    Without it an exception on one rank leaves the others waiting in a
+    collective, and PETSc's finalisation at exit (itself collective) hangs
+    the failing rank too. ``python -m mpi4py`` does not help where petsc4py
+    finalises PETSc before mpi4py aborts (Debian 12: PETSc 3.18, mpi4py 3.1).
+    This installs a ``sys.excepthook`` that prints the failing rank's one-line
+    cause and traceback, then calls ``comm.Abort(1)``; on one rank, or when a
+    hook other than Python's own is already installed, it does nothing.
+
+    Args:
+        comm: the communicator to abort (default ``MPI.COMM_WORLD``).
     """
-    import time
+    comm = MPI.COMM_WORLD if comm is None else comm
+    if comm.size == 1 or _sys.excepthook is not _sys.__excepthook__:
+        return
 
-    # the one-line cause first: a launcher may drop the tail of a killed rank's output
-    _sys.stderr.write(f"granular_fem: rank {MPI.COMM_WORLD.rank} failed: {exc_type.__name__}: {exc}\n")
-    _sys.stderr.flush()
-    _previous_excepthook(exc_type, exc, tb)
-    _sys.stderr.flush()
-    _sys.stdout.flush()
-    time.sleep(0.5)  # let the launcher forward the output before the job is killed
-    MPI.COMM_WORLD.Abort(1)
+    def hook(exc_type, exc, tb) -> None:
+        import time
 
+        # the one-line cause first: a launcher may drop the tail of a killed rank's output
+        _sys.stderr.write(f"granular_fem: rank {comm.rank} failed: {exc_type.__name__}: {exc}\n")
+        _sys.stderr.flush()
+        _sys.__excepthook__(exc_type, exc, tb)
+        _sys.stderr.flush()
+        _sys.stdout.flush()
+        time.sleep(0.5)  # let the launcher forward the output before the job is killed
+        comm.Abort(1)
 
-if MPI.COMM_WORLD.size > 1 and _sys.excepthook is _sys.__excepthook__:
-    _previous_excepthook = _sys.excepthook
-    _sys.excepthook = _abort_on_uncaught_exception
+    _sys.excepthook = hook

@@ -551,10 +551,7 @@ def run_calibration_box(
 
 def plot_calibration(result: CalibrationBoxResult, out_dir: str | Path) -> list[Path]:
     """The thesis's Figures 2.1-2.4: T12, T11, T33 (data and model) and φ, η against r_g, as PNGs."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # no display: matplotlib falls back to Agg itself
 
     from ..plots import save_figure
 

@@ -588,10 +588,7 @@ def fabric_figure(X: np.ndarray, A: np.ndarray, cfg: ObstacleChannel, path, titl
         path: the PNG to write.
         title: figure title.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # no display: matplotlib falls back to Agg itself
     import matplotlib.tri as mtri
 
     path = pathlib.Path(path)
