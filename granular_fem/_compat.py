@@ -35,6 +35,8 @@ versions. The differences, by topic:
 * quadrature elements: 0.5 has no interpolation points for them, so
   pointwise data is evaluated at basix quadrature points with
   ``Expression.eval`` (see :func:`quadrature_points`);
+* cell-to-node maps: ``mesh.geometry.dofmap`` and ``V.dofmap.list`` are
+  AdjacencyLists on 0.5, arrays from 0.8 (:func:`cell_nodes`);
 * logging of the form compiler: every version's JIT builds its C code through
   setuptools' distutils, which logs each compiler command at INFO on the root
   logger (and sets the root level to INFO while it builds); FFCx 0.5 also calls
@@ -89,6 +91,7 @@ __all__ = [
     "vtk_mesh",
     "versions",
     "quiet_form_compiler",
+    "cell_nodes",
 ]
 
 DOLFINX_VERSION: tuple[int, int] = tuple(
@@ -241,6 +244,19 @@ def geometry_degree(mesh) -> int:
     cmaps = getattr(geometry, "cmaps", None)  # 0.10+ (cmap is deprecated there)
     cmap = cmaps[0] if cmaps is not None else geometry.cmap
     return int(cmap.degree)
+
+
+def cell_nodes(mesh, V: fem.FunctionSpace | None = None) -> np.ndarray:
+    """Per local cell, its geometry nodes (V None) or its dofs in V: an int32 array (cells, nodes).
+
+    With a Lagrange V of the geometry's degree both lists follow the same
+    reference ordering, so column j of one is the node of column j of the other.
+    """
+    table = mesh.geometry.dofmap if V is None else V.dofmap.list
+    if isinstance(table, np.ndarray):
+        return table.astype(np.int32, copy=False)
+    offsets = np.asarray(table.offsets)
+    return np.asarray(table.array, dtype=np.int32).reshape(len(offsets) - 1, -1)
 
 
 def vtk_mesh(mesh_or_space):

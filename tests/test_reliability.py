@@ -146,8 +146,8 @@ def test_a_killed_run_keeps_every_finished_step(tmp_path):
     assert written >= 4
     text = target.read_text()
     times = text.count('<Time Value="')
-    # every step reported as written is in the file (one Time per field per step)
-    assert times >= 2 * written
+    # every step reported as written is in the file (one Time per step, all fields in it)
+    assert times >= written
     with h5py.File(target.with_suffix(".h5"), "r") as h5:
         steps = list(h5["Function"][FIELD("fabric")].keys())
         assert len(steps) >= written

@@ -1,15 +1,29 @@
-"""XDMF time series that open in ParaView, with named fields and units in the names.
+"""XDMF time series that open in ParaView and meshio, with named fields and units in the names.
 
 Continuous fields are written at the geometry nodes (velocity and pressure
 interpolated into Lagrange of the geometry's degree: P1 on straight-edged
-meshes, P2 on curved ones; XDMF stores one value per geometry node, dolfinx
-0.9+ refuses any other degree and 0.5 silently takes vertex values, so the
-degree is made explicit here); tensors and pointwise fields (fabric, stress, dissipation density,
-inertial number) as cell values (DG0), 2-D tensors as 3 x 3 with a zero third
-row and column (the layout ParaView reads, the same on every dolfinx: made
-here on 0.9+, by dolfinx itself on 0.5). The file is closed and reopened in
-append mode after every written step, so a run killed mid-way leaves a file
-that holds every finished step.
+meshes, P2 on curved ones); tensors and pointwise fields (fabric, stress,
+dissipation density, inertial number) as cell values (DG0); 2-D vectors with
+a zero third component and 2-D tensors as 3 x 3 with a zero third row and
+column (the layouts ParaView reads). Every array is float64 and says so
+(``Precision="8"``: without it XDMF readers such as pyvista's take float32).
+
+The files of a series ``out.xdmf``:
+
+* ``out.xdmf``: the XML index, one temporal collection whose step grids hold
+  all fields (the layout meshio's ``TimeSeriesReader`` and ParaView's
+  Xdmf3ReaderT read);
+* ``out_data/mesh.h5`` (written once by dolfinx) and ``out_data/stepNNNNNN.h5``
+  (one per written step, never modified once written);
+* ``out.h5``: HDF5 external links in dolfinx's own layout
+  (``Mesh/mesh/geometry``, ``Function/<name>/<t>``), for h5py users.
+
+A write costs the same at step 10 and at step 10,000: the step's data go
+into a new file (written under a temporary name, closed, then renamed), and
+only then the XML index is replaced atomically (a few hundred bytes per step
+are rewritten), so a run killed at any moment leaves an index that names
+only complete data. ``XDMFSeries(..., append_from=t)`` reopens such a series
+after a restart, drops its steps later than t and continues it.
 
 :func:`output_fields` gives the standard set for a :class:`SteadyFlow` or a
 :class:`TransientFlow` (velocity, pressure, stress, fabric with its
@@ -19,7 +33,15 @@ so a research script needs only ``XDMFSeries(path, mesh, output_fields(flow))``.
 
 from __future__ import annotations
 
+import os
 import pathlib
+import re
+import shutil
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 import ufl
@@ -40,7 +62,7 @@ __all__ = [
     "ProgressLine",
 ]
 
-#: Output names: field -> name in the file (units in brackets; no '/' for HDF5).
+#: Output names: field -> name in the file (units in brackets; no '/' or ':').
 FIELD_NAMES = {
     "velocity": "velocity [m s^-1]",
     "pressure": "pressure [Pa]",
@@ -52,35 +74,72 @@ FIELD_NAMES = {
     "inertial_number": "inertial number I [1]",
 }
 
+_XDMF_HEAD = (
+    '<?xml version="1.0"?>\n<Xdmf Version="3.0" xmlns:xi="http://www.w3.org/2001/XInclude">\n  <Domain>\n'
+)
+_MESH_REF = "xpointer(/Xdmf/Domain/Grid[@GridType='Uniform'][1]/*[self::Topology or self::Geometry])"
+_STEP_FILE = re.compile(r'Format="HDF">([^:<]+/step(\d+)\.h5):')
+_STEP_TIME = re.compile(r'<Time Value="([^"]+)"')
+
+
+@dataclass(frozen=True)
+class _Field:
+    """One output field: its sampling Function, the rows this rank writes, and its XDMF layout."""
+
+    name: str
+    function: fem.Function
+    sampler: object  # a Function (interpolated from) or a compiled Expression
+    rows: np.ndarray  # the Function's block index of each owned geometry node or cell
+    shape: tuple[int, ...]
+    center: str  # "Node" or "Cell"
+
+    def values(self) -> np.ndarray:
+        """This rank's rows, padded to the 3-D layout (n, 1), (n, 3) or (n, 9)."""
+        bs = int(np.prod(self.shape)) if self.shape else 1
+        a = self.function.x.array.reshape(-1, bs)[self.rows]
+        if self.shape == (2,):
+            a = np.hstack([a, np.zeros((len(a), 1))])
+        elif self.shape == (2, 2):
+            b = np.zeros((len(a), 3, 3))
+            b[:, :2, :2] = a.reshape(-1, 2, 2)
+            a = b.reshape(-1, 9)
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    @property
+    def attribute_type(self) -> str:
+        return {0: "Scalar", 1: "Vector", 2: "Tensor"}[len(self.shape)]
+
 
 class XDMFSeries:
-    """A time series of named fields in one XDMF file.
+    """A time series of named fields: an XDMF index, one HDF5 file per step (see the module notes).
 
     Args:
-        path: the .xdmf file (its .h5 beside it).
+        path: the .xdmf file (its ``<stem>_data`` folder and ``<stem>.h5`` beside it).
         mesh: the dolfinx mesh.
         fields: output name -> a Function or a UFL expression to sample.
-            Vector expressions of the velocity kind go to P1, everything else
-            to DG0 (cell values).
+            Names starting with "velocity" or "pressure" go to the geometry
+            nodes, everything else to DG0 (cell values).
+        append_from: None to start a new series (an old one at ``path`` is
+            replaced); a time t to continue the series at ``path`` after a
+            restart: its steps later than t are dropped (a new series is
+            started if there is none).
     """
 
-    def __init__(self, path: str | pathlib.Path, mesh, fields: dict):
+    def __init__(self, path: str | pathlib.Path, mesh, fields: dict, append_from: float | None = None):
         self.path = pathlib.Path(path)
         self.mesh = mesh
-        comm = mesh.comm
-        if comm.rank == 0:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        comm.barrier()
-        self._out = []
+        self.data_dir = self.path.with_name(self.path.stem + "_data")
+        self.index_path = self.path.with_suffix(".h5")
+        tdim = mesh.topology.dim
+        n_nodes = mesh.geometry.index_map().size_local
+        n_cells = mesh.topology.index_map(tdim).size_local
+        self._n_global = (mesh.geometry.index_map().size_global, mesh.topology.index_map(tdim).size_global)
+        geometry_nodes = C.cell_nodes(mesh)
+        self._fields: list[_Field] = []
         for name, source in fields.items():
-            if source.ufl_shape == (2, 2) and not C.XDMF_PADS_2D_TENSORS:
-                # written as 3 x 3 (zero third row and column): dolfinx pads 2-D tensors
-                # differently by version (0.5 per row, 0.11 at the end), ParaView wants 3 x 3;
-                # 0.5 pads correctly itself, and writes an explicit 3 x 3 as node data
-                source = ufl.as_matrix(
-                    [[source[0, 0], source[0, 1], 0.0], [source[1, 0], source[1, 1], 0.0], [0.0, 0.0, 0.0]]
-                )
-            shape = source.ufl_shape
+            if "/" in name or ":" in name:
+                raise ValueError(f"XDMFSeries: field name {name!r} contains '/' or ':'; rename it")
+            shape = tuple(source.ufl_shape)
             continuous = name.startswith(("velocity", "pressure"))
             family, degree = ("Lagrange", C.geometry_degree(mesh)) if continuous else ("DG", 0)
             V = C.functionspace(mesh, C.element(family, mesh, degree, shape))
@@ -90,23 +149,204 @@ class XDMFSeries:
                 sampler = source
             else:
                 sampler = C.expression(source, C.interpolation_points(V), mesh)
-            self._out.append((f, sampler))
-        with io.XDMFFile(comm, str(self.path), "w") as xdmf:
-            xdmf.write_mesh(mesh)
+            dofs = C.cell_nodes(mesh, V)
+            if continuous:  # the same reference ordering: column j of both lists is one node
+                node_dof = np.empty(mesh.geometry.x.shape[0], dtype=np.int32)
+                node_dof[geometry_nodes.ravel()] = dofs.ravel()
+                rows = node_dof[:n_nodes]
+            else:
+                rows = dofs[:n_cells, 0]
+            self._fields.append(_Field(name, f, sampler, rows, shape, "Node" if continuous else "Cell"))
+        self._steps: list[tuple[float, int]] = []  # (time, step file number) in the index
+        self._step_xml: list[str] = []
+        opened = self._reopen(append_from) if append_from is not None else False
+        if not opened:
+            self._start()
         self.steps_written = 0
 
-    def write(self, t: float) -> None:
-        """Sample every field and append it at time t; the file is closed after."""
-        for f, sampler in self._out:
-            f.interpolate(sampler)
-            if not np.all(np.isfinite(f.x.array)):
-                raise FloatingPointError(
-                    f"XDMFSeries: field {f.name!r} has non-finite values at t = {t:g}; nothing was written"
+    # -- files ---------------------------------------------------------------
+    def _start(self) -> None:
+        """A new series: the mesh written once (by dolfinx), an empty index."""
+        comm = self.mesh.comm
+        if comm.rank == 0:
+            shutil.rmtree(self.data_dir, ignore_errors=True)
+            self.data_dir.mkdir(parents=True)
+        comm.barrier()
+        with io.XDMFFile(comm, str(self.data_dir / "mesh.xdmf"), "w") as xdmf:
+            xdmf.write_mesh(self.mesh)
+        if comm.rank == 0:
+            self._mesh_xml = self._mesh_grid()
+            (self.data_dir / "mesh.xdmf").unlink()
+            self._write_index_h5()
+            self._write_xml()
+        comm.barrier()
+
+    def _mesh_grid(self) -> str:
+        """Dolfinx's mesh Grid, with the data paths made relative to the index and the precision stated."""
+        import h5py
+
+        text = (self.data_dir / "mesh.xdmf").read_text()
+        grid = text[text.index("    <Grid") : text.index("</Grid>") + len("</Grid>")]
+        with h5py.File(self.data_dir / "mesh.h5", "r") as h5:
+
+            def typed(match: re.Match) -> str:
+                dtype = h5[match.group(2)].dtype
+                kind = "Float" if dtype.kind == "f" else "Int"
+                return (
+                    f'<DataItem Dimensions="{match.group(1)}" NumberType="{kind}" '
+                    f'Precision="{dtype.itemsize}" Format="HDF">'
+                    f"{self.data_dir.name}/mesh.h5:{match.group(2)}</DataItem>"
                 )
-        with io.XDMFFile(self.mesh.comm, str(self.path), "a") as xdmf:
-            for f, _ in self._out:
-                xdmf.write_function(f, t)
+
+            grid = re.sub(r'<DataItem Dimensions="([^"]*)"[^>]*>mesh\.h5:([^<]+)</DataItem>', typed, grid)
+        return grid + "\n"
+
+    def _write_xml(self) -> None:
+        """Replace the XML index atomically (rank 0)."""
+        text = "".join(
+            [
+                _XDMF_HEAD,
+                self._mesh_xml,
+                '    <Grid Name="fields" GridType="Collection" CollectionType="Temporal">\n',
+                *self._step_xml,
+                "    </Grid>\n  </Domain>\n</Xdmf>\n",
+            ]
+        )
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.path)
+
+    def _write_index_h5(self) -> None:
+        """Rebuild ``<stem>.h5``: external links to the mesh and to every step's datasets (rank 0)."""
+        import h5py
+
+        tmp = self.index_path.with_name(f".{self.index_path.name}.tmp")
+        with h5py.File(tmp, "w") as h5:
+            for key in ("geometry", "topology"):
+                h5[f"Mesh/mesh/{key}"] = h5py.ExternalLink(
+                    f"{self.data_dir.name}/mesh.h5", f"/Mesh/mesh/{key}"
+                )
+            for t, k in self._steps:
+                self._link_step(h5, t, k)
+        os.replace(tmp, self.index_path)
+
+    def _link_step(self, h5, t: float, k: int) -> None:
+        import h5py
+
+        for field in self._fields:
+            key = f"Function/{field.name}/{t:.17g}"
+            if key in h5:
+                del h5[key]
+            h5[key] = h5py.ExternalLink(f"{self.data_dir.name}/step{k:06d}.h5", "/" + field.name)
+
+    def _step_grid(self, t: float, k: int) -> str:
+        lines = [
+            f'      <Grid Name="step {k}" GridType="Uniform">\n',
+            f'        <xi:include xpointer="{_MESH_REF}"/>\n',
+            f'        <Time Value="{t!r}"/>\n',
+        ]
+        for field in self._fields:
+            n = self._n_global[0] if field.center == "Node" else self._n_global[1]
+            width = {0: 1, 1: 3, 2: 9}[len(field.shape)]
+            lines += [
+                f"        <Attribute Name={quoteattr(field.name)} AttributeType="
+                f'"{field.attribute_type}" Center="{field.center}">\n',
+                f'          <DataItem Dimensions="{n} {width}" NumberType="Float" Precision="8" '
+                f'Format="HDF">{self.data_dir.name}/step{k:06d}.h5:/{field.name}</DataItem>\n',
+                "        </Attribute>\n",
+            ]
+        lines.append("      </Grid>\n")
+        return "".join(lines)
+
+    def _reopen(self, t_from: float) -> bool:
+        """Continue the series at ``path``: keep its steps up to t_from (True), or False if there is none."""
+        comm = self.mesh.comm
+        error, found = None, False
+        if comm.rank == 0:
+            try:
+                found = self._read_existing(t_from)
+            except (OSError, ValueError) as exc:
+                error = (
+                    f"XDMFSeries: cannot continue {self.path}: {exc}; start a new series (append_from=None)"
+                )
+        error, found = comm.bcast((error, found), root=0)
+        if error:
+            raise ValueError(error)
+        return found
+
+    def _read_existing(self, t_from: float) -> bool:
+        if not self.path.is_file():
+            return False
+        text = self.path.read_text()
+        if '<Grid Name="fields"' not in text or not (self.data_dir / "mesh.h5").is_file():
+            raise ValueError("it was not written by XDMFSeries (no step collection or mesh file)")
+        self._mesh_xml = (
+            text[text.index('    <Grid Name="mesh"') : text.index("</Grid>") + len("</Grid>")] + "\n"
+        )
+        topology = re.search(r'<Topology[^>]*>\s*<DataItem Dimensions="(\d+)', self._mesh_xml)
+        geometry = re.search(r'<Geometry[^>]*>\s*<DataItem Dimensions="(\d+)', self._mesh_xml)
+        sizes = (int(geometry.group(1)), int(topology.group(1)))
+        if sizes != self._n_global:
+            raise ValueError(f"its mesh has {sizes} (nodes, cells), this one {self._n_global}")
+        tol = 1e-12 * max(1.0, abs(t_from))
+        for grid in text.split('      <Grid Name="step ')[1:]:
+            t = float(_STEP_TIME.search(grid).group(1))
+            k = int(_STEP_FILE.search(grid).group(2))
+            names = re.findall(r"<Attribute Name=(\"[^\"]*\"|'[^']*')", grid)
+            names = [n[1:-1] for n in names]
+            if names != [f.name for f in self._fields]:
+                raise ValueError(f"its fields {names} differ from {[f.name for f in self._fields]}")
+            if t <= t_from + tol:
+                self._steps.append((t, k))
+                self._step_xml.append(self._step_grid(t, k))
+            else:
+                (self.data_dir / f"step{k:06d}.h5").unlink(missing_ok=True)
+        self._write_index_h5()
+        self._write_xml()
+        return True
+
+    # -- writing -------------------------------------------------------------
+    def write(self, t: float) -> None:
+        """Sample every field and append it at time t (collective); see the module notes for the order."""
+        comm = self.mesh.comm
+        for field in self._fields:
+            field.function.interpolate(field.sampler)
+        bad = [f.name for f in self._fields if not np.all(np.isfinite(f.function.x.array))]
+        bad = sorted(set(sum(comm.allgather(bad), [])))
+        if bad:
+            raise FloatingPointError(
+                f"XDMFSeries: fields {bad} have non-finite values at t = {t:g}; nothing was written"
+            )
+        gathered = [comm.gather(field.values(), root=0) for field in self._fields]
+        error = None
+        if comm.rank == 0:
+            try:
+                self._write_step(float(t), [np.concatenate(parts) for parts in gathered])
+            except OSError as exc:
+                error = f"XDMFSeries: writing {self.path} at t = {t:g} failed: {exc}"
+        error = comm.bcast(error, root=0)
+        if error:
+            raise OSError(error)
         self.steps_written += 1
+
+    def _write_step(self, t: float, values: list[np.ndarray]) -> None:
+        import h5py
+
+        k = self._steps[-1][1] + 1 if self._steps else 0
+        final = self.data_dir / f"step{k:06d}.h5"
+        tmp = final.with_name(f".{final.name}.tmp")
+        with h5py.File(tmp, "w") as h5:  # data first, complete and closed ...
+            for field, data in zip(self._fields, values, strict=True):
+                h5.create_dataset(field.name, data=data)
+        os.replace(tmp, final)
+        self._steps.append((t, k))
+        self._step_xml.append(self._step_grid(t, k))
+        with h5py.File(self.index_path, "a") as h5:
+            self._link_step(h5, t, k)
+        self._write_xml()  # ... then the index that names them
 
 
 def fabric_fields(A) -> dict:
@@ -200,8 +440,14 @@ class ProgressLine:
     """A progress line per step: time, strain, Newton iterations, residual, dissipation, timing.
 
     Use as ``flow.run(progress=ProgressLine(t_end, strain_rate))``. Printed on
-    rank 0 only; ``quiet`` prints nothing, ``verbose`` adds the coupling passes,
-    halvings and roughness.
+    rank 0 only: the first step, then every ``every``-th step, and any step
+    that ends more than ``max_silence`` seconds after the last line; a halved
+    step prints a line at once (:meth:`halved`, which ``TransientFlow.run``
+    calls through ``flow.on_halving``). The time left is the simulated time
+    left divided by the median rate (simulated seconds per wall second) of
+    the last ``window`` steps, so one slow step (the form compilation in the
+    first, a storm of halvings) does not distort it for long. ``quiet``
+    prints nothing, ``verbose`` adds the coupling passes and roughness.
 
     Args:
         t_end: end time (s), for the estimate of the remaining time.
@@ -210,6 +456,8 @@ class ProgressLine:
         quiet: print nothing.
         verbose: print more.
         stream: where to print (default sys.stdout).
+        max_silence: longest wall time (s) between two lines while steps are taken.
+        window: number of recent steps the rate is the median of.
     """
 
     def __init__(
@@ -220,27 +468,57 @@ class ProgressLine:
         quiet: bool = False,
         verbose: bool = False,
         stream=None,
+        max_silence: float = 15.0,
+        window: int = 10,
     ):
-        import sys
-        import time
-
         self.t_end, self.rate, self.every = t_end, strain_rate, max(1, int(every))
         self.quiet, self.verbose = quiet, verbose
-        self.stream = stream or sys.stdout
+        self.stream = stream
+        self.max_silence, self.window = max_silence, max(1, int(window))
         self._t0 = time.perf_counter()
-        self._t_start = None
+        self._last_call = None  # wall time of the previous step's end
+        self._last_line = self._t0
+        self._rates: list[float] = []  # simulated seconds per wall second, recent steps
+
+    def _print(self, flow, text: str) -> None:
+        if self.quiet or flow.domain.comm.rank != 0:
+            return
+        print(text, file=self.stream or sys.stdout, flush=True)
+        self._last_line = time.perf_counter()
+
+    def remaining(self, t: float) -> float:
+        """Estimated wall time (s) to reach t_end from t: (t_end - t) / the median recent rate."""
+        if not self._rates:
+            return float("nan")
+        return max(self.t_end - t, 0.0) / statistics.median(self._rates[-self.window :])
+
+    def halved(self, flow, dt: float, error: Exception) -> None:
+        """Print that the step from flow.t is retried with the halved step dt, and why."""
+        cause = str(error).splitlines()[0] if str(error) else type(error).__name__
+        cause = cause if len(cause) <= 100 else cause[:97] + "..."
+        elapsed = time.perf_counter() - self._t0
+        self._print(
+            flow,
+            f"step {flow.step_count + 1:5d}  t {flow.t:9.4g}  halved: retrying with dt {dt:.3g} "
+            f"({cause})  elapsed {elapsed:7.1f} s",
+        )
 
     def __call__(self, flow, info) -> None:
-        """Print the line of the step just taken (the ``progress`` hook of TransientFlow.run)."""
-        import time
-
-        if self.quiet or flow.domain.comm.rank != 0 or flow.step_count % self.every:
+        """Record the step just taken; print its line when due (the ``progress`` hook of run)."""
+        now = time.perf_counter()
+        wall = info.elapsed if self._last_call is None else now - self._last_call
+        self._last_call = now
+        if wall > 0 and info.dt > 0:
+            self._rates.append(info.dt / wall)
+            del self._rates[: -self.window]
+        due = (
+            len(self._rates) == 1
+            or flow.step_count % self.every == 0
+            or now - self._last_line > self.max_silence
+            or flow.t >= self.t_end * (1 - 1e-12)
+        )
+        if not due:
             return
-        if self._t_start is None:
-            self._t_start = flow.t - info.dt
-        elapsed = time.perf_counter() - self._t0
-        done = (flow.t - self._t_start) / max(self.t_end - self._t_start, 1e-300)
-        eta = elapsed * (1 - done) / done if done > 0 else float("nan")
         residual = flow.solver.history[-1] if flow.solver.history else float("nan")
         parts = [f"step {flow.step_count:5d}", f"t {flow.t:9.4g}"]
         if self.rate is not None:
@@ -249,13 +527,11 @@ class ProgressLine:
             f"newton {info.newton_iterations:3d}",
             f"res {residual:8.2e}",
             f"min T:D {info.min_dissipation:+9.2e}",
-            f"elapsed {elapsed:7.1f} s",
-            f"left {eta:7.1f} s",
+            f"elapsed {now - self._t0:7.1f} s",
+            f"left {self.remaining(flow.t):7.1f} s",
         ]
+        if info.halvings or self.verbose:
+            parts.append(f"halvings {info.halvings}")
         if self.verbose:
-            parts += [
-                f"passes {info.coupling_iterations}",
-                f"halvings {info.halvings}",
-                f"rough {info.roughness:.1e}",
-            ]
-        print("  ".join(parts), file=self.stream, flush=True)
+            parts += [f"passes {info.coupling_iterations}", f"rough {info.roughness:.1e}"]
+        self._print(flow, "  ".join(parts))

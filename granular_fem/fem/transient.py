@@ -306,6 +306,8 @@ class TransientFlow:
         self.history: list[StepInfo] = []
         self._ill_posed_message = ""
         self._growth_warned = False
+        #: called as on_halving(flow, halved dt, error) before a failed step is retried (progress lines)
+        self.on_halving: Callable[[TransientFlow, float, Exception], None] | None = None
         if domain.dim >= 2 and _rate_independent(law) and "rate-independent" not in _SHOWN:
             _SHOWN.add("rate-independent")
             warnings.warn(
@@ -461,6 +463,8 @@ class TransientFlow:
                     raise TransientError(message) from exc
                 halvings += 1
                 dt *= 0.5
+                if self.on_halving is not None:
+                    self.on_halving(self, dt, exc)
         # accept
         self.w_nm1.x.array[:] = self.w_n.x.array
         self.w_n.x.array[:] = self.w.x.array
@@ -535,6 +539,8 @@ class TransientFlow:
         """
         t_end = self.stepping.t_end if t_end is None else t_end
         eps = 1e-12 * max(1.0, abs(t_end))
+        if hasattr(progress, "halved"):  # a ProgressLine also reports step halvings
+            self.on_halving = progress.halved
         while self.t < t_end - eps:
             dt = min(self.stepping.dt, t_end - self.t)
             info = self.step(dt)
