@@ -213,10 +213,7 @@ class XDMFSeries:
             ]
         )
         tmp = self.path.with_name(f".{self.path.name}.tmp")
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+        tmp.write_text(text)  # no fsync: a killed process loses nothing the page cache holds
         os.replace(tmp, self.path)
 
     def _write_index_h5(self) -> None:
