@@ -71,12 +71,14 @@ stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True,
 # %% run: steady start, then the transient with the fabric advected
 t0 = time.perf_counter()
 progress = ProgressLine(stepping.t_end, every=5, quiet=args.quiet)
+progress.phase("steady start, then the transient (forms compiled on a first run)", comm)
 run, flow = run_obstacle_channel(
     cfg, stepping, writer_path=out / "fields.xdmf", write_every=5, progress=progress
 )
 summary = run.summary() | {"wall_time_s": time.perf_counter() - t0, "ranks": comm.size, "quick": quick}
 
 # %% outputs: the fabric map (matplotlib), pyvista quick-looks where VTK can render off-screen
+progress.phase("fabric map and quick-looks", comm)
 samples = fabric_samples(flow)
 reason = quicklook.available(comm)
 if reason is None:

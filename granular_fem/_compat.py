@@ -25,11 +25,6 @@ versions. The differences, by topic:
 * the coordinate element: ``mesh.geometry.cmap`` up to 0.9, ``cmaps[0]`` on
   0.10+ (``cmap`` deprecated) (:func:`geometry_degree`); XDMF on 0.9+ writes
   a continuous field only in the geometry's degree (P2 on curved meshes);
-* XDMF cell data of a 2-D tensor: 0.5 writes a 2 x 2 DG0 tensor as cell data
-  padded per row to 3 x 3 (what ParaView reads), but a 3 x 3 one as node data
-  (its test for cell data is ``dofs * bs == tdim**rank``); 0.9+ write any DG0
-  as cell data and pad a 2 x 2 at the end, so there the 3 x 3 is made
-  explicitly (:data:`XDMF_PADS_2D_TENSORS`);
 * plotting: ``dolfinx.plot.create_vtk_mesh`` (0.5) or ``vtk_mesh`` (0.7+)
   (:func:`vtk_mesh`);
 * quadrature elements: 0.5 has no interpolation points for them, so
@@ -87,7 +82,6 @@ __all__ = [
     "atan2",
     "cell_sizes",
     "geometry_degree",
-    "XDMF_PADS_2D_TENSORS",
     "vtk_mesh",
     "versions",
     "quiet_form_compiler",
@@ -101,9 +95,6 @@ _V = DOLFINX_VERSION
 _OLD = _V < (0, 7)  # the UFL-element API of Debian 12's 0.5.2
 
 ScalarType = PETSc.ScalarType
-
-#: True where XDMF itself writes a 2 x 2 DG0 tensor as a correct 3 x 3 cell field (0.5).
-XDMF_PADS_2D_TENSORS: bool = _OLD
 
 
 def versions() -> dict[str, str]:

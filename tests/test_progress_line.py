@@ -99,6 +99,17 @@ def test_a_halved_step_and_a_long_silence_print_a_line(monkeypatch):
     assert len(lines(stream)) == n + 2
 
 
+def test_a_phase_without_steps_is_announced(monkeypatch):
+    clock = Clock()
+    monkeypatch.setattr(output.time, "perf_counter", clock)
+    stream = io.StringIO()
+    progress = output.ProgressLine(10.0, stream=stream)
+    clock.now = 12.5
+    progress.phase("steady start")
+    progress.phase("not on rank 1", comm=types.SimpleNamespace(rank=1))
+    assert lines(stream) == ["steady start  elapsed    12.5 s"]
+
+
 def test_quiet_prints_nothing_and_other_ranks_print_nothing(monkeypatch):
     stream = io.StringIO()
     flow = make_flow()
@@ -107,6 +118,7 @@ def test_quiet_prints_nothing_and_other_ranks_print_nothing(monkeypatch):
     quiet = output.ProgressLine(10.0, quiet=True, stream=stream)
     step(flow, clock, quiet, 1.0, 1.0)
     quiet.halved(flow, 0.5, RuntimeError("x"))
+    quiet.phase("x")
     flow.domain.comm.rank = 1
     other = output.ProgressLine(10.0, stream=stream)
     step(flow, clock, other, 1.0, 1.0)

@@ -443,8 +443,9 @@ class ProgressLine:
     calls through ``flow.on_halving``). The time left is the simulated time
     left divided by the median rate (simulated seconds per wall second) of
     the last ``window`` steps, so one slow step (the form compilation in the
-    first, a storm of halvings) does not distort it for long. ``quiet``
-    prints nothing, ``verbose`` adds the coupling passes and roughness.
+    first, a storm of halvings) does not distort it for long; :meth:`phase`
+    announces a long phase without steps. ``quiet`` prints nothing,
+    ``verbose`` adds the coupling passes and roughness.
 
     Args:
         t_end: end time (s), for the estimate of the remaining time.
@@ -488,6 +489,14 @@ class ProgressLine:
         if not self._rates:
             return float("nan")
         return max(self.t_end - t, 0.0) / statistics.median(self._rates[-self.window :])
+
+    def phase(self, text: str, comm=None) -> None:
+        """Print the start of a long phase that takes no steps (a steady start, the plots), rank 0 only."""
+        if self.quiet or (comm is not None and comm.rank != 0):
+            return
+        line = f"{text}  elapsed {time.perf_counter() - self._t0:7.1f} s"
+        print(line, file=self.stream or sys.stdout, flush=True)
+        self._last_line = time.perf_counter()
 
     def halved(self, flow, dt: float, error: Exception) -> None:
         """Print that the step from flow.t is retried with the halved step dt, and why."""
