@@ -164,25 +164,34 @@ def test_a_kill_during_a_write_leaves_a_readable_series(tmp_path, delay):
     _check_against_exact(path, [0.01 * k for k in range(steps)])
 
 
-def test_a_restarted_run_appends_and_drops_the_later_steps(tmp_path):
-    path = tmp_path / "restart.xdmf"
+@pytest.mark.mpi
+def test_a_restarted_run_appends_and_drops_the_later_steps(mpi_tmp_path):
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+
+    def check(path, times, n_files):
+        comm.barrier()
+        if comm.rank == 0:
+            _check_against_exact(path, times)
+            assert len(list(path.with_name(path.stem + "_data").glob("step*.h5"))) == n_files
+            with h5py.File(path.with_suffix(".h5"), "r") as h5:
+                assert len(h5["Function"]["pressure [Pa]"]) == n_files
+
+    path = mpi_tmp_path / "restart.xdmf"
     out, c = series(path)
     _write(out, c, [0.0, 0.1, 0.2, 0.3, 0.4])
     # the run is restarted from a checkpoint at t = 0.2: 0.3 and 0.4 are dropped, then written again
     out, c = series(path, append_from=0.2)
     _write(out, c, [0.3, 0.4, 0.5])
-    _check_against_exact(path, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
-    assert len(list((tmp_path / "restart_data").glob("step*.h5"))) == 6
-    with h5py.File(path.with_suffix(".h5"), "r") as h5:
-        assert len(h5["Function"]["pressure [Pa]"]) == 6
+    check(path, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5], 6)
     # dropping without writing again leaves no file behind
     series(path, append_from=0.1)
-    _check_against_exact(path, [0.0, 0.1])
-    assert len(list((tmp_path / "restart_data").glob("step*.h5"))) == 2
-    # no series there: a new one; another mesh: refused
-    out, c = series(tmp_path / "fresh.xdmf", append_from=1.0)
+    check(path, [0.0, 0.1], 2)
+    # no series there: a new one; another mesh: refused on every rank
+    out, c = series(mpi_tmp_path / "fresh.xdmf", append_from=1.0)
     _write(out, c, [1.5])
-    _check_against_exact(tmp_path / "fresh.xdmf", [1.5])
+    check(mpi_tmp_path / "fresh.xdmf", [1.5], 1)
     with pytest.raises(ValueError, match="mesh"):
         series(path, n=5, append_from=0.1)
 

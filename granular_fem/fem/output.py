@@ -77,6 +77,8 @@ FIELD_NAMES = {
 _XDMF_HEAD = (
     '<?xml version="1.0"?>\n<Xdmf Version="3.0" xmlns:xi="http://www.w3.org/2001/XInclude">\n  <Domain>\n'
 )
+#: values per row in the file: 2-D vectors padded to 3, 2-D tensors to 3 x 3 (ParaView's layouts)
+_WIDTH = {(): 1, (2,): 3, (3,): 3, (2, 2): 9, (3, 3): 9}
 _MESH_REF = "xpointer(/Xdmf/Domain/Grid[@GridType='Uniform'][1]/*[self::Topology or self::Geometry])"
 _STEP_FILE = re.compile(r'Format="HDF">([^:<]+/step(\d+)\.h5):')
 _STEP_TIME = re.compile(r'<Time Value="([^"]+)"')
@@ -140,6 +142,8 @@ class XDMFSeries:
             if "/" in name or ":" in name:
                 raise ValueError(f"XDMFSeries: field name {name!r} contains '/' or ':'; rename it")
             shape = tuple(source.ufl_shape)
+            if shape not in _WIDTH:
+                raise ValueError(f"XDMFSeries: field {name!r} has shape {shape}; allowed: {list(_WIDTH)}")
             continuous = name.startswith(("velocity", "pressure"))
             family, degree = ("Lagrange", C.geometry_degree(mesh)) if continuous else ("DG", 0)
             V = C.functionspace(mesh, C.element(family, mesh, degree, shape))
@@ -186,7 +190,7 @@ class XDMFSeries:
         import h5py
 
         text = (self.data_dir / "mesh.xdmf").read_text()
-        grid = text[text.index("    <Grid") : text.index("</Grid>") + len("</Grid>")]
+        grid = "    " + text[text.index("<Grid") : text.index("</Grid>") + len("</Grid>")]
         with h5py.File(self.data_dir / "mesh.h5", "r") as h5:
 
             def typed(match: re.Match) -> str:
@@ -247,7 +251,7 @@ class XDMFSeries:
         ]
         for field in self._fields:
             n = self._n_global[0] if field.center == "Node" else self._n_global[1]
-            width = {0: 1, 1: 3, 2: 9}[len(field.shape)]
+            width = _WIDTH[field.shape]
             lines += [
                 f"        <Attribute Name={quoteattr(field.name)} AttributeType="
                 f'"{field.attribute_type}" Center="{field.center}">\n',
