@@ -86,6 +86,7 @@ __all__ = [
     "versions",
     "quiet_form_compiler",
     "cell_nodes",
+    "geometry_index_map",
 ]
 
 DOLFINX_VERSION: tuple[int, int] = tuple(
@@ -248,6 +249,12 @@ def cell_nodes(mesh, V: fem.FunctionSpace | None = None) -> np.ndarray:
         return table.astype(np.int32, copy=False)
     offsets = np.asarray(table.offsets)
     return np.asarray(table.array, dtype=np.int32).reshape(len(offsets) - 1, -1)
+
+
+def geometry_index_map(mesh):
+    """The index map of the geometry nodes (owned first, then ghosts), a method or a property by version."""
+    im = mesh.geometry.index_map
+    return im() if callable(im) else im
 
 
 def vtk_mesh(mesh_or_space):

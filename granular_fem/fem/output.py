@@ -133,9 +133,9 @@ class XDMFSeries:
         self.data_dir = self.path.with_name(self.path.stem + "_data")
         self.index_path = self.path.with_suffix(".h5")
         tdim = mesh.topology.dim
-        n_nodes = mesh.geometry.index_map().size_local
-        n_cells = mesh.topology.index_map(tdim).size_local
-        self._n_global = (mesh.geometry.index_map().size_global, mesh.topology.index_map(tdim).size_global)
+        nodes, cells = C.geometry_index_map(mesh), mesh.topology.index_map(tdim)
+        n_nodes, n_cells = nodes.size_local, cells.size_local
+        self._n_global = (nodes.size_global, cells.size_global)
         geometry_nodes = C.cell_nodes(mesh)
         self._fields: list[_Field] = []
         for name, source in fields.items():
