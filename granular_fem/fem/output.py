@@ -16,7 +16,8 @@ The files of a series ``out.xdmf``:
 * ``out_data/mesh.h5`` (written once by dolfinx) and ``out_data/stepNNNNNN.h5``
   (one per written step, never modified once written);
 * ``out.h5``: HDF5 external links in dolfinx's own layout
-  (``Mesh/mesh/geometry``, ``Function/<name>/<t>``), for h5py users.
+  (``Mesh/mesh/geometry``, ``Function/<name>/<t>``), for h5py users; updated
+  after the index, and made again from it if a kill damaged it.
 
 A write costs the same at step 10 and at step 10,000: the step's data go
 into a new file (written under a temporary name, closed, then renamed), and
@@ -41,7 +42,7 @@ import statistics
 import sys
 import time
 from dataclasses import dataclass
-from xml.sax.saxutils import quoteattr
+from xml.sax.saxutils import quoteattr, unescape
 
 import numpy as np
 import ufl
@@ -293,20 +294,23 @@ class XDMFSeries:
         if sizes != self._n_global:
             raise ValueError(f"its mesh has {sizes} (nodes, cells), this one {self._n_global}")
         tol = 1e-12 * max(1.0, abs(t_from))
+        dropped = []
         for grid in text.split('      <Grid Name="step ')[1:]:
             t = float(_STEP_TIME.search(grid).group(1))
             k = int(_STEP_FILE.search(grid).group(2))
             names = re.findall(r"<Attribute Name=(\"[^\"]*\"|'[^']*')", grid)
-            names = [n[1:-1] for n in names]
+            names = [unescape(n[1:-1], {"&quot;": '"', "&apos;": "'"}) for n in names]
             if names != [f.name for f in self._fields]:
                 raise ValueError(f"its fields {names} differ from {[f.name for f in self._fields]}")
             if t <= t_from + tol:
                 self._steps.append((t, k))
                 self._step_xml.append(self._step_grid(t, k))
             else:
-                (self.data_dir / f"step{k:06d}.h5").unlink(missing_ok=True)
+                dropped.append(self.data_dir / f"step{k:06d}.h5")
+        self._write_xml()  # the index first: it never names a deleted file
         self._write_index_h5()
-        self._write_xml()
+        for path in dropped:
+            path.unlink(missing_ok=True)
         return True
 
     # -- writing -------------------------------------------------------------
@@ -345,9 +349,12 @@ class XDMFSeries:
         os.replace(tmp, final)
         self._steps.append((t, k))
         self._step_xml.append(self._step_grid(t, k))
-        with h5py.File(self.index_path, "a") as h5:
-            self._link_step(h5, t, k)
         self._write_xml()  # ... then the index that names them
+        try:
+            with h5py.File(self.index_path, "a") as h5:
+                self._link_step(h5, t, k)
+        except OSError:  # the h5py links (a convenience) damaged by a kill: made again
+            self._write_index_h5()
 
 
 def fabric_fields(A) -> dict:
