@@ -34,7 +34,7 @@ import time
 
 from mpi4py import MPI
 
-from granular_fem.fem import quicklook
+from granular_fem.fem import abort_on_error, quicklook
 from granular_fem.fem.output import ProgressLine
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.scenes.obstacle_channel import (
@@ -43,6 +43,8 @@ from granular_fem.scenes.obstacle_channel import (
     fabric_samples,
     run_obstacle_channel,
 )
+
+abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = argparse.ArgumentParser(description="A cylinder towed through elongated grains (fabric advected)")
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
@@ -69,12 +71,14 @@ stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True,
 # %% run: steady start, then the transient with the fabric advected
 t0 = time.perf_counter()
 progress = ProgressLine(stepping.t_end, every=5, quiet=args.quiet)
+progress.phase("steady start, then the transient (forms compiled on a first run)", comm)
 run, flow = run_obstacle_channel(
     cfg, stepping, writer_path=out / "fields.xdmf", write_every=5, progress=progress
 )
 summary = run.summary() | {"wall_time_s": time.perf_counter() - t0, "ranks": comm.size, "quick": quick}
 
 # %% outputs: the fabric map (matplotlib), pyvista quick-looks where VTK can render off-screen
+progress.phase("fabric map and quick-looks", comm)
 samples = fabric_samples(flow)
 reason = quicklook.available(comm)
 if reason is None:

@@ -25,11 +25,6 @@ versions. The differences, by topic:
 * the coordinate element: ``mesh.geometry.cmap`` up to 0.9, ``cmaps[0]`` on
   0.10+ (``cmap`` deprecated) (:func:`geometry_degree`); XDMF on 0.9+ writes
   a continuous field only in the geometry's degree (P2 on curved meshes);
-* XDMF cell data of a 2-D tensor: 0.5 writes a 2 x 2 DG0 tensor as cell data
-  padded per row to 3 x 3 (what ParaView reads), but a 3 x 3 one as node data
-  (its test for cell data is ``dofs * bs == tdim**rank``); 0.9+ write any DG0
-  as cell data and pad a 2 x 2 at the end, so there the 3 x 3 is made
-  explicitly (:data:`XDMF_PADS_2D_TENSORS`);
 * plotting: ``dolfinx.plot.create_vtk_mesh`` (0.5) or ``vtk_mesh`` (0.7+)
   (:func:`vtk_mesh`);
 * quadrature elements: 0.5 has no interpolation points for them, so
@@ -38,15 +33,27 @@ versions. The differences, by topic:
 * cell-to-dof maps: ``V.dofmap.list`` and ``mesh.geometry.dofmap`` are
   AdjacencyLists on 0.5 and (num_cells, dofs_per_cell) arrays on 0.7+;
   0.11 deprecates ``geometry.dofmap`` for ``geometry.dofmaps[0]``
-  (:func:`cell_dofs`, :func:`geometry_dofs`). The input cell numbering,
+  (:func:`cell_dofs`, :func:`geometry_dofs`, :func:`cell_nodes`). The input cell numbering,
   ``mesh.topology.original_cell_index`` (owned cells, then ghosts), has the
   same name on 0.5-0.11; 0.10+ refuse it on mixed-topology meshes
   (:func:`original_cell_index`).
+* logging of the form compiler: every version's JIT builds its C code through
+  setuptools' distutils, which logs each compiler command at INFO on the root
+  logger (and sets the root level to INFO while it builds); FFCx 0.5 also calls
+  ``logging.basicConfig()`` and ``logging.captureWarnings(True)`` at import, so
+  a first run printed hundreds of ``INFO:root:`` lines and every Python warning
+  as a ``WARNING:py.warnings:`` line. :func:`quiet_form_compiler` (run once,
+  at import) drops the build's INFO records and gives warnings back to the
+  ``warnings`` module; a user's own loggers and levels are left as they are.
 
 Importing this module imports dolfinx (it sits on the finite-element floor).
 """
 
 from __future__ import annotations
+
+import logging
+import pathlib
+import warnings
 
 import basix
 import dolfinx
@@ -83,9 +90,11 @@ __all__ = [
     "atan2",
     "cell_sizes",
     "geometry_degree",
-    "XDMF_PADS_2D_TENSORS",
     "vtk_mesh",
     "versions",
+    "quiet_form_compiler",
+    "cell_nodes",
+    "geometry_index_map",
 ]
 
 DOLFINX_VERSION: tuple[int, int] = tuple(
@@ -95,9 +104,6 @@ _V = DOLFINX_VERSION
 _OLD = _V < (0, 7)  # the UFL-element API of Debian 12's 0.5.2
 
 ScalarType = PETSc.ScalarType
-
-#: True where XDMF itself writes a 2 x 2 DG0 tensor as a correct 3 x 3 cell field (0.5).
-XDMF_PADS_2D_TENSORS: bool = _OLD
 
 
 def versions() -> dict[str, str]:
@@ -275,6 +281,22 @@ def geometry_degree(mesh) -> int:
     return int(cmap.degree)
 
 
+def cell_nodes(mesh, V: fem.FunctionSpace | None = None) -> np.ndarray:
+    """Per local cell, its geometry nodes (V None) or its dofs in V: an int32 array (cells, nodes).
+
+    With a Lagrange V of the geometry's degree both lists follow the same
+    reference ordering, so column j of one is the node of column j of the other.
+    """
+    table = geometry_dofs(mesh) if V is None else cell_dofs(V)
+    return table.astype(np.int32, copy=False)
+
+
+def geometry_index_map(mesh):
+    """The index map of the geometry nodes (owned first, then ghosts), a method or a property by version."""
+    im = mesh.geometry.index_map
+    return im() if callable(im) else im
+
+
 def vtk_mesh(mesh_or_space):
     """VTK topology, cell types and points of a mesh or a Lagrange space (for pyvista).
 
@@ -353,3 +375,36 @@ def gmsh_model_to_mesh(model, comm, rank: int, gdim: int):
 
     data = gmshio.model_to_mesh(model, comm, rank, gdim=gdim, **kwargs)
     return data.mesh, data.cell_tags, data.facet_tags
+
+
+class _BuildLogFilter(logging.Filter):
+    """Drop the INFO/DEBUG records that distutils logs on the root logger while the JIT compiles."""
+
+    _PACKAGES = frozenset({"distutils", "_distutils", "setuptools"})
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.WARNING or record.name != "root":
+            return True
+        return not self._PACKAGES.intersection(pathlib.PurePath(record.pathname).parts)
+
+
+def quiet_form_compiler() -> None:
+    """Silence the form compiler's build log and let Python warnings be warnings (idempotent).
+
+    A filter on the root logger drops the records below WARNING that come from
+    distutils/setuptools (the C compiler commands of the JIT): a logger's filter
+    sees only records logged on that logger itself, so records of the user's
+    named loggers, the user's own root-logger records and every warning or error
+    pass unchanged, and no level is changed. On dolfinx 0.5 (FFCx 0.5, whose
+    import turns ``logging.captureWarnings`` on) warnings are handed back to
+    the ``warnings`` module, so they print as ``UserWarning: ...`` and follow
+    the warning filters.
+    """
+    root = logging.getLogger()
+    if not any(isinstance(f, _BuildLogFilter) for f in root.filters):
+        root.addFilter(_BuildLogFilter())
+    if _OLD and getattr(warnings.showwarning, "__module__", None) == "logging":
+        logging.captureWarnings(False)
+
+
+quiet_form_compiler()

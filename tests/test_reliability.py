@@ -146,8 +146,8 @@ def test_a_killed_run_keeps_every_finished_step(tmp_path):
     assert written >= 4
     text = target.read_text()
     times = text.count('<Time Value="')
-    # every step reported as written is in the file (one Time per field per step)
-    assert times >= 2 * written
+    # every step reported as written is in the file (one Time per step, all fields in it)
+    assert times >= written
     with h5py.File(target.with_suffix(".h5"), "r") as h5:
         steps = list(h5["Function"][FIELD("fabric")].keys())
         assert len(steps) >= written
@@ -168,9 +168,11 @@ def FIELD(name):
 _FAULT_SCRIPT = textwrap.dedent(
     """
     from mpi4py import MPI
+    from granular_fem.fem import abort_on_error
     from granular_fem.fem.transient import TimeStepping
     from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
     comm = MPI.COMM_WORLD
+    abort_on_error()
     flow = build_shear_channel(ShearChannel(ny=4, nx=1), TimeStepping(dt=0.1, t_end=10.0))
     def fault(f, info):
         if comm.rank == 1 and f.step_count == 2:
@@ -182,7 +184,7 @@ _FAULT_SCRIPT = textwrap.dedent(
 
 @pytest.mark.fem
 def test_an_exception_on_one_rank_aborts_all_ranks(tmp_path):
-    """Under `python -m mpi4py` a fault on one rank ends the job, with its message, without a hang."""
+    """With `abort_on_error()` a fault on one rank ends the job, with its message, without a hang."""
     pytest.importorskip("dolfinx")
     import shutil
 

@@ -51,6 +51,10 @@ from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError, bdf
 __all__ = ["TimeStepping", "TransientFlow", "TransientError", "StepInfo", "IllPosedError"]
 
 
+#: notices shown once per process (a catch_warnings block resets Python's own once-registries)
+_SHOWN: set[str] = set()
+
+
 class TransientFlow(FlowProblem):
     """A transient flow problem.
 
@@ -94,13 +98,15 @@ class TransientFlow(FlowProblem):
         self.history: list[StepInfo] = []
         self.events: list[StateEvent] = []
         self._ill_posed_message = ""
-        if domain.dim >= 2 and rate_independent(self.law):
+        #: called as on_halving(flow, halved dt, error) before a failed step is retried (progress lines)
+        self.on_halving: Callable[[TransientFlow, float, Exception], None] | None = None
+        if domain.dim >= 2 and rate_independent(self.law) and "rate-independent" not in _SHOWN:
+            _SHOWN.add("rate-independent")
             warnings.warn(
-                f"TransientFlow: the friction law {type(self.law.friction).__name__} is rate-independent: in "
-                f"{domain.dim}-D such a μ(I) law is ill-posed for oblique short waves (Barker et al. 2015: "
-                "C = μ² > 0), so a flow that leaves homogeneous plane shear may not converge under mesh "
-                "refinement (docs/stability.md 8, 9d). A rate-dependent μ(I) (Jop, power law, Barker-Gray) "
-                "inside its well-posed window avoids it.",
+                f"TransientFlow: friction law {type(self.law.friction).__name__} is rate-independent: in "
+                f"{domain.dim}-D it is ill-posed for short oblique waves, so fields may not converge under "
+                "refinement; use a rate-dependent μ(I) (Jop, power law, Barker-Gray) to avoid it "
+                "(docs/stability.md 8). Shown once.",
                 RuntimeWarning,
                 stacklevel=2,
             )
@@ -238,6 +244,8 @@ class TransientFlow(FlowProblem):
                     raise TransientError(message) from exc
                 halvings += 1
                 dt *= 0.5
+                if self.on_halving is not None:
+                    self.on_halving(self, dt, exc)
         # accept
         self.w_nm1.x.array[:] = self.w_n.x.array
         self.w_n.x.array[:] = self.w.x.array
@@ -317,6 +325,8 @@ class TransientFlow(FlowProblem):
         if not (np.isfinite(step) and step > 0):
             raise ValueError(f"run: dt = {dt!r} must be a positive number")
         eps = 1e-12 * max(1.0, abs(t_end))
+        if hasattr(progress, "halved"):  # a ProgressLine also reports step halvings
+            self.on_halving = progress.halved
         while self.t < t_end - eps:
             info = self.step(min(step, t_end - self.t))
             if callback is not None:
