@@ -86,6 +86,7 @@ from .fabric import check_fabric, steady_fabric
 from .friction import ConstantFriction, FrictionLaw
 from .shape import GrainShape
 from .stress import NonDissipativeWarning, StressLaw, cauchy_stress, deviatoric_stress, dissipation_density
+from .validate import is_real
 
 __all__ = [
     "DemState",
@@ -198,7 +199,7 @@ class DemState:
             raise ValueError(f"DemState: dim = {self.dim!r}; must be 2 or 3")
         GrainShape(self.r_g)  # validates r_g
         vals = [self.T11, self.T12, self.T22] + ([self.T33] if self.T33 is not None else [])
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+        if not all(is_real(v) and math.isfinite(v) for v in vals):
             raise ValueError(f"DemState: stresses {vals} must be finite numbers")
         if not self.T22 < 0.0:
             raise ValueError(f"DemState: T22 = {self.T22!r} must be negative (compressive, T22 = -P_applied)")
@@ -215,7 +216,7 @@ class DemState:
                     f"DemState: standard errors of {bad} are not known; allowed: {list(_SE_KEYS)}"
                 )
             for k, v in se.items():
-                if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                if not (is_real(v) and math.isfinite(v) and v > 0.0):
                     raise ValueError(
                         f"DemState: the standard error of {k} is {v!r}; it must be a positive number"
                     )

@@ -61,6 +61,7 @@ from .stress import (
     dissipation_density,
     inertial_number_of,
 )
+from .validate import is_real
 
 __all__ = [
     "VelocityGradientHistory",
@@ -100,7 +101,7 @@ def _check_dim(owner: str, dim) -> None:
 
 
 def _check_rate(owner: str, name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not is_real(value) or not math.isfinite(value):
         raise ValueError(f"{owner}: {name} = {value!r} must be a finite number")
 
 
@@ -314,7 +315,7 @@ class HomogeneousConfig:
             raise ValueError(f"HomogeneousConfig: flow = {self.flow!r} has no L(t) or a dim other than 2, 3")
         for name in ("t_end", "dt"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0:
+            if not is_real(v) or not math.isfinite(v) or v <= 0.0:
                 raise ValueError(f"HomogeneousConfig: {name} = {v!r} must be a positive finite number (s)")
         if (self.pressure is None) == (self.wall_pressure is None):
             raise ValueError(
@@ -322,17 +323,19 @@ class HomogeneousConfig:
                 "(confining stress T22 = -P_wall)"
             )
         if self.pressure is not None and not callable(self.pressure):
-            if not (
-                isinstance(self.pressure, (int, float)) and math.isfinite(self.pressure) and self.pressure > 0
-            ):
+            if not (is_real(self.pressure) and math.isfinite(self.pressure) and self.pressure > 0):
                 raise ValueError(f"HomogeneousConfig: pressure = {self.pressure!r} must be > 0 (Pa)")
         if self.wall_pressure is not None:
             w = self.wall_pressure
-            if not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
+            if not (is_real(w) and math.isfinite(w) and w > 0):
                 raise ValueError(f"HomogeneousConfig: wall_pressure = {w!r} must be > 0 (Pa)")
         if self.method not in FABRIC_METHODS:
             raise ValueError(f"HomogeneousConfig: method = {self.method!r}; choose one of {FABRIC_METHODS}")
-        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
+        if (
+            not isinstance(self.substeps, (int, np.integer))
+            or isinstance(self.substeps, bool)
+            or self.substeps < 1
+        ):
             raise ValueError(f"HomogeneousConfig: substeps = {self.substeps!r} must be an integer >= 1")
         if self.A0 is not None:
             A0 = np.array(self.A0, dtype=float)

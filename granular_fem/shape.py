@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .validate import is_real
+
 __all__ = ["GrainShape", "tumbling_parameter", "diffusion_parameter"]
 
 
@@ -46,7 +48,7 @@ class GrainShape:
 
     def __post_init__(self) -> None:
         r = self.r_g
-        if not isinstance(r, (int, float)) or not math.isfinite(r) or not -1.0 < r < 1.0:
+        if not is_real(r) or not math.isfinite(r) or not -1.0 < r < 1.0:
             raise ValueError(
                 f"GrainShape: r_g = {r!r} is outside (-1, 1); r_g = (l - d)/(l + d) "
                 "is 0 for spheres, tends to 1 for needles and -1 for flat discs "
