@@ -21,8 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 import ufl
 from dolfinx import fem
+from mpi4py import MPI
 
 from .. import _compat as C
+from ..validate import is_real
 
 __all__ = ["Velocity", "Traction", "NormalStress", "FreeSlip", "BoundaryData", "build_boundary_data"]
 
@@ -60,7 +62,7 @@ class NormalStress:
     P: float
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.P) or self.P <= 0:
+        if not is_real(self.P) or not np.isfinite(self.P) or self.P <= 0:
             raise ValueError(
                 f"NormalStress on {self.boundary!r}: P = {self.P!r} must be a positive confining "
                 "stress (the wall pushes on the grains with T n = -P n)"
@@ -151,7 +153,7 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
             if comps is not None and len(comps) > 1:
                 # several components: one condition per component
                 for k in comps:
-                    comp = Velocity(bc.boundary, _component_value(bc.value, k, d), (k,))
+                    comp = Velocity(bc.boundary, _component_value(bc.value, k, comps, d), (k,))
                     sub = build_boundary_data(domain, W, [comp], w_test)
                     dirichlet += sub.dirichlet
                     values[f"{bc.boundary}[{k}]"] = sub.velocity_values[bc.boundary]
@@ -174,6 +176,11 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
                 if comps is not None:
                     val = val[[comps[0]]] if val.size == d else val[:1]
                 holder.interpolate(lambda x, v=val: np.tile(v[:, None], (1, x.shape[1]))[: len(v)])
+            if not msh.comm.allreduce(bool(np.all(np.isfinite(holder.x.array[dofs[1]]))), MPI.LAND):
+                raise ValueError(
+                    f"Velocity on {bc.boundary!r}: the value {bc.value!r} is NaN or Inf at some of the "
+                    "boundary's nodes"
+                )
             dirichlet.append(fem.dirichletbc(holder, dofs, sub))
             values[bc.boundary] = holder
             components[bc.boundary] = comps
@@ -207,8 +214,9 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
     return BoundaryData(dirichlet, traction, values, components, loads, d)
 
 
-def _component_value(value, k, d):
+def _component_value(value, k, comps, d):
+    """Component k of a Velocity value: the full vector (d entries) or one entry per listed component."""
     if callable(value):
         return value  # the full vector; the single-component branch picks component k
     val = np.atleast_1d(np.asarray(value, dtype=float))
-    return (float(val[k] if val.size == d else val[0]),)
+    return (float(val[k] if val.size == d else val[list(comps).index(k)]),)

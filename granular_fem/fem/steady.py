@@ -51,6 +51,7 @@ from ..shape import GrainShape
 from ..stress import StressLaw
 from . import forms
 from .boundary import build_boundary_data
+from .checks import check_problem
 from .domain import Domain
 from .fabric_field import FabricField
 from .periodic import PeriodicConstraint
@@ -167,6 +168,7 @@ class SteadyFlow:
         periodic: tuple[str, str, Sequence[float]] | None = None,
     ):
         options = options or SolverOptions()
+        check_problem(domain, law, conditions, periodic, body_force)
         law.check_dimension(domain.dim)
         self.domain, self.law, self.shape, self.options = domain, law, shape, options
         msh = domain.mesh

@@ -57,8 +57,11 @@ from ..backend import NUMPY, UFL
 from ..fabric import FABRIC_METHODS, FabricError, advance_fabric
 from ..shape import GrainShape
 from ..stress import StressLaw, deviatoric_stress, dissipation_density
+from ..validate import fabric as valid_fabric
+from ..validate import is_real
 from . import forms
 from .boundary import build_boundary_data
+from .checks import check_problem
 from .domain import Domain
 from .fabric_field import FabricField
 from .periodic import PeriodicConstraint
@@ -119,7 +122,7 @@ class TimeStepping:
     def __post_init__(self) -> None:
         for name in ("dt", "t_end", "coupling_tol"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
+            if not is_real(v) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"TimeStepping: {name} = {v!r} must be a positive number")
         if self.scheme not in ("bdf1", "bdf2"):
             raise ValueError(f"TimeStepping: scheme = {self.scheme!r}; use 'bdf1' or 'bdf2'")
@@ -214,6 +217,7 @@ class TransientFlow:
         inflow_fabric=None,
     ):
         options = options or SolverOptions()
+        check_problem(domain, law, conditions, periodic, body_force)
         law.check_dimension(domain.dim)
         if stepping.advect_fabric and periodic is not None:
             raise ValueError(
@@ -344,11 +348,9 @@ class TransientFlow:
         if fabric is not None:
             if not self.has_fabric:
                 raise ValueError("set_initial: this problem carries no fabric (isotropic law)")
-            A = np.asarray(fabric, dtype=float)
+            A = valid_fabric("set_initial", fabric, self.domain.dim)
             if A.ndim == 2:
                 A = np.broadcast_to(A, (self.fabric.num_nodes, *A.shape))
-            if not np.all(np.isfinite(A)):
-                raise ValueError("set_initial: the initial fabric has NaN or Inf entries")
             self.fabric.set(A)
         for name, arr in (("velocity/pressure", self.w.x.array),):
             if not np.all(np.isfinite(arr)):
