@@ -8,8 +8,9 @@ solver's internals:
   the inertial number, the dissipation density) as a Function of a DG space;
 * :func:`nodal_values`: a Function's owned nodes as NumPy arrays, coordinates
   (n, gdim) and values (n, *value_shape), optionally gathered on rank 0;
-* :func:`boundary_force` and :func:`boundary_torque`: the force and moment the
-  grains exert on a named boundary, ``∫ T n ds`` and ``∫ (x - c) × T n ds``;
+* :func:`boundary_force` and :func:`boundary_torque`: the force and moment of
+  a named wall on the grains, ``∫ T n ds`` and ``∫ (x - c) × T n ds``, by
+  default as the variational reaction (below);
 * :func:`boundary_average`: the mean of any UFL expression over a named
   boundary (e.g. a wall's angular velocity);
 * :func:`diagnostics`: a JSON-ready dict of the state's scalars (extremes of
@@ -20,6 +21,34 @@ solver's internals:
 
 Compiled forms are cached per problem, so calling these after every step
 compiles once.
+
+Wall loads: the variational reaction, and why it is the default
+----------------------------------------------------------------
+``method="stress"`` integrates the discrete stress over the wall, ∫_Γ T_h n ds.
+T_h holds the P1 pressure and the gradient of the P2 velocity, one order less
+accurate than the velocity, and the wall is where both vary most: in the
+README's 3-D cell it gives 74 % of the torque imposed on the inner cylinder
+(91 % at h = 0.1). ``method="reaction"`` (the default) evaluates the residual
+R(w; φ) of the momentum equation, the problem's own form ``flow.F``, with a
+test function φ equal to the rigid motion of the wall (e_i for a force
+component, e_k × (x - c) for a moment) at the velocity nodes of Γ and zero at
+every other node, and with Γ's own load terms (its Traction, NormalStress)
+left out. Integrating by parts, R(w; φ) = ∫_Γ (T n)·φ ds for the exact
+solution; for the discrete one it is the load that closes the discrete
+momentum balance: with Dirichlet walls, the reactions of all walls plus the
+loads and the body force sum to zero to solver tolerance (the rigid motions
+are test functions, and T:grad φ = 0 for T symmetric and φ a rotation), so a
+torque imposed on one wall is recovered on the other, and the wall shear
+force of an inclined layer is its weight component, to solver tolerance
+(``tests/test_wall_reaction.py``). On a wall with a Traction it gives the
+imposed load plus the residual. Caveats: the nodes a wall shares with a
+neighbouring velocity-prescribed boundary (a corner) count for both, so the
+reactions of two walls meeting at a corner share the corner node's; for a
+transient problem the inertia term is the backward difference of the last
+step, ρ (v^{n+1} - v^n)/Δt, which is the step's own BDF1 formula and first
+order in Δt after a BDF2 step (the BDF2 history before the step is not kept).
+Periodic sides are no walls: :func:`diagnostics` skips them, and asking for
+the load on one is an error.
 """
 
 from __future__ import annotations
@@ -27,12 +56,13 @@ from __future__ import annotations
 import dataclasses
 import weakref
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 import ufl
 from dolfinx import fem
 from mpi4py import MPI
+from petsc4py import PETSc
 
 from .. import _compat as C
 from .output import dissipation_field, inertial_number_field
@@ -42,15 +72,22 @@ __all__ = [
     "sample",
     "nodal_values",
     "velocity_pressure",
+    "WallMethod",
+    "WALL_METHODS",
     "boundary_force",
     "boundary_torque",
     "boundary_average",
     "average",
     "diagnostics",
     "history_arrays",
+    "periodic_sides",
 ]
 
 _FORMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+#: How a wall load is evaluated: the variational reaction of the residual, or the stress integral.
+WallMethod = Literal["reaction", "stress"]
+WALL_METHODS: tuple[str, ...] = ("reaction", "stress")
 
 
 class NodalValues(NamedTuple):
@@ -141,13 +178,207 @@ def _integral(flow, key, make) -> float:
     return comm.allreduce(float(fem.assemble_scalar(form)), op=MPI.SUM)
 
 
-def boundary_force(flow, name: str) -> np.ndarray:
+def periodic_sides(flow) -> tuple[str, ...]:
+    """The names of a problem's periodic sides (slave, master), or () without periodicity."""
+    constraint = getattr(flow, "constraint", None)
+    return tuple(getattr(constraint, "sides", ())) if constraint is not None else ()
+
+
+def _wall(flow, name: str, method: str) -> None:
+    """Refuse an unknown method, a boundary the mesh lacks, or a periodic side."""
+    if method not in WALL_METHODS:
+        raise ValueError(f"wall load: method = {method!r}; use one of {WALL_METHODS}")
+    flow.domain.tag(name)  # a clear error if the boundary does not exist
+    if name in periodic_sides(flow):
+        raise ValueError(
+            f"wall load: {name!r} is a periodic side of this problem, not a wall; the force across it is "
+            "internal to the grains"
+        )
+
+
+def _centre(flow, centre) -> np.ndarray:
+    d = flow.domain.dim
+    c = np.zeros(d) if centre is None else np.asarray(centre, dtype=float)
+    if c.shape != (d,) or not np.all(np.isfinite(c)):
+        raise ValueError(f"boundary_torque: centre = {centre!r} needs {d} finite coordinates")
+    return c
+
+
+class _Reaction:
+    """The residual vector of ``flow.F`` and the walls' rigid-motion test vectors (see the module doc)."""
+
+    def __init__(self, flow):
+        self.flow = flow
+        self.form = C.form(flow.F)
+        self.b = C.petsc_vec(flow.w).duplicate()
+        self.b_own = self.b.duplicate()
+        W = flow.W
+        self.n_owned = W.dofmap.index_map.size_local * W.dofmap.index_map_bs
+        self._own_loads: dict[str, object] = {}
+        self._wall_dofs: dict[str, list] = {}
+
+    def own_loads(self, name: str):
+        """The compiled load terms of ``flow.F`` on boundary ``name`` (Traction, NormalStress), or None."""
+        if name not in self._own_loads:
+            tag = self.flow.domain.tag(name)
+            picked = [
+                itg
+                for itg in self.flow.F.integrals()
+                if itg.integral_type() == "exterior_facet"
+                and (itg.subdomain_id() == tag or itg.subdomain_id() == (tag,))
+            ]
+            self._own_loads[name] = C.form(ufl.Form(picked)) if picked else None
+        return self._own_loads[name]
+
+    def wall_dofs(self, name: str) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per velocity component j: (owned dofs of W on Γ, their coordinates)."""
+        if name not in self._wall_dofs:
+            flow = self.flow
+            msh = flow.domain.mesh
+            fdim = msh.topology.dim - 1
+            msh.topology.create_connectivity(fdim, msh.topology.dim)
+            facets = flow.domain.facets(name)
+            out = []
+            for j in range(flow.domain.dim):
+                sub = flow.W.sub(0).sub(j)
+                Vj = C.collapse(sub)[0]
+                w_dofs, v_dofs = (np.asarray(a) for a in fem.locate_dofs_topological((sub, Vj), fdim, facets))
+                own = w_dofs < self.n_owned
+                X = Vj.tabulate_dof_coordinates()[v_dofs[own], : flow.domain.dim]
+                out.append((w_dofs[own], X))
+            self._wall_dofs[name] = out
+        return self._wall_dofs[name]
+
+    def residual(self, name: str) -> np.ndarray:
+        """The owned entries of R(w; ·) without Γ's own loads, for the current state."""
+        with _LastStepInertia(self.flow):
+            C.assemble_vector(self.b, self.form)
+        loads = self.own_loads(name)
+        if loads is not None:
+            C.assemble_vector(self.b_own, loads)
+            self.b.axpy(-1.0, self.b_own)
+        self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return self.b.getArray(readonly=True)
+
+    def side_dofs(self, name: str) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        """Per component j: the wall's owned dofs on the (slave, master) side; None without periodicity."""
+        sides = periodic_sides(self.flow)
+        if not sides:
+            return None
+        key = ("sides", name)
+        if key not in self._wall_dofs:
+            flow = self.flow
+            fdim = flow.domain.mesh.topology.dim - 1
+            out = []
+            for j, (wall, _) in enumerate(self.wall_dofs(name)):
+                sub = flow.W.sub(0).sub(j)
+                Vj = C.collapse(sub)[0]
+                on = [
+                    np.intersect1d(
+                        wall, fem.locate_dofs_topological((sub, Vj), fdim, flow.domain.facets(side))[0]
+                    )
+                    for side in sides
+                ]
+                out.append((on[0], on[1]))
+            self._wall_dofs[key] = out
+        return self._wall_dofs[key]
+
+    def loads(self, name: str, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(force (d,), moment about ``centre``: (1,) in 2-D, (3,) in 3-D) of wall ``name`` on the grains.
+
+        The moment is Σ_j R_j · φ(x_j) over the wall's velocity dofs, φ = e_k × (x - c).
+        With periodic sides a wall node on the slave side and its image on the
+        master side are one node of the periodic wall, whose reaction (the sum
+        of the two) acts at their midpoint: the moment adds
+        (e_k × τ)/2 · (Σ_slave R - Σ_master R), τ the translation from the slave
+        to the master side (for a constant traction this is exactly ∫ (x - c) × t ds).
+        """
+        d = self.flow.domain.dim
+        R = self.residual(name)
+        dofs = self.wall_dofs(name)
+        force = np.array([R[idx].sum() for idx, _ in dofs])
+        r = [X - centre for _, X in dofs]  # r[j]: positions of the component-j dofs
+        ks = (2,) if d == 2 else (0, 1, 2)
+        moment = np.zeros(len(ks))
+        for row, k in enumerate(ks):  # φ_k = e_k × r: (e_k × r)_j = ε_jkm r_m
+            for j in range(d):
+                for m in range(d):
+                    eps = _levi_civita(j, k, m)
+                    if eps:
+                        moment[row] += eps * (R[dofs[j][0]] * r[j][:, m]).sum()
+        sides = self.side_dofs(name)
+        if sides is not None:
+            tau = np.zeros(3)
+            tau[:d] = self.flow.constraint.translation
+            for row, k in enumerate(ks):
+                e_k_cross_tau = np.cross(np.eye(3)[k], tau)
+                for j, (slave, master) in enumerate(sides):
+                    moment[row] += 0.5 * e_k_cross_tau[j] * (R[slave].sum() - R[master].sum())
+        comm = self.flow.domain.comm
+        return comm.allreduce(force, op=MPI.SUM), comm.allreduce(moment, op=MPI.SUM)
+
+
+def _levi_civita(i: int, j: int, k: int) -> int:
+    return (i - j) * (j - k) * (k - i) // 2
+
+
+class _LastStepInertia:
+    """Within the block, a transient problem's inertia is the backward difference of its last step.
+
+    After a step is accepted, ``w_n`` holds the new state, so ``flow.F`` as it
+    stands would see no acceleration; the block sets the BDF data to
+    ρ (v - v_prev)/Δt_prev (``w_nm1`` holds the state before the step) and
+    restores them after. A steady problem is left alone.
+    """
+
+    def __init__(self, flow):
+        self.flow = flow
+        self.saved = None
+
+    def __enter__(self):
+        f = self.flow
+        if not (hasattr(f, "w_n") and hasattr(f, "a")):
+            return self
+        self.saved = (f.w_n.x.array.copy(), [float(c.value) for c in f.a], float(f.dt.value))
+        f.w_n.x.array[:] = f.w_nm1.x.array
+        for c, value in zip(f.a, (1.0, -1.0, 0.0), strict=True):
+            c.value = value
+        dt_prev = getattr(f, "_dt_prev", None)
+        if dt_prev is not None:
+            f.dt.value = dt_prev
+        return self
+
+    def __exit__(self, *exc):
+        if self.saved is not None:
+            f = self.flow
+            w_n, a, dt = self.saved
+            f.w_n.x.array[:] = w_n
+            for c, value in zip(f.a, a, strict=True):
+                c.value = value
+            f.dt.value = dt
+        return False
+
+
+def _reaction(flow) -> _Reaction:
+    return _cached(flow, "reaction", lambda: _Reaction(flow))
+
+
+def boundary_force(flow, name: str, method: WallMethod = "reaction") -> np.ndarray:
     """F = ∫_Γ T n ds over boundary ``name``: the force of the wall on the grains (N/m in 2-D, N in 3-D).
 
     n is the outward normal of the grains' domain, so F is what the wall
     exerts on the grains; the grains push on the wall with -F.
+
+    Args:
+        flow: a SteadyFlow or TransientFlow.
+        name: the wall (not a periodic side).
+        method: "reaction" (default), the variational reaction R(w; e_i on Γ),
+            which closes the discrete momentum balance; or "stress", the
+            integral of the discrete stress (less accurate; module docstring).
     """
-    flow.domain.tag(name)  # a clear error if the boundary does not exist
+    _wall(flow, name, method)
+    if method == "reaction":
+        return _reaction(flow).loads(name, np.zeros(flow.domain.dim))[0]
     n = ufl.FacetNormal(flow.domain.mesh)
     t = ufl.dot(flow.stress, n)
     ds = flow.domain.ds(name)
@@ -156,17 +387,21 @@ def boundary_force(flow, name: str) -> np.ndarray:
     )
 
 
-def boundary_torque(flow, name: str, centre: Sequence[float] | None = None):
+def boundary_torque(
+    flow, name: str, centre: Sequence[float] | None = None, method: WallMethod = "reaction"
+) -> float | np.ndarray:
     """M = ∫_Γ (x - c) × (T n) ds over boundary ``name``, about the point ``centre`` (default origin).
 
     In 2-D the z component (a float, N m/m); in 3-D the vector (N m). As for
-    :func:`boundary_force`, the moment of the wall on the grains.
+    :func:`boundary_force`, the moment of the wall on the grains; ``method``
+    "reaction" (default) is R(w; e_k × (x - c) on Γ), "stress" the stress integral.
     """
-    flow.domain.tag(name)
+    _wall(flow, name, method)
     msh, d = flow.domain.mesh, flow.domain.dim
-    c = np.zeros(d) if centre is None else np.asarray(centre, dtype=float)
-    if c.shape != (d,):
-        raise ValueError(f"boundary_torque: centre = {centre!r} needs {d} coordinates")
+    c = _centre(flow, centre)
+    if method == "reaction":
+        moment = _reaction(flow).loads(name, c)[1]
+        return float(moment[0]) if d == 2 else moment
     r = ufl.SpatialCoordinate(msh) - ufl.as_vector([float(ci) for ci in c])
     t = ufl.dot(flow.stress, ufl.FacetNormal(msh))
     ds = flow.domain.ds(name)
@@ -220,7 +455,12 @@ def _sampler(expr, msh, degree):
     return fem.Function(V), C.expression(expr, C.interpolation_points(V), msh)
 
 
-def diagnostics(flow, boundaries: Sequence[str] | None = None, centre: Sequence[float] | None = None) -> dict:
+def diagnostics(
+    flow,
+    boundaries: Sequence[str] | None = None,
+    centre: Sequence[float] | None = None,
+    method: WallMethod = "reaction",
+) -> dict:
     """Scalars of the current state, as a JSON-ready dict (the same on every rank).
 
     Keys: ``max_speed`` (m/s, at the velocity nodes), ``pressure_min``,
@@ -229,18 +469,19 @@ def diagnostics(flow, boundaries: Sequence[str] | None = None, centre: Sequence[
     ``dissipation_min`` (W/m³, cell values) and ``dissipation_total``
     (∫ T:D dx, W/m in 2-D), ``fabric_mean`` (the volume average of A, or None
     for spheres), ``volume``, ``t`` (transient only) and ``boundaries``:
-    name -> {"force": ∫ T n ds, "torque": ∫ (x - c) × T n ds} (see
-    :func:`boundary_force`, :func:`boundary_torque`).
+    name -> {"force": ∫ T n ds, "torque": ∫ (x - c) × T n ds, "method": how
+    they were evaluated} (see :func:`boundary_force`, :func:`boundary_torque`).
 
     Args:
         flow: a SteadyFlow or TransientFlow.
-        boundaries: the boundary names to report (default all).
+        boundaries: the boundary names to report (default all but the periodic sides).
         centre: the point torques are taken about (default the origin).
+        method: "reaction" (default) or "stress", for the wall loads.
     """
     domain = flow.domain
     comm, d = domain.comm, domain.dim
     v, p = ufl.split(flow.w)
-    dx = ufl.dx(domain=domain.mesh)
+    dx = flow.dx  # the problem's quadrature degree: UFL's own estimate for I and T:D is far higher, and slow
     A = flow.fabric.A if flow.fabric is not None else None
     volume = _integral(flow, "volume", lambda: fem.Constant(domain.mesh, C.ScalarType(1.0)) * dx)
     V, vdofs = C.collapse(flow.W.sub(0))
@@ -270,13 +511,25 @@ def diagnostics(flow, boundaries: Sequence[str] | None = None, centre: Sequence[
         ]
     if hasattr(flow, "step_count"):
         out["t"] = float(flow.t)
-    names = sorted(domain.boundaries) if boundaries is None else list(boundaries)
+    sides = periodic_sides(flow)
+    names = (
+        [n for n in sorted(domain.boundaries) if n not in sides] if boundaries is None else list(boundaries)
+    )
     out["boundaries"] = {}
     for name in names:
-        torque = boundary_torque(flow, name, centre)
+        _wall(flow, name, method)
+        if method == "reaction":
+            force, moment = _reaction(flow).loads(name, _centre(flow, centre))
+            torque = moment[0] if d == 2 else moment
+        else:
+            force, torque = (
+                boundary_force(flow, name, "stress"),
+                boundary_torque(flow, name, centre, "stress"),
+            )
         out["boundaries"][name] = {
-            "force": boundary_force(flow, name).tolist(),
+            "force": np.asarray(force).tolist(),
             "torque": float(torque) if d == 2 else np.asarray(torque).tolist(),
+            "method": method,
         }
     return out
 

@@ -64,6 +64,7 @@ class PeriodicConstraint:
     def __init__(self, domain, W, slave: str, master: str, translation, bcs=(), tol: float = 1e-8):
         comm = domain.comm
         msh = domain.mesh
+        self.sides, self.translation = (slave, master), tuple(float(v) for v in translation)
         fdim = msh.topology.dim - 1
         msh.topology.create_connectivity(fdim, msh.topology.dim)
         t = np.zeros(3)

@@ -89,12 +89,13 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from .. import _compat as C
-from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity
+from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity, fields
 from ..fem.domain import Domain
 from ..fem.transient import TimeStepping, TransientError, TransientFlow
 from ..friction import FrictionLaw, PowerLawFriction
 from ..shape import GrainShape
 from ..stress import StressLaw
+from ..validate import is_real
 
 __all__ = [
     "ObstacleChannel",
@@ -179,7 +180,7 @@ class ObstacleChannel:
             "h_obstacle",
         ):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
+            if not is_real(v) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"ObstacleChannel: {name} = {v!r} must be a positive number")
         R, xc = self.radius, self.centre_x
         if not (R < 0.5 * self.height and 5 * R <= xc <= self.length - 5 * R):
@@ -342,7 +343,8 @@ class ChannelProbes:
       (:meth:`traction_drag`: 9 % lower on the quick mesh, 11 % at h = 0.05,
       where the reaction closes the balance with the tractions on the outer
       boundaries to 1.6 % and 1.1 %; the reaction changes by 2.4 % between
-      them). With the lagged
+      them). Evaluated by :func:`granular_fem.fem.fields.boundary_force`
+      (its inertia term: the backward difference of the last step). With the lagged
       coupling the stress in R holds the fabric already advanced over the
       step, a difference of the order of the fabric's change in one step;
     * for each window of :data:`WINDOWS` (the full height over an x-interval):
@@ -358,15 +360,6 @@ class ChannelProbes:
         ds = flow.domain.ds("obstacle")
         traction = ufl.dot(flow.stress, n)
         self._traction_drag = [C.form(-traction[i] * ds) for i in range(2)]
-        test = flow.F.arguments()[0]
-        facets = flow.domain.facets("obstacle")
-        self._reaction = []
-        for i in range(2):
-            phi = fem.Function(flow.W)
-            dofs = fem.locate_dofs_topological(flow.W.sub(0).sub(i), msh.topology.dim - 1, facets)
-            phi.x.array[dofs] = 1.0
-            phi.x.scatter_forward()
-            self._reaction.append((phi, C.form(ufl.replace(flow.F, {test: phi}))))
         A = flow.fabric.A
         x = ufl.SpatialCoordinate(msh)
         S = 2.0 * ufl.sqrt(0.25 * (A[0, 0] - A[1, 1]) ** 2 + A[0, 1] ** 2 + 1e-300)
@@ -387,7 +380,7 @@ class ChannelProbes:
 
     def drag(self) -> np.ndarray:
         """The force of the grains on the cylinder (N/m), (F_x, F_y): the reaction -R(w; φ_i)."""
-        return np.array([-self._sum(form) for _, form in self._reaction])
+        return -fields.boundary_force(self.flow, "obstacle", method="reaction")
 
     def traction_drag(self) -> np.ndarray:
         """The same force from the stress on the cylinder, -∫ T n ds (N/m): less accurate, for comparison."""
