@@ -218,28 +218,24 @@ def test_bad_conditions_are_refused_before_the_solve(extra, match):
         "T": lambda: Traction(name, value),
         "F": lambda: FreeSlip(name, value),
     }[kind]()
-    from granular_fem.fem.checks import check_problem
-
     if match is None:
-        check_problem(_square(), _law(), _lid_problem([bc]))
+        _steady(_lid_problem([bc]))
         return
     with pytest.raises(ValueError, match=match):
-        check_problem(_square(), _law(), _lid_problem([bc]))
+        _steady(_lid_problem([bc]))
 
 
 @pytest.mark.fem
 def test_bad_body_force_and_unknown_condition():
     pytest.importorskip("dolfinx")
-    from granular_fem.fem.checks import check_problem
-
     with pytest.raises(ValueError, match="body_force: g = .* NaN or Inf"):
-        check_problem(_square(), _law(), _lid_problem([]), body_force=(0.0, -math.inf))
+        _steady(_lid_problem([]), body_force=(0.0, -math.inf))
     with pytest.raises(ValueError, match="1 entries; it needs 2"):
-        check_problem(_square(), _law(), _lid_problem([]), body_force=(1.0,))
+        _steady(_lid_problem([]), body_force=(1.0,))
     with pytest.raises(TypeError, match="unknown boundary condition"):
-        check_problem(_square(), _law(), _lid_problem([("top", 1.0)]))
+        _steady(_lid_problem([("top", 1.0)]))
     with pytest.raises(ValueError, match="slave and master"):
-        check_problem(_square(), _law(), _lid_problem([]), periodic=("left", "left", (1.0, 0.0)))
+        _steady(_lid_problem([]), periodic=("left", "left", (1.0, 0.0)))
 
 
 @pytest.mark.fem

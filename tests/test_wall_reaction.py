@@ -195,7 +195,15 @@ def test_inclined_layer_wall_force_is_the_weight(transient):
         fields.boundary_force(flow, "left")
 
 
-def test_unknown_method_is_refused():
+def test_unknown_method_is_refused_and_the_cache_lets_the_problem_go():
+    import gc
+    import weakref
+
     flow, fields = _inclined_layer(False)
     with pytest.raises(ValueError, match="method"):
         fields.boundary_force(flow, "bottom", method="traction")
+    fields.diagnostics(flow)
+    alive = weakref.ref(flow)
+    del flow
+    gc.collect()
+    assert alive() is None

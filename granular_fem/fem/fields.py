@@ -208,7 +208,8 @@ class _Reaction:
     """The residual vector of ``flow.F`` and the walls' rigid-motion test vectors (see the module doc)."""
 
     def __init__(self, flow):
-        self.flow = flow
+        # a weak reference: this object is a value of _FORMS, whose key is the flow
+        self._flow = weakref.ref(flow)
         self.form = C.form(flow.F)
         self.b = C.petsc_vec(flow.w).duplicate()
         self.b_own = self.b.duplicate()
@@ -216,6 +217,11 @@ class _Reaction:
         self.n_owned = W.dofmap.index_map.size_local * W.dofmap.index_map_bs
         self._own_loads: dict[str, object] = {}
         self._wall_dofs: dict[str, list] = {}
+
+    @property
+    def flow(self):
+        """The problem (alive: the caller holds it)."""
+        return self._flow()
 
     def own_loads(self, name: str):
         """The compiled load terms of ``flow.F`` on boundary ``name`` (Traction, NormalStress), or None."""
