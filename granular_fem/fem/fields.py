@@ -259,11 +259,12 @@ class _Reaction:
         """The owned entries of R(w; ·) without Γ's own loads, for the current state."""
         with _LastStepInertia(self.flow):
             C.assemble_vector(self.b, self.form)
-        loads = self.own_loads(name)
-        if loads is not None:
-            C.assemble_vector(self.b_own, loads)
-            self.b.axpy(-1.0, self.b_own)
         self.b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        loads = self.own_loads(name)
+        if loads is not None:  # accumulated on the owners first: axpy acts on owned entries only
+            C.assemble_vector(self.b_own, loads)
+            self.b_own.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            self.b.axpy(-1.0, self.b_own)
         return self.b.getArray(readonly=True)
 
     def side_dofs(self, name: str) -> list[tuple[np.ndarray, np.ndarray]] | None:
