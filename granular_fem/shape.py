@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from .fabric.model import NadlerFabric
 
+from .validate import is_real
+
 __all__ = ["GrainShape", "tumbling_parameter", "diffusion_parameter"]
 
 
@@ -50,7 +52,7 @@ class GrainShape:
 
     def __post_init__(self) -> None:
         r = self.r_g
-        if not isinstance(r, (int, float)) or not math.isfinite(r) or not -1.0 < r < 1.0:
+        if not is_real(r) or not math.isfinite(r) or not -1.0 < r < 1.0:
             raise ValueError(
                 f"GrainShape: r_g = {r!r} is outside (-1, 1); r_g = (l - d)/(l + d) "
                 "is 0 for spheres, tends to 1 for needles and -1 for flat discs "

@@ -34,8 +34,10 @@ from ..fabric import FabricModel
 from ..material import Material
 from ..shape import GrainShape
 from ..stress import StressLaw
+from ..validate import fabric as valid_fabric
 from . import forms
 from .boundary import build_boundary_data
+from .checks import check_problem
 from .domain import Domain
 from .fabric_field import FabricField
 from .periodic import PeriodicConstraint
@@ -152,6 +154,7 @@ class FlowProblem:
         options = options or SolverOptions()
         material = _material(self.kind, law, shape, fabric)
         law = material.law
+        check_problem(domain, law, conditions, periodic, body_force)
         law.check_dimension(domain.dim)
         self.material = material
         self.fabric_model = material.fabric
@@ -291,11 +294,15 @@ class FlowProblem:
         if fabric is not None:
             if not self.has_fabric:
                 raise ValueError("set_initial: this problem carries no fabric (isotropic law)")
-            A = np.asarray(fabric, dtype=float)
+            try:
+                A, error = valid_fabric("set_initial", fabric, self.domain.dim), ""
+            except ValueError as exc:  # raised on every rank, not only where the array is bad
+                A, error = None, str(exc)
+            errors = [e for e in self.domain.comm.allgather(error) if e]
+            if errors:
+                raise ValueError(errors[0])
             if A.ndim == 2:
                 A = np.broadcast_to(A, (self.fabric.num_nodes, *A.shape))
-            if not np.all(np.isfinite(A)):
-                raise ValueError("set_initial: the initial fabric has NaN or Inf entries")
             self.fabric.set(A)
         if not np.all(np.isfinite(self.w.x.array)):
             raise ValueError("set_initial: the initial velocity/pressure has NaN or Inf entries")

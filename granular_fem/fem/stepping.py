@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 
 from ..fabric import FABRIC_METHODS
+from ..validate import is_real
 
 __all__ = [
     "TimeStepping",
@@ -81,7 +82,7 @@ class TimeStepping:
     def __post_init__(self) -> None:
         for name in ("dt", "t_end", "coupling_tol"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v) or v <= 0:
+            if not is_real(v) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"TimeStepping: {name} = {v!r} must be a positive number")
         if self.scheme not in ("bdf1", "bdf2"):
             raise ValueError(f"TimeStepping: scheme = {self.scheme!r}; use 'bdf1' or 'bdf2'")
