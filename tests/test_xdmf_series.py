@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import pathlib
 import signal
-import statistics
 import subprocess
 import sys
 import textwrap
@@ -103,19 +102,22 @@ def test_meshio_reads_every_step_equal_to_the_functions(mpi_tmp_path):
 
 @pytest.mark.slow
 def test_the_cost_of_a_write_does_not_grow_with_the_steps_written(tmp_path):
-    # dolfinx's XDMFFile in append mode parses and rewrites its whole XML at every write: here
-    # (3 fields, 32 cells; measured on main here) 24 ms per write at step 10, 28 at 200, 156 at 600
+    # dolfinx's XDMFFile in append mode parses and rewrites its whole XML at every write
+    # (measured on main: 24 ms per write at step 10, 28 at 200, 156 at 600). Here the heavy data
+    # of a step are written once, to a file of their own; the only part rewritten is the XML
+    # index, whose size per step is fixed (asserted in bytes, not in seconds: a timed assertion
+    # fails on a loaded machine; benchmarks measure time)
     out, c = series(tmp_path / "long.xdmf")
-    cost = []
+    index_size = []
     for k in range(600):
         c.value = k
-        t0 = time.perf_counter()
         out.write(0.01 * k)
-        cost.append(time.perf_counter() - t0)
+        index_size.append((tmp_path / "long.xdmf").stat().st_size)
         if k == 20:
             first = (tmp_path / "long_data" / "step000000.h5").stat()
-    early, late = statistics.median(cost[10:40]), statistics.median(cost[570:600])
-    assert late < 1.5 * early, (early, late)
+    per_step = np.diff(index_size)
+    assert per_step.max() - per_step.min() < 64, per_step  # a fixed number of index bytes per step
+    assert per_step.mean() < 2048  # about 0.4 kB per field per step (3 fields)
     # the data of a step, once written, are never touched again
     assert (tmp_path / "long_data" / "step000000.h5").stat().st_mtime_ns == first.st_mtime_ns
     data = sorted((tmp_path / "long_data").glob("step*.h5"))
