@@ -66,7 +66,7 @@ def test_homogeneous_and_dem_configurations_take_numpy_scalars():
 
     cfg = HomogeneousConfig(
         law=StressLaw(ConstantFriction(0.4)),
-        shape=GrainShape(0.5),
+        fabric=GrainShape(0.5).fabric_model(),
         flow=SimpleShear(np.float32(1.0)),
         t_end=np.float32(1.0),
         dt=np.float64(0.1),
