@@ -204,30 +204,18 @@ def _gmsh_start(gmsh) -> bool:
 
 
 def load_gmsh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD, gdim: int | None = None) -> Domain:
-    """Load a gmsh ``.msh`` or ``.geo`` file; physical-group names name the boundaries."""
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"load_gmsh: no mesh file at {str(path)!r}")
-    import gmsh
+    """Load a gmsh ``.msh`` or ``.geo`` file; physical-group names name the boundaries.
 
-    initialised = not _gmsh_start(gmsh)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        found, error = None, None
-        if comm.rank == 0:
-            try:
-                gmsh.open(str(path))
-                if path.suffix == ".geo":
-                    gmsh.model.mesh.generate(gdim or 3)
-                found = gdim or max(d for d, _ in gmsh.model.getEntities())
-            except Exception as exc:  # gmsh raises a bare Exception
-                error = f"load_gmsh: gmsh cannot read {str(path)!r}: {exc}"
-        # every rank learns of a failure on rank 0, so none waits forever
-        found, error = comm.bcast((found, error), root=0)
-        if error:
-            raise ValueError(error)
-        gdim = found
-        return from_gmsh_model(gmsh.model, comm, gdim)
-    finally:
-        if not initialised:
-            gmsh.finalize()
+    Read by gmsh on rank 0 and checked there before dolfinx sees it
+    (duplicate nodes, degenerate or inverted cells, missing physical groups,
+    unknown cell types: :mod:`granular_fem.fem.mesh_checks`); an error is
+    raised on every rank. Implemented in :func:`granular_fem.fem.meshes.read_gmsh`.
+
+    Args:
+        path: the file.
+        comm: MPI communicator.
+        gdim: dimension (default the highest of the file's physical groups).
+    """
+    from .meshes import read_gmsh  # meshes builds on this module
+
+    return read_gmsh(path, comm, gdim)

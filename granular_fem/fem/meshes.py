@@ -41,6 +41,7 @@ import numpy as np
 from mpi4py import MPI
 
 from .domain import Domain, _gmsh_start, from_gmsh_model
+from .mesh_checks import MeshFaultError, check_mesh, gmsh_mesh_arrays
 
 __all__ = [
     "MESH_SCRIPTS",
@@ -59,7 +60,9 @@ __all__ = [
 MESH_SCRIPTS = ("annulus", "obstacle_channel", "annular_cell_3d")
 
 # exception types that cross ranks with their own class (others become RuntimeError)
-_SHARED_ERRORS = {e.__name__: e for e in (ValueError, KeyError, TypeError, FileNotFoundError, RuntimeError)}
+_SHARED_ERRORS = {
+    e.__name__: e for e in (ValueError, KeyError, TypeError, FileNotFoundError, RuntimeError, MeshFaultError)
+}
 
 # meshio cell type -> (topological dimension, gmsh element type)
 _MESHIO_TO_GMSH = {
@@ -207,21 +210,61 @@ def gmsh_domain(
     """
     import gmsh
 
-    error, session = None, None
+    def build() -> int:
+        model(**params)
+        _check_model(gmsh, gdim)
+        return gdim
+
+    return _domain_on_rank(comm, rank, build, f"{_describe(model)}({_fmt(params)})", prefix_build_errors=True)
+
+
+def _domain_on_rank(
+    comm: MPI.Comm, rank: int, build: Callable[[], int], where: str, prefix_build_errors=False, **arrays
+) -> Domain:
+    """Build a gmsh model on ``rank``, check its mesh there, and convert it on every rank.
+
+    ``build()`` makes the model in a fresh :class:`_GmshSession` and returns
+    its dimension (its errors say where, unless ``prefix_build_errors``);
+    then :func:`~granular_fem.fem.mesh_checks.check_mesh` checks what dolfinx
+    would read (``arrays``: options of
+    :func:`~granular_fem.fem.mesh_checks.gmsh_mesh_arrays`), its errors
+    prefixed with ``where``. A failure on ``rank`` is broadcast and raised on
+    every rank, with its type, before dolfinx sees the mesh.
+    """
+    import gmsh
+
+    error, session, gdim = None, None, None
     if comm.rank == rank:
         try:
             session = _GmshSession(gmsh)
-            model(**params)
-            _check_model(gmsh, gdim)
-        except Exception as exc:  # gmsh raises bare Exceptions
-            error = (type(exc).__name__, f"{_describe(model)}({_fmt(params)}): {_message(exc)}")
-    error = comm.bcast(error, root=rank)
+            try:
+                gdim = build()
+            except Exception as exc:  # gmsh raises bare Exceptions
+                if prefix_build_errors:
+                    raise _Prefixed(type(exc).__name__, f"{where}: {_message(exc)}") from exc
+                raise
+            try:
+                check_mesh(gmsh_mesh_arrays(gmsh, gdim, **arrays))
+            except MeshFaultError as exc:
+                raise MeshFaultError(f"{where}: {exc}") from exc
+            tags = gmsh.model.mesh.getNodes()[0]
+            if tags.min() != 1 or tags.max() != len(tags):
+                gmsh.model.mesh.renumberNodes()  # dolfinx reads node tags 1..N only
+        except _Prefixed as exc:
+            error = exc.args
+        except Exception as exc:  # gmsh and meshio raise bare Exceptions too
+            error = (type(exc).__name__, _message(exc))
+    error, gdim = comm.bcast((error, gdim), root=rank)
     try:
         _raise_shared(error)
         return from_gmsh_model(gmsh.model, comm, gdim, rank)
     finally:
         if session is not None:
-            session.close()
+            session.close(failed=error is not None)
+
+
+class _Prefixed(Exception):
+    """An error of a build, as (type name, message with where it happened)."""
 
 
 class _GmshSession:
@@ -229,7 +272,11 @@ class _GmshSession:
 
     gmsh is started if needed. On close, the models the build added are
     removed and the caller's current model restored, or gmsh is finalized if
-    it was started here.
+    it was started here. After a failed build or read gmsh is restarted
+    (finalized, and initialized again if it was running before): a read
+    error leaves gmsh's file lock set, and it then refuses every later file
+    ("I'm busy! Ask me that later"), so a bad file would fail every later
+    load; a running session's models are lost then.
     """
 
     def __init__(self, gmsh):
@@ -239,10 +286,13 @@ class _GmshSession:
         self.models = set(gmsh.model.list())
         self.current = gmsh.model.getCurrent()
 
-    def close(self) -> None:
+    def close(self, failed: bool = False) -> None:
         gmsh = self.gmsh
-        if self.started:
+        if self.started or failed:
             gmsh.finalize()
+            if not self.started:
+                gmsh.initialize()
+                gmsh.option.setNumber("General.Terminal", 0)
             return
         for name in set(gmsh.model.list()) - self.models:
             gmsh.model.setCurrent(name)
@@ -411,19 +461,39 @@ def _boundary_names(mesh, fdim: int, tags: np.ndarray, names: Mapping[str, int] 
     return found
 
 
-def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> tuple[int, dict[str, int]]:
-    """Read ``path`` with meshio into a discrete gmsh model; return (gdim, boundary names)."""
+def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> int:
+    """Read ``path`` with meshio into a discrete gmsh model; return its dimension.
+
+    The gmsh element tags are the cells' indices in the file plus one, so the
+    mesh checks name cells as the file (and ParaView) numbers them.
+    """
     import meshio
 
     try:
         mesh = meshio.read(str(path))
-    except Exception as exc:
-        raise ValueError(f"load_mesh: meshio cannot read {str(path)!r}: {exc}") from exc
+    except (Exception, SystemExit) as exc:  # meshio 5 exits when no reader takes the file
+        reason = "no meshio reader takes it" if isinstance(exc, SystemExit) else exc
+        raise ValueError(f"load_mesh: meshio cannot read {str(path)!r}: {reason}") from None
+    offsets = np.cumsum([0] + [len(b.data) for b in mesh.cells])
     blocks = [(i, b.type, np.asarray(b.data)) for i, b in enumerate(mesh.cells)]
+    if not blocks or len(mesh.points) == 0:
+        raise ValueError(f"load_mesh: {str(path)!r} is empty (no points or no cells)")
     unknown = sorted({t for _, t, _ in blocks if t not in _MESHIO_TO_GMSH and t != "vertex"})
+    if unknown:
+        raise ValueError(
+            f"load_mesh: {str(path)!r} has cells of types {unknown}, which granular_fem does not read; it "
+            f"reads {sorted(_MESHIO_TO_GMSH)} (one cell type, with its facet type for the boundaries)"
+        )
     known = [(i, t, c) for i, t, c in blocks if t in _MESHIO_TO_GMSH]
     if not known:
-        raise ValueError(f"load_mesh: {str(path)!r} has no cells granular_fem reads (its cells: {unknown})")
+        raise ValueError(f"load_mesh: {str(path)!r} has no cells granular_fem reads (only vertices)")
+    for i, t, c in known:
+        if c.size and (c.min() < 0 or c.max() >= len(mesh.points)):
+            bad = offsets[i] + np.flatnonzero((c < 0).any(axis=1) | (c >= len(mesh.points)).any(axis=1))
+            raise ValueError(
+                f"load_mesh: {str(path)!r}: {t} cells {bad[:10].tolist()} (indices in the file, from 0) "
+                f"refer to points that do not exist (the file has {len(mesh.points)} points)"
+            )
     tdim = max(_MESHIO_TO_GMSH[t][0] for _, t, _ in known)
     if tdim < 2:
         raise ValueError(f"load_mesh: {str(path)!r} has only line cells; it reads 2-D and 3-D meshes")
@@ -447,6 +517,7 @@ def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> tuple[int, dict[str, 
     field = _facet_tag_field(mesh, [i for i, _, _ in facet_blocks], tag_field, path)
     facet_tags = np.concatenate([np.asarray(mesh.cell_data[field][i]).ravel() for i, _, _ in facet_blocks])
     facet_tags = facet_tags.astype(np.int64)
+    facet_ids = np.concatenate([offsets[i] + np.arange(len(c)) for i, _, c in facet_blocks])
     boundaries = _boundary_names(mesh, tdim - 1, np.unique(facet_tags), names)
 
     points = np.zeros((len(mesh.points), 3))
@@ -454,28 +525,23 @@ def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> tuple[int, dict[str, 
     gmsh.model.add(f"meshio:{pathlib.Path(path).name}")
     body = gmsh.model.addDiscreteEntity(tdim)
     gmsh.model.mesh.addNodes(tdim, body, np.arange(1, len(points) + 1), points.ravel())
-    next_tag = 1
 
-    def add(entity, cell_type, cells):
-        nonlocal next_tag
-        n = len(cells)
+    def add(entity, cell_type, cells, ids):
         element = _MESHIO_TO_GMSH[cell_type][1]
-        tags = np.arange(next_tag, next_tag + n)
-        gmsh.model.mesh.addElementsByType(entity, element, tags, (cells + 1).ravel())
-        next_tag += n
+        gmsh.model.mesh.addElementsByType(entity, element, ids + 1, (cells + 1).ravel())
 
-    for _, t, c in cell_blocks:
-        add(body, t, c)
+    for i, t, c in cell_blocks:
+        add(body, t, c, offsets[i] + np.arange(len(c)))
     gmsh.model.addPhysicalGroup(tdim, [body], 1)
     gmsh.model.setPhysicalName(tdim, 1, "cells")
     facet_type = facet_blocks[0][1]
     facets = np.concatenate([c for _, _, c in facet_blocks])
     for name, tag in boundaries.items():
         entity = gmsh.model.addDiscreteEntity(tdim - 1)
-        add(entity, facet_type, facets[facet_tags == tag])
+        add(entity, facet_type, facets[facet_tags == tag], facet_ids[facet_tags == tag])
         gmsh.model.addPhysicalGroup(tdim - 1, [entity], tag)
         gmsh.model.setPhysicalName(tdim - 1, tag, name)
-    return gdim, boundaries
+    return gdim
 
 
 def load_mesh(
@@ -510,19 +576,37 @@ def load_mesh(
     import gmsh
 
     path = pathlib.Path(path)
-    error, session, found = None, None, None
-    if comm.rank == 0:
+
+    def build() -> int:
+        if not path.is_file():
+            raise FileNotFoundError(f"load_mesh: no mesh file at {str(path)!r}")
+        return _meshio_to_gmsh(gmsh, path, gdim, tag_field, names)
+
+    return _domain_on_rank(comm, 0, build, f"load_mesh: {str(path)!r}", numbering="file", tag_offset=1)
+
+
+def read_gmsh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD, gdim: int | None = None) -> Domain:
+    """:func:`~granular_fem.fem.domain.load_gmsh`: a ``.msh`` or ``.geo`` file, read by gmsh on rank 0.
+
+    The dimension is the highest of the file's physical groups (a ``.geo``
+    is meshed in ``gdim``, default 3). The mesh is checked before dolfinx
+    reads it (:mod:`granular_fem.fem.mesh_checks`); gmsh is restarted after
+    a file it cannot read, so the next load starts clean.
+    """
+    import gmsh
+
+    path = pathlib.Path(path)
+
+    def build() -> int:
+        if not path.is_file():
+            raise FileNotFoundError(f"load_gmsh: no mesh file at {str(path)!r}")
         try:
-            if not path.is_file():
-                raise FileNotFoundError(f"load_mesh: no mesh file at {str(path)!r}")
-            session = _GmshSession(gmsh)
-            found, _ = _meshio_to_gmsh(gmsh, path, gdim, tag_field, names)
-        except Exception as exc:  # gmsh and meshio raise bare Exceptions too
-            error = (type(exc).__name__, _message(exc))
-    error, found = comm.bcast((error, found), root=0)
-    try:
-        _raise_shared(error)
-        return from_gmsh_model(gmsh.model, comm, found, 0)
-    finally:
-        if session is not None:
-            session.close()
+            gmsh.open(str(path))
+            if path.suffix == ".geo":
+                gmsh.model.mesh.generate(gdim or 3)
+        except Exception as exc:  # gmsh raises a bare Exception
+            raise ValueError(f"load_gmsh: gmsh cannot read {str(path)!r}: {exc}") from exc
+        dims = [d for d, _ in gmsh.model.getPhysicalGroups()] or [d for d, _ in gmsh.model.getEntities()]
+        return gdim or max(dims, default=2)
+
+    return _domain_on_rank(comm, 0, build, f"load_gmsh: {str(path)!r}")
