@@ -281,9 +281,9 @@ def load_dem_csv(path: str | Path) -> list[DemState]:
             inconsistent r_g / aspect_ratio pair.
     """
     path = Path(path)
-    with path.open(newline="") as fh:
-        lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
-    reader = csv.DictReader(lines)
+    with path.open(newline="", encoding="utf-8-sig") as fh:  # -sig: a spreadsheet's byte-order mark
+        lines = [(n, ln) for n, ln in enumerate(fh, 1) if ln.strip() and not ln.lstrip().startswith("#")]
+    reader = csv.DictReader(ln for _, ln in lines)
     cols = set(reader.fieldnames or ())
     unknown = cols - _COLUMNS
     if unknown:
@@ -297,7 +297,10 @@ def load_dem_csv(path: str | Path) -> list[DemState]:
         )
     states = []
     for k, row in enumerate(reader):
-        where = f"load_dem_csv({path.name}), data row {k + 1}"
+        where = f"load_dem_csv({path.name}), data row {k + 1} (line {lines[reader.line_num - 1][0]})"
+        if None in row:  # DictReader's key for the values beyond the header's columns
+            extra, n_cols = len(row[None]), len(reader.fieldnames)
+            raise ValueError(f"{where}: {extra} more values than the {n_cols} columns of the header")
         dim = _cell(row, "dim")
         if dim is None:
             raise ValueError(f"{where}: dim is missing")
