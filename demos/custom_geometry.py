@@ -58,7 +58,7 @@ from granular_fem.fem import (
     load_mesh,
     quicklook,
 )
-from granular_fem.fem.meshes import annulus
+from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, annulus
 from granular_fem.fem.output import (
     FIELD_NAMES,
     ProgressLine,
@@ -105,8 +105,8 @@ def say(*words) -> None:
 # the missing boundary, if the mesh lacks one the conditions need.
 
 # %%
-R_i, R_o = 1.0, 1.5  # wall radii (m)
-h = 0.2 if quick else 0.1  # mesh size (m)
+R_i, R_o = ANNULUS_R_I, ANNULUS_R_O  # wall radii (m): 1, 1.5, meshes/annulus.py's defaults too
+h = 0.2 if quick else ANNULUS_H  # mesh size (m): 0.1
 if args.mesh is None:
     domain = annulus(comm, R_i=R_i, R_o=R_o, h=h)
 elif args.mesh.endswith((".msh", ".geo")):

@@ -5,9 +5,12 @@ Physical groups (named): curves "inner" (r = R_i, the rotating wall) and
 second-order (curved) by default. Used by the annular Couette verification
 (tests/test_annular_couette.py).
 
-    python meshes/annulus.py --h 0.05 -o annulus.msh       # write the mesh
+    python meshes/annulus.py --h 0.08 -o annulus.msh       # write the mesh
     from granular_fem.fem.meshes import annulus             # or build it in-process
-    domain = annulus(MPI.COMM_WORLD, R_i=1.0, R_o=2.0, h=0.05)
+    domain = annulus(MPI.COMM_WORLD, R_i=1.0, R_o=1.5, h=0.08)
+
+The defaults (R_i = 1, R_o = 1.5, h = 0.1: granular_fem.fem.meshes.ANNULUS_*) are
+those of demos/custom_geometry.py, so its ``--mesh`` reads the same cell.
 """
 
 from __future__ import annotations
@@ -19,10 +22,17 @@ import gmsh
 from mpi4py import MPI
 
 from granular_fem.fem import Domain
-from granular_fem.fem.meshes import gmsh_domain, mesh_options, write_msh
+from granular_fem.fem.meshes import (
+    ANNULUS_H,
+    ANNULUS_R_I,
+    ANNULUS_R_O,
+    gmsh_domain,
+    mesh_options,
+    write_msh,
+)
 
 
-def model(h: float = 0.1, R_i: float = 1.0, R_o: float = 2.0, order: int = 2) -> None:
+def model(h: float = ANNULUS_H, R_i: float = ANNULUS_R_I, R_o: float = ANNULUS_R_O, order: int = 2) -> None:
     """Build and mesh the annulus in the current gmsh session.
 
     Args:
@@ -55,17 +65,24 @@ def model(h: float = 0.1, R_i: float = 1.0, R_o: float = 2.0, order: int = 2) ->
 
 
 def build(
-    comm: MPI.Comm = MPI.COMM_WORLD, h: float = 0.1, R_i: float = 1.0, R_o: float = 2.0, order: int = 2
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    h: float = ANNULUS_H,
+    R_i: float = ANNULUS_R_I,
+    R_o: float = ANNULUS_R_O,
+    order: int = 2,
 ) -> Domain:
     """The annulus as a granular_fem Domain (gmsh runs on rank 0 of ``comm``)."""
     return gmsh_domain(model, comm, gdim=2, h=h, R_i=R_i, R_o=R_o, order=order)
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--h", type=float, default=0.1, help="mesh size")
-    parser.add_argument("--R_i", type=float, default=1.0, help="inner radius")
-    parser.add_argument("--R_o", type=float, default=2.0, help="outer radius")
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0] + " Writes the mesh as a .msh file (gmsh, in seconds).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--h", type=float, default=ANNULUS_H, help="mesh size (m)")
+    parser.add_argument("--R_i", type=float, default=ANNULUS_R_I, help="inner radius (m)")
+    parser.add_argument("--R_o", type=float, default=ANNULUS_R_O, help="outer radius (m)")
     parser.add_argument("--order", type=int, default=2, help="geometry order (1 or 2)")
     parser.add_argument("-o", "--output", default="annulus.msh", help="the .msh file to write")
     a = parser.parse_args()

@@ -236,7 +236,7 @@ def test_msh_from_script_round_trip(mpi_tmp_path):
     comm = MPI.COMM_WORLD
     path = mpi_tmp_path / "annulus.msh"
     on_rank_zero(comm, lambda: write_annulus_msh(path, order=2))
-    built = annulus(comm, R_i=1.0, R_o=2.0, h=0.3, order=2)
+    built = annulus(comm, h=0.3, order=2)  # the script's and the function's defaults are one
     expected = measures(built)
     for domain in (load_gmsh(path, comm, gdim=2), load_mesh(path, comm)):
         assert domain.boundaries == built.boundaries
@@ -245,6 +245,40 @@ def test_msh_from_script_round_trip(mpi_tmp_path):
         assert area == pytest.approx(expected[0], rel=1e-12)
         for name in built.boundaries:
             assert length[name] == pytest.approx(expected[1][name], rel=1e-12)
+
+
+def test_annulus_defaults_are_the_demos():
+    """meshes/annulus.py's command line and builders, and meshes.annulus, take one set of defaults
+    (demos/custom_geometry.py imports the same constants)."""
+    import argparse
+    import inspect
+    import runpy
+
+    from granular_fem.fem import meshes
+    from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, import_mesh_script
+
+    script = import_mesh_script("annulus")
+    for function in (meshes.annulus, script.model, script.build):
+        defaults = inspect.signature(function).parameters
+        assert (defaults["R_i"].default, defaults["R_o"].default, defaults["h"].default) == (
+            ANNULUS_R_I,
+            ANNULUS_R_O,
+            ANNULUS_H,
+        ), function
+    parsed = {}
+
+    def capture(self, args=None, namespace=None):  # the script's parser, without running it
+        parsed.update(vars(argparse.ArgumentParser.parse_known_args(self, [], namespace)[0]))
+        raise SystemExit(0)
+
+    argv, parse = sys.argv, argparse.ArgumentParser.parse_args
+    sys.argv, argparse.ArgumentParser.parse_args = [str(script.__file__)], capture
+    try:
+        with pytest.raises(SystemExit):
+            runpy.run_path(script.__file__, run_name="__main__")
+    finally:
+        sys.argv, argparse.ArgumentParser.parse_args = argv, parse
+    assert (parsed["R_i"], parsed["R_o"], parsed["h"]) == (ANNULUS_R_I, ANNULUS_R_O, ANNULUS_H)
 
 
 def meshio_copy(source, target, keep_facets=True, keep_tags=True):
@@ -275,7 +309,7 @@ def test_meshio_round_trip(mpi_tmp_path, suffix, order):
     comm = MPI.COMM_WORLD
     msh, target = mpi_tmp_path / "annulus.msh", mpi_tmp_path / f"annulus.{suffix}"
     on_rank_zero(comm, lambda: (write_annulus_msh(msh, order=order), meshio_copy(msh, target)))
-    built = annulus(comm, R_i=1.0, R_o=2.0, h=0.3, order=order)
+    built = annulus(comm, h=0.3, order=order)
     unnamed = load_mesh(target, comm)
     assert unnamed.boundaries == {"tag1": 1, "tag2": 2}
     domain = load_mesh(target, comm, names=built.boundaries)

@@ -45,6 +45,9 @@ from .mesh_checks import MeshFaultError, check_mesh, gmsh_mesh_arrays
 
 __all__ = [
     "MESH_SCRIPTS",
+    "ANNULUS_R_I",
+    "ANNULUS_R_O",
+    "ANNULUS_H",
     "mesh_directory",
     "import_mesh_script",
     "gmsh_domain",
@@ -58,6 +61,11 @@ __all__ = [
 
 #: The geometries of the repository's ``meshes/`` folder (script names).
 MESH_SCRIPTS = ("annulus", "obstacle_channel", "annular_cell_3d")
+
+#: The annular shear cell's default radii and mesh size (m): one source for :func:`annulus`,
+#: ``meshes/annulus.py`` (its functions and command line) and ``demos/custom_geometry.py``,
+#: so that a mesh written by the script with its defaults is the demo's own cell.
+ANNULUS_R_I, ANNULUS_R_O, ANNULUS_H = 1.0, 1.5, 0.1
 
 # exception types that cross ranks with their own class (others become RuntimeError)
 _SHARED_ERRORS = {
@@ -333,7 +341,11 @@ def write_msh(model: Callable[..., object], path: str | pathlib.Path, **params) 
 
 # -- the repository's geometries ---------------------------------------------------
 def annulus(
-    comm: MPI.Comm = MPI.COMM_WORLD, R_i: float = 1.0, R_o: float = 2.0, h: float = 0.1, order: int = 2
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    R_i: float = ANNULUS_R_I,
+    R_o: float = ANNULUS_R_O,
+    h: float = ANNULUS_H,
+    order: int = 2,
 ) -> Domain:
     """The 2-D annular Couette cell R_i < r < R_o (``meshes/annulus.py``).
 
