@@ -72,10 +72,20 @@ from granular_fem.plots import history_chart
 from granular_fem.shape import GrainShape
 from granular_fem.stress import StressLaw
 
-parser = argparse.ArgumentParser(description="the annular shear cell: a template for a geometry of your own")
+parser = argparse.ArgumentParser(
+    description="The annular shear cell, a template for a geometry of your own: a steady solve (spheres) "
+    "and a transient spin-up (rods, fabric advected) in the annulus 1 < r < 1.5 m. Writes "
+    "results/custom_geometry/: summary.json, steady.xdmf, transient.xdmf, the history chart, PNG "
+    "quick-looks. About 15 s of CPU time on one core (968 cells; --quick: 252 cells, two steps)."
+)
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
 parser.add_argument("--out", default="results/custom_geometry", help="output folder")
-parser.add_argument("--mesh", default=None, help="your own mesh file (boundaries 'inner' and 'outer')")
+parser.add_argument(
+    "--mesh",
+    default=None,
+    help="your own mesh file (boundaries 'inner' and 'outer'); on the annulus the rods' transient runs "
+    "to h = 0.07, at h = 0.05 its steps collapse (README)",
+)
 parser.add_argument("--no-png", action="store_true", help="skip the pyvista quick-looks")
 args = parser.parse_args()
 quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
@@ -287,7 +297,13 @@ if comm.rank == 0:
     series["Newton iterations per step"] = steps["newton_iterations"]
     history_chart(record["t"], series, out / "transient_history.png", title="spin-up of the rod-filled cell")
     summary = {
-        "mesh": {"cells": n_cells, "h": h, "ranks": comm.size, "boundaries": sorted(domain.boundaries)},
+        "mesh": {
+            "cells": n_cells,
+            "h": None if args.mesh else h,
+            "file": args.mesh,
+            "ranks": comm.size,
+            "boundaries": sorted(domain.boundaries),
+        },
         "steady_spheres": steady_diag | {"newton_iterations": result.newton_iterations},
         "transient_rods": transient_diag | {"steps": len(flow.history), "dt": dt},
         "history": record | {"newton_iterations": steps["newton_iterations"].tolist()},

@@ -44,7 +44,12 @@ from granular_fem.scenes.obstacle_channel import (
     run_obstacle_channel,
 )
 
-parser = argparse.ArgumentParser(description="A cylinder towed through elongated grains (fabric advected)")
+parser = argparse.ArgumentParser(
+    description="A cylinder towed through elongated grains (r_g = 0.5): the steady flow of the fresh "
+    "material, then the transient with the fabric advected round the cylinder into an aligned wake. Writes "
+    "results/obstacle_channel/: fields.xdmf, fabric.png, summary.json (drag, fabric window means, Newton "
+    "iterations, timing) and, where pyvista renders, fabric_glyphs.png, pressure.png, speed.png."
+)
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
 parser.add_argument("--out", default="results/obstacle_channel")
 parser.add_argument("--quiet", action="store_true", help="no progress lines")

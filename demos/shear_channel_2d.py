@@ -36,7 +36,13 @@ from granular_fem.fem.transient import TimeStepping
 from granular_fem.plots import channel_figure
 from granular_fem.scenes.shear_channel import ShearChannel, run_channel, summarise
 
-parser = argparse.ArgumentParser(description=__doc__)
+parser = argparse.ArgumentParser(
+    description="The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
+    "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to strain 5, then "
+    "reversed to 10. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
+    "stress, dissipation; ParaView), the charts of thesis Figs. 3.5-3.10 and summary.json. About 1 minute "
+    "serially on an idle 2-core machine (--quick: a coarser, shorter run of the same cases)."
+)
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
 parser.add_argument("--out", default="results/shear_channel_2d")
 args = parser.parse_args()
