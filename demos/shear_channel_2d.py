@@ -38,8 +38,8 @@ from granular_fem.scenes.shear_channel import ShearChannel, run_channel, summari
 
 parser = argparse.ArgumentParser(
     description="The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
-    "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to strain 5, then "
-    "reversed to 10. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
+    "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to strain 5, "
+    "then reversed to 10. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
     "stress, dissipation; ParaView), the charts of thesis Figs. 3.5-3.10 and summary.json. About 1 minute "
     "serially on an idle 2-core machine (--quick: a coarser, shorter run of the same cases)."
 )
