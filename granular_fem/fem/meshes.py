@@ -17,7 +17,14 @@ rectangle and box:
 * :func:`load_mesh`, for files gmsh does not write (``.vtu``, ``.xdmf``, ...):
   read by meshio on one rank, the facet cells (lines in 2-D, triangles in 3-D)
   and their integer tag field become named boundaries. A file without tagged
-  facet cells is refused with an error that names what is missing.
+  facet cells is refused with an error that names what is missing;
+* :func:`read_gmsh` (``load_gmsh``), for gmsh's ``.msh`` and ``.geo`` files.
+
+Every mesh, built or read, is checked on the rank that holds it before
+dolfinx sees it (:mod:`granular_fem.fem.mesh_checks`: duplicate nodes,
+degenerate, inverted and folded cells, facets off the cells, missing
+physical groups, cell types dolfinx does not read); the verdict is raised on
+every rank.
 
 Curved boundaries: the scripts mesh with second-order geometry by default
 (``order=2``: gmsh places the edge mid-nodes on the true curve, dolfinx reads
@@ -57,6 +64,7 @@ __all__ = [
     "obstacle_channel",
     "annular_cell_3d",
     "load_mesh",
+    "read_gmsh",
 ]
 
 #: The geometries of the repository's ``meshes/`` folder (script names).
@@ -204,10 +212,12 @@ def gmsh_domain(
 
     ``model(**params)`` must build and mesh a gmsh model in the current gmsh
     session (``gmsh.model.add`` first), with one physical group per boundary,
-    named. On ``rank`` the model is built and checked; any error there is
+    named. On ``rank`` the model is built and checked (named groups, then the
+    mesh itself: :mod:`granular_fem.fem.mesh_checks`); any error there is
     raised on every rank (with the same type for ValueError, KeyError,
-    TypeError, FileNotFoundError). The model is removed afterwards, and gmsh
-    finalized if this call started it.
+    TypeError, FileNotFoundError, MeshFaultError). The model is removed
+    afterwards, and gmsh finalized if this call started it (restarted after
+    a failure: :class:`_GmshSession`).
 
     Args:
         model: the builder (e.g. ``meshes/annulus.py``'s ``model``).
@@ -227,7 +237,12 @@ def gmsh_domain(
 
 
 def _domain_on_rank(
-    comm: MPI.Comm, rank: int, build: Callable[[], int], where: str, prefix_build_errors=False, **arrays
+    comm: MPI.Comm,
+    rank: int,
+    build: Callable[[], int],
+    where: str,
+    prefix_build_errors: bool = False,
+    **arrays,
 ) -> Domain:
     """Build a gmsh model on ``rank``, check its mesh there, and convert it on every rank.
 
