@@ -37,6 +37,7 @@ The checks, in order (each error names the cells or nodes, at most ten):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -90,20 +91,20 @@ class MeshArrays:
         grads: (q, k, tdim) gradients of the cell's geometry basis at q reference points.
         facets: (m, v) rows of ``x`` of the tagged boundary facets' vertices.
         facet_ids: (m,) the facets' numbers for messages.
-        gdim: geometric dimension used (the coordinates beyond it are ignored).
         numbering: what the ids are, for messages: "gmsh" (gmsh tags) or "file" (indices from 0).
+
+    The coordinates beyond the cells' dimension are ignored, as dolfinx does.
     """
 
     x: np.ndarray
     node_ids: np.ndarray
     cells: np.ndarray
     cell_ids: np.ndarray
-    kind: str
+    kind: Literal["triangle", "quadrilateral", "tetrahedron", "hexahedron"]
     grads: np.ndarray
     facets: np.ndarray
     facet_ids: np.ndarray
-    gdim: int
-    numbering: str
+    numbering: Literal["gmsh", "file"]
 
 
 def _listed(ids, numbering: str, what: str = "element") -> str:
@@ -128,10 +129,6 @@ def check_mesh(mesh: MeshArrays) -> None:
         mesh: the mesh as arrays.
     """
     tdim, n_vertices, _, _ = _KINDS[mesh.kind]
-    if mesh.gdim != tdim:
-        raise MeshFaultError(
-            f"{mesh.kind} cells in {mesh.gdim}-D; granular_fem reads meshes of their own dimension"
-        )
     x = mesh.x[:, :tdim]
     used = np.unique(mesh.cells)
     _check_nodes(mesh, x, used)
@@ -177,8 +174,8 @@ def _check_jacobians(mesh: MeshArrays, x: np.ndarray, n_vertices: int) -> None:
     tdim = mesh.grads.shape[2]
     inverted, degenerate = [], []
     for start in range(0, len(mesh.cells), _CHUNK):
-        nodes = x[mesh.cells[start : start + _CHUNK]]  # (c, k, gdim)
-        J = np.einsum("ckd,qke->cqde", nodes, mesh.grads)
+        nodes = x[mesh.cells[start : start + _CHUNK]]  # (c, k, d)
+        J = np.tensordot(nodes, mesh.grads, axes=([1], [1])).transpose(0, 2, 1, 3)  # (c, q, d, tdim)
         det = np.linalg.det(J)  # (c, q)
         vertices = nodes[:, :n_vertices]
         size = np.linalg.norm(vertices.max(axis=1) - vertices.min(axis=1), axis=1)
@@ -274,7 +271,9 @@ def _check_folds(mesh, x, n_vertices, keys, cell, local, of_cells, per_key) -> N
         )
 
 
-def gmsh_mesh_arrays(gmsh, tdim: int, numbering: str = "gmsh", tag_offset: int = 0) -> MeshArrays:
+def gmsh_mesh_arrays(
+    gmsh, tdim: int, numbering: Literal["gmsh", "file"] = "gmsh", tag_offset: int = 0
+) -> MeshArrays:
     """The current gmsh model's mesh as dolfinx would read it: the elements of its physical groups.
 
     Raises :class:`MeshFaultError` for what dolfinx cannot read: no nodes, no
@@ -373,6 +372,5 @@ def gmsh_mesh_arrays(gmsh, tdim: int, numbering: str = "gmsh", tag_offset: int =
         grads=grads,
         facets=np.concatenate(facets),
         facet_ids=np.concatenate(facet_ids) - tag_offset,
-        gdim=tdim,
         numbering=numbering,
     )
