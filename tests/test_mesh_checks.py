@@ -303,11 +303,19 @@ def test_missing_physical_groups_and_empty_files(tmp_path):
     comm = MPI.COMM_SELF
     nodes, triangles, lines = grid_square()
     (tmp_path / "empty.msh").write_text("")
-    with pytest.raises(MeshFaultError, match="the mesh is empty"):
+    with pytest.raises(MeshFaultError, match=r"empty.msh' is empty \(0 bytes\)"):
         load_gmsh(tmp_path / "empty.msh", comm)
     (tmp_path / "empty.vtu").write_text("")
-    with pytest.raises(ValueError, match="load_mesh: meshio cannot read"):
+    with pytest.raises(MeshFaultError, match=r"empty.vtu' is empty \(0 bytes\)"):
         load_mesh(tmp_path / "empty.vtu", comm)
+    # a mesh file with a header and no nodes
+    (tmp_path / "no_nodes.msh").write_text("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n")
+    with pytest.raises(MeshFaultError, match="the mesh is empty .no nodes"):
+        load_gmsh(tmp_path / "no_nodes.msh", comm)
+    # a file no meshio reader takes: meshio 5 calls sys.exit, which must not end the process
+    (tmp_path / "text.vtu").write_text("not a mesh\n")
+    with pytest.raises(ValueError, match="load_mesh: meshio cannot read"):
+        load_mesh(tmp_path / "text.vtu", comm)
     # elementary entities only (physical tag 0: gmsh writes files so when no group is defined)
     path = write_msh22(
         tmp_path / "bare.msh", nodes, triangles, [(0, c) for _, c in lines], cell_group=0, names=False

@@ -596,7 +596,10 @@ def load_mesh(
         names: boundary name -> tag, for files that carry no names.
 
     Raises:
-        ValueError: the file has no facet cells or no tag field on them.
+        ValueError: the file has no facet cells or no tag field on them, or
+            cells of a type granular_fem does not read.
+        MeshFaultError: the file is empty, or the mesh fails a check of
+            :mod:`granular_fem.fem.mesh_checks` (names the cells or nodes).
         KeyError: ``tag_field`` or a tag of ``names`` is not in the file.
         FileNotFoundError: no file at ``path``.
     """
@@ -607,6 +610,8 @@ def load_mesh(
     def build() -> int:
         if not path.is_file():
             raise FileNotFoundError(f"load_mesh: no mesh file at {str(path)!r}")
+        if path.stat().st_size == 0:
+            raise MeshFaultError(f"load_mesh: {str(path)!r} is empty (0 bytes)")
         return _meshio_to_gmsh(gmsh, path, gdim, tag_field, names)
 
     return _domain_on_rank(comm, 0, build, f"load_mesh: {str(path)!r}", numbering="file", tag_offset=1)
@@ -627,6 +632,8 @@ def read_gmsh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD, gdim: i
     def build() -> int:
         if not path.is_file():
             raise FileNotFoundError(f"load_gmsh: no mesh file at {str(path)!r}")
+        if path.stat().st_size == 0:
+            raise MeshFaultError(f"load_gmsh: {str(path)!r} is empty (0 bytes)")
         try:
             gmsh.open(str(path))
             if path.suffix == ".geo":
