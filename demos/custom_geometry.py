@@ -84,7 +84,7 @@ parser.add_argument(
     "--mesh",
     default=None,
     help="your own mesh file (boundaries 'inner' and 'outer'); on the annulus the rods' transient runs "
-    "to h = 0.07, at h = 0.05 its steps collapse (README)",
+    "to h = 0.07 and fails at h = 0.05 (README)",
 )
 parser.add_argument("--no-png", action="store_true", help="skip the pyvista quick-looks")
 args = parser.parse_args()
