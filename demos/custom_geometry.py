@@ -59,7 +59,7 @@ from granular_fem.fem import (
     load_mesh,
     quicklook,
 )
-from granular_fem.fem.meshes import annulus
+from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, annulus
 from granular_fem.fem.output import (
     FIELD_NAMES,
     ProgressLine,
@@ -75,10 +75,20 @@ from granular_fem.stress import StressLaw
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
-parser = argparse.ArgumentParser(description="the annular shear cell: a template for a geometry of your own")
+parser = argparse.ArgumentParser(
+    description="The annular shear cell, a template for a geometry of your own: a steady solve (spheres) "
+    "and a transient spin-up (rods, fabric advected) in the annulus 1 < r < 1.5 m. Writes "
+    "results/custom_geometry/: summary.json, steady.xdmf, transient.xdmf, the history chart, PNG "
+    "quick-looks. About 15 s of CPU time on one core (968 cells; --quick: 252 cells, two steps)."
+)
 parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
 parser.add_argument("--out", default="results/custom_geometry", help="output folder")
-parser.add_argument("--mesh", default=None, help="your own mesh file (boundaries 'inner' and 'outer')")
+parser.add_argument(
+    "--mesh",
+    default=None,
+    help="your own mesh file (boundaries 'inner' and 'outer'); on the annulus the rods' transient runs "
+    "to h = 0.07 and fails at h = 0.05 (README)",
+)
 parser.add_argument("--no-png", action="store_true", help="skip the pyvista quick-looks")
 args = parser.parse_args()
 quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
@@ -108,8 +118,8 @@ def say(*words) -> None:
 # the missing boundary, if the mesh lacks one the conditions need.
 
 # %%
-R_i, R_o = 1.0, 1.5  # wall radii (m)
-h = 0.2 if quick else 0.1  # mesh size (m)
+R_i, R_o = ANNULUS_R_I, ANNULUS_R_O  # wall radii (m): 1, 1.5, meshes/annulus.py's defaults too
+h = 0.2 if quick else ANNULUS_H  # mesh size (m): 0.1
 if args.mesh is None:
     domain = annulus(comm, R_i=R_i, R_o=R_o, h=h)
 elif args.mesh.endswith((".msh", ".geo")):
@@ -290,7 +300,13 @@ if comm.rank == 0:
     series["Newton iterations per step"] = steps["newton_iterations"]
     history_chart(record["t"], series, out / "transient_history.png", title="spin-up of the rod-filled cell")
     summary = {
-        "mesh": {"cells": n_cells, "h": h, "ranks": comm.size, "boundaries": sorted(domain.boundaries)},
+        "mesh": {
+            "cells": n_cells,
+            "h": None if args.mesh else h,
+            "file": args.mesh,
+            "ranks": comm.size,
+            "boundaries": sorted(domain.boundaries),
+        },
         "steady_spheres": steady_diag | {"newton_iterations": result.newton_iterations},
         "transient_rods": transient_diag | {"steps": len(flow.history), "dt": dt},
         "history": record | {"newton_iterations": steps["newton_iterations"].tolist()},
