@@ -142,6 +142,9 @@ def write_document(results: dict, quick: bool, doc: Path, run_line: str) -> None
         "which clock its conclusion uses. The load average at the start and end of each item is in its "
         "JSON file and in the table below.",
         "",
+        "Against other codes (Basilisk, OpenFOAM) on Basilisk's Bagnold test: `docs/peers.md` "
+        "(`benchmarks/peers.py`).",
+        "",
     ]
     machine = next((r.get("machine") for r in results.values() if r and r.get("machine")), None)
     if machine:

@@ -95,3 +95,27 @@ def test_openfoam_case_starts_from_half_the_profile():
     ux = [float(line.strip("()").split()[0]) for line in u0.split("\n") if line.strip()]
     yc = (np.arange(8) + 0.5) / 8
     np.testing.assert_allclose(ux, 0.5 * peers.LAYER.u(yc), rtol=1e-10)
+
+
+def test_document_names_the_cheapest_run_per_accuracy_and_the_skipped_peers():
+    def run(err, cpu, unknowns):
+        return {"surface_error": err, "l2_error": err, "cpu": cpu, "unknowns": unknowns}
+
+    ours = [run(1e-2, 1.0, 10) | {"ny": 4, "cpu_solve": 0.1, "newton": [3], "u_surface": 2.0}]
+    theirs = [
+        run(2e-2, 0.1, 10) | {"N": 8, "t_end": 100, "warnings": 0, "u_surface": 2.0},
+        run(5e-3, 4.0, 40) | {"N": 16, "t_end": 100, "warnings": 0, "u_surface": 2.0},
+    ]
+    results = {
+        "load_average": 1.0,
+        "load_average_end": 2.0,
+        "granular_fem": {"runs": ours},
+        "basilisk": {"runs": theirs},
+        "openfoam": {"skipped": "OpenFOAM: absent"},
+        "openfoam_mui": {"skipped": "OpenFOAM mu(I): absent"},
+    }
+    assert peers.cheapest(theirs, "surface_error", 1e-2)["N"] == 16
+    assert peers.cheapest(theirs, "surface_error", 1e-3) is None
+    text = peers.document_tables(results)
+    assert "| 0.01 | 1 (10) | 4 (40) | not reached | yes, 4× vs Basilisk |" in text
+    assert "OpenFOAM mu(I): absent" in text and "OpenFOAM: absent" in text
