@@ -63,7 +63,7 @@ GRANULAR_NY = (4, 8, 16, 32, 64, 128)
 BASILISK_N = (8, 16, 32, 64, 128)
 QUICK_GRANULAR_NY = (4, 8)
 QUICK_BASILISK_N = (8, 16)
-OPENFOAM_N = (8, 16, 32, 64, 128, 256)
+OPENFOAM_N = (8, 16, 32, 64, 128, 256, 512)
 QUICK_OPENFOAM_N = (8, 16)
 BAGNOLD_CASE = Path("basilisk-wiki/sandbox/M1EMN/Exemples/bagnold_periodic.c")
 
@@ -344,6 +344,10 @@ def openfoam_case(n: int, layer: BagnoldLayer = LAYER) -> dict[str, str]:
     Bottom no slip, top slip; the down-slope gravity g sin θ is a uniform momentum
     source (fvOptions); the slope-normal gravity only sets the pressure, which the
     surrogate's viscosity does not see, so it is left out. Start: u = Ub(y)/2.
+    SIMPLE's implicit under-relaxation of U acts as a pseudo time step ∝ Δy², so
+    its iteration count grows with n unless the factor is close to 1: 0.999 (at
+    n = 128, 277 iterations; 0.9 took 11,610, 0.9999 more than 0.999, and 1 stops
+    with a floating-point exception), each U solve converged (relTol 0).
     """
     L = layer
     dx = L.h / n
@@ -378,10 +382,10 @@ snGradSchemes { default corrected; }
 """,
         "system/fvSolution": H(cls="dictionary", obj="fvSolution")
         + """solvers { p { solver PCG; preconditioner DIC; tolerance 1e-12; relTol 0.01; }
- U { solver PBiCGStab; preconditioner DILU; tolerance 1e-13; relTol 0.01; } }
+ U { solver PBiCGStab; preconditioner DILU; tolerance 1e-13; relTol 0; } }
 SIMPLE { nNonOrthogonalCorrectors 0; pRefCell 0; pRefValue 0; consistent yes;
  residualControl { U 1e-9; p 1e-9; } }
-relaxationFactors { equations { U 0.9; } fields { p 1; } }
+relaxationFactors { equations { U 0.999; } fields { p 1; } }
 """,
         "system/fvOptions": H(cls="dictionary", obj="fvOptions")
         + f"""gravity {{ type vectorSemiImplicitSource; active yes; selectionMode all; volumeMode specific;
@@ -532,9 +536,13 @@ def cheapest(runs: list[dict], key: str, target: float, cpu: str = "cpu") -> dic
 
 def document_tables(results: dict) -> str:
     """The Markdown of docs/peers.md's generated part: every run, then the cheapest run per accuracy."""
+    loads = "; ".join(
+        f"{k}: {v['load_average']:.2f} → {v['load_average_end']:.2f}"
+        for k, v in results.get("load", {}).items()
+    )
     out = [
-        f"Load average {results['load_average']:.2f} at the start, {results['load_average_end']:.2f}"
-        " at the end (2 cores, shared). CPU = user + system time of the run's process.",
+        f"Load average at the start → end of the run ({loads}; 2 cores, shared)."
+        " CPU = user + system time of the run's process.",
         "",
         "| code | resolution | unknowns | CPU [s] | u(h) | surface error | L2 error | note |",
         "|---|---|---|---|---|---|---|---|",
@@ -663,6 +671,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--from-json", type=Path, default=None, help="redraw the chart and tables from a run's JSON"
     )
+    ap.add_argument("--only", choices=("granular_fem", "basilisk", "openfoam"), help="rerun one code")
     ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker is not None:
@@ -679,36 +688,33 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(tempfile.mkdtemp(prefix="peers-quick-")) if quick else None  # quick runs leave the evidence be
     args.json = args.json or (out / "peers.json" if quick else RESULTS / "peers.json")
     args.figure = args.figure or (out / "peers.png" if quick else FIGURES / "peers.png")
-    results = {
-        "case": {
-            "theta": LAYER.theta,
-            "d": LAYER.d,
-            "mu_s": LAYER.mu_s,
-            "delta_mu": LAYER.delta_mu,
-            "I_0": LAYER.I_0,
-            "h": LAYER.h,
-            "u_surface": LAYER.u_surface,
-        },
-        "load_average": os.getloadavg()[0],
-    }
-    print("granular_fem:")
-    results["granular_fem"] = granular_ladder(QUICK_GRANULAR_NY if quick else GRANULAR_NY)
-    print("Basilisk:")
-    results["basilisk"] = basilisk_ladder(src, case, QUICK_BASILISK_N if quick else BASILISK_N)
-    bashrc = args.openfoam or next((p for p in _FOAM_BASHRCS if p.exists()), None)
-    env = openfoam_env(bashrc)
-    print("OpenFOAM (power-law surrogate):")
-    results["openfoam"] = openfoam_ladder(env, QUICK_OPENFOAM_N if quick else OPENFOAM_N)
-    results["openfoam_mui"] = openfoam_mui_status(env, args.openfoam_mui)
+    results = {"case": {k: getattr(LAYER, k) for k in ("theta", "d", "mu_s", "delta_mu", "I_0", "h")}}
+    results["case"]["u_surface"] = LAYER.u_surface
+    if args.only and args.json.exists():  # rerun one code, keep the others' results
+        results = json.loads(args.json.read_text()) | results
+    load = {"load_average": os.getloadavg()[0]}
+    if not args.only or args.only == "granular_fem":
+        print("granular_fem:")
+        results["granular_fem"] = granular_ladder(QUICK_GRANULAR_NY if quick else GRANULAR_NY)
+    if not args.only or args.only == "basilisk":
+        print("Basilisk:")
+        results["basilisk"] = basilisk_ladder(src, case, QUICK_BASILISK_N if quick else BASILISK_N)
+    if not args.only or args.only == "openfoam":
+        bashrc = args.openfoam or next((p for p in _FOAM_BASHRCS if p.exists()), None)
+        env = openfoam_env(bashrc)
+        print("OpenFOAM (power-law surrogate):")
+        results["openfoam"] = openfoam_ladder(env, QUICK_OPENFOAM_N if quick else OPENFOAM_N)
+        results["openfoam_mui"] = openfoam_mui_status(env, args.openfoam_mui)
     for code in ("granular_fem", "basilisk", "openfoam", "openfoam_mui"):
-        if "skipped" in results[code]:
+        if "skipped" in results.get(code, {}):
             print(f"skipped {results[code]['skipped']}")
-    results["load_average_end"] = os.getloadavg()[0]
+    results["load"] = results.get("load", {}) | {args.only or "all": load}
+    load["load_average_end"] = os.getloadavg()[0]
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, separators=(",", ":")) + "\n")
     chart(results, args.figure)
     print(f"wrote {args.json} and {args.figure}")
-    if not quick and write_document(results):
+    if args.json == RESULTS / "peers.json" and write_document(results):
         print(f"wrote the tables of {DOC}")
     return 0
 

@@ -107,8 +107,7 @@ def test_document_names_the_cheapest_run_per_accuracy_and_the_skipped_peers():
         run(5e-3, 4.0, 40) | {"N": 16, "t_end": 100, "warnings": 0, "u_surface": 2.0},
     ]
     results = {
-        "load_average": 1.0,
-        "load_average_end": 2.0,
+        "load": {"all": {"load_average": 1.0, "load_average_end": 2.0}},
         "granular_fem": {"runs": ours},
         "basilisk": {"runs": theirs},
         "openfoam": {"skipped": "OpenFOAM: absent"},
