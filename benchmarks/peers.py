@@ -46,6 +46,7 @@ import os
 import re
 import resource
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -187,10 +188,22 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _timed_child(cmd: list[str], cwd: Path | None = None, env: dict | None = None, timeout: float = 1800):
-    """Run cmd to completion; return (CompletedProcess, CPU s of that child, wall s)."""
+def _timed_child(
+    cmd: list[str], cwd: Path | None = None, env: dict | None = None, cpu_cap: int | None = None
+) -> tuple[subprocess.CompletedProcess, float, float]:
+    """Run cmd to completion; return (CompletedProcess, CPU s of that child, wall s).
+
+    ``cpu_cap`` (CPU s) is the child's RLIMIT_CPU: past it the kernel stops it (SIGXCPU),
+    so a run that diverges or crawls costs a bounded time.
+    """
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu_cap, cpu_cap + 5))
+
     c0, w0 = _child_cpu(), time.perf_counter()
-    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        cmd, cwd=cwd, env=env, capture_output=True, text=True, preexec_fn=limit if cpu_cap else None
+    )
     return proc, _child_cpu() - c0, time.perf_counter() - w0
 
 
@@ -273,7 +286,22 @@ def basilisk_read(stdout: str, xprof: str) -> dict:
     }
 
 
-def basilisk_ladder(src: Path | None, case: Path | None, levels: tuple[int, ...]) -> dict:
+def basilisk_failure(n: int, proc, cpu: float, cpu_cap: int, xprof: Path) -> dict:
+    """What a failed Basilisk run left: its exit, its last progress line and its largest |u|."""
+    last = [ln for ln in proc.stdout.splitlines() if ln.startswith("t=")][-1:]
+    u_max = None
+    if xprof.exists():
+        u = [abs(float(ln.split()[1])) for ln in xprof.read_text().splitlines() if ln.strip()]
+        u_max = max(u) if u else None
+    why = f"stopped at the CPU cap of {cpu_cap} s" if proc.returncode == -signal.SIGXCPU else "exited"
+    return {
+        "N": n,
+        "failed": f"{why} (return code {proc.returncode}); last line {last}; max |u| of the profile {u_max}",
+        "cpu": cpu,
+    }
+
+
+def basilisk_ladder(src: Path | None, case: Path | None, levels: tuple[int, ...], cpu_cap: int = 120) -> dict:
     """Basilisk's Bagnold test at each N (N x N quadtree, u, v, p per cell)."""
     if src is None:
         return {"skipped": "Basilisk: no source given (--basilisk SRC or $BASILISK)"}
@@ -298,9 +326,10 @@ def basilisk_ladder(src: Path | None, case: Path | None, levels: tuple[int, ...]
             )
             if build.returncode != 0:
                 return {"skipped": f"Basilisk: qcc failed: {build.stderr.strip().splitlines()[-1:]}"}
-            proc, cpu, wall = _timed_child(["./case"], cwd=work, env=env)
+            proc, cpu, wall = _timed_child(["./case"], cwd=work, env=env, cpu_cap=cpu_cap)
             if proc.returncode != 0:
-                runs.append({"N": n, "failed": proc.stderr.strip().splitlines()[-1:]})
+                runs.append(basilisk_failure(n, proc, cpu, cpu_cap, work / "xprof"))
+                print(f"  Basilisk N={n}: {runs[-1]['failed']}")
                 break
             row = basilisk_read(proc.stdout, (work / "xprof").read_text())
             warnings = proc.stderr.count("convergence for")
@@ -550,7 +579,10 @@ def document_tables(results: dict) -> str:
     for code, name in _CODES:
         for r in results.get(code, {}).get("runs", []):
             if "failed" in r:
-                out.append(f"| {name} | {r} | | | | | | failed |")
+                level = r.get("N", r.get("ny", r.get("n")))
+                out.append(
+                    f"| {name} | {level} | | {r.get('cpu', 0):.3g} | | | | **failed**: {r['failed']} |"
+                )
                 continue
             if code == "granular_fem":
                 res, note = f"2 x {r['ny']}", f"solve alone {r['cpu_solve']:.2f} s; Newton {r['newton']}"
@@ -585,7 +617,7 @@ def document_tables(results: dict) -> str:
                     ratio = other["cpu"] / ours["cpu"]
                     verdict.append(f"{'yes' if ratio > 1 else 'no'}, {ratio:.2g}× vs {name.split()[0]}")
                 elif ours and _runs(results, code):
-                    verdict.append(f"yes, {name.split()[0]} never reaches it")
+                    verdict.append(f"yes, no {name.split()[0]} run reaches it")
             out.append(f"| {target:g} | " + " | ".join(cells) + " | " + "; ".join(verdict) + " |")
     return "\n".join(out)
 
@@ -611,9 +643,10 @@ def chart(results: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
-    style = {"granular_fem": ("C0", "o"), "basilisk": ("C3", "s"), "openfoam": ("C2", "^")}
+    alone = None
+    look = {"granular_fem": ("C0", "o"), "basilisk": ("C3", "s"), "openfoam": ("C2", "^")}
     for code, name in _CODES:
-        color, marker = style[code]
+        color, marker = look[code]
         runs = _runs(results, code)
         if not runs:
             continue
@@ -627,7 +660,7 @@ def chart(results: dict, path: Path) -> None:
             )
         if code == "granular_fem":
             err = [r["surface_error"] for r in runs]
-            axes[0].plot(
+            (alone,) = axes[0].plot(
                 [r["cpu_solve"] for r in runs],
                 err,
                 ":",
@@ -641,7 +674,9 @@ def chart(results: dict, path: Path) -> None:
         ax.set_xlabel(xlabel)
         ax.set_ylabel("relative error")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
+    if _runs(results, "granular_fem"):
+        axes[0].legend(handles=[alone], fontsize=7, loc="lower left")
+    axes[1].legend(fontsize=7, loc="lower left")
     fig.suptitle(
         "Bagnold layer (θ = 0.43, d = 0.04, μ_s = 0.38, Δμ = 0.26, I_0 = 0.3): error against cost",
         fontsize=10,
