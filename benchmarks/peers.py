@@ -601,7 +601,7 @@ def document_tables(results: dict) -> str:
     for key, what in (("surface_error", "surface velocity"), ("l2_error", "profile (L2)")):
         out += [
             "",
-            f"Least CPU to reach a relative error of the {what} (s; the run's resolution in brackets):",
+            f"Least CPU to reach a relative error of the {what} (s; the run's unknowns in brackets):",
             "",
             "| error ≤ | " + " | ".join(name for _, name in _CODES) + " | granular_fem faster? |",
             "|---|" + "---|" * (len(_CODES) + 1),
@@ -615,7 +615,12 @@ def document_tables(results: dict) -> str:
                 other = best[code]
                 if ours and other:
                     ratio = other["cpu"] / ours["cpu"]
-                    verdict.append(f"{'yes' if ratio > 1 else 'no'}, {ratio:.2g}× vs {name.split()[0]}")
+                    short = name.split()[0]
+                    verdict.append(
+                        f"yes, {ratio:.2g}× less CPU than {short}"
+                        if ratio > 1
+                        else f"no, {short} takes {1 / ratio:.2g}× less CPU"
+                    )
                 elif ours and _runs(results, code):
                     verdict.append(f"yes, no {name.split()[0]} run reaches it")
             out.append(f"| {target:g} | " + " | ".join(cells) + " | " + "; ".join(verdict) + " |")

@@ -116,5 +116,5 @@ def test_document_names_the_cheapest_run_per_accuracy_and_the_skipped_peers():
     assert peers.cheapest(theirs, "surface_error", 1e-2)["N"] == 16
     assert peers.cheapest(theirs, "surface_error", 1e-3) is None
     text = peers.document_tables(results)
-    assert "| 0.01 | 1 (10) | 4 (40) | not reached | yes, 4× vs Basilisk |" in text
+    assert "| 0.01 | 1 (10) | 4 (40) | not reached | yes, 4× less CPU than Basilisk |" in text
     assert "OpenFOAM mu(I): absent" in text and "OpenFOAM: absent" in text
