@@ -42,22 +42,19 @@ import math
 import os
 import pathlib
 import time
+from dataclasses import replace
 
 import numpy as np
 import ufl
 from mpi4py import MPI
 
 from granular_fem.fem import (
-    NormalStress,
-    SolverOptions,
-    SteadyFlow,
-    Traction,
-    Velocity,
     abort_on_error,
     fields,
     load_gmsh,
     load_mesh,
     quicklook,
+    recorder,
 )
 from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, annulus
 from granular_fem.fem.output import (
@@ -69,7 +66,9 @@ from granular_fem.fem.output import (
 )
 from granular_fem.fem.transient import TimeStepping, TransientFlow
 from granular_fem.friction import PowerLawFriction
+from granular_fem.material import Material
 from granular_fem.plots import history_chart
+from granular_fem.scenes.annular_cell import AnnularCell, annular_cell_probes, build_annular_cell
 from granular_fem.shape import GrainShape
 from granular_fem.stress import StressLaw
 
@@ -147,7 +146,7 @@ rods = GrainShape(0.5)  # aspect ratio Q = 3
 rod_law = StressLaw.thesis_2d(friction, phi=2.836, eta=-0.26, d_g=d_g, rho_s=rho_s, delta=delta)
 
 # %% [markdown]
-# ## 3. Boundary conditions, by name
+# ## 3. Boundary conditions, by name, in a scene
 #
 # `Velocity(name, value)` fixes the velocity (a vector, or a callable
 # x -> (d, n) array); `NormalStress(name, P)` pushes with T n = -P n;
@@ -155,41 +154,37 @@ rod_law = StressLaw.thesis_2d(friction, phi=2.836, eta=-0.26, d_g=d_g, rho_s=rho
 # coordinates); `FreeSlip(name, axis)` for walls along a coordinate plane.
 # Conditions on one boundary add up. Here the inner wall carries the
 # confining pressure and the driving shear stress τ_w e_θ, the outer wall is
-# at rest.
+# at rest. The scene `granular_fem.scenes.annular_cell` (80 lines: copy it for
+# your own geometry) holds them: a frozen configuration `AnnularCell`, its
+# `conditions()`, and `build_annular_cell(config, material, stepping=None,
+# domain=...)`, which returns the steady problem, or the transient one when
+# given a `TimeStepping`. A `Material` is the stress law with the fabric model
+# (Nadler's equation for the grain shape: `Material.of_shape(law, shape)`).
 
 # %%
 P = 1.0  # confining pressure (Pa)
-
-
-def conditions(ratio: float) -> list:
-    """The cell's conditions for a wall shear stress τ_w = ratio · P on the inner wall."""
-
-    def drive(x):  # τ_w e_θ on r = R_i
-        r = ufl.sqrt(x[0] ** 2 + x[1] ** 2)
-        return ratio * P * ufl.as_vector([-x[1], x[0]]) / r
-
-    return [NormalStress("inner", P), Traction("inner", drive), Velocity("outer", (0.0, 0.0))]
+cell = AnnularCell(R_i=R_i, R_o=R_o, h=h, P=P, tau_ratio=0.6)  # τ_w = 0.6 P for the spheres
+print_conditions = [type(c).__name__ + f"({c.boundary!r})" for c in cell.conditions()]
+say(f"conditions: {', '.join(print_conditions)}")
 
 
 # %% [markdown]
 # ## 4. Steady flow (spheres)
 #
-# `SteadyFlow(domain, law, conditions, shape=..., options=...)`, then
+# `build_annular_cell` makes a `SteadyFlow(domain, material, conditions)`, then
 # `solve()`: Newton (PETSc SNES) on Taylor-Hood P2/P1, with continuation in
 # δ if needed. The result holds dolfinx Functions (velocity, pressure, and
 # the fabric for elongated grains).
 
 # %%
-steady = SteadyFlow(domain, spheres, conditions(0.6), options=SolverOptions())
+steady = build_annular_cell(cell, Material(spheres), domain=domain)
 result = steady.solve()
 say(f"steady: Newton iterations {result.newton_iterations}")
 
 # The diagnostics as a dict (the same on every rank); boundary torques about the origin.
 steady_diag = fields.diagnostics(steady)
-x = ufl.SpatialCoordinate(domain.mesh)
 v, p = ufl.split(steady.w)
-omega = (x[0] * v[1] - x[1] * v[0]) / (x[0] ** 2 + x[1] ** 2)  # angular velocity v_θ/r
-steady_diag["inner_wall_angular_velocity"] = fields.boundary_average(steady, "inner", omega, key="omega")
+steady_diag["inner_wall_angular_velocity"] = annular_cell_probes(Material(spheres))[0].evaluate(steady)
 say(
     f"steady: inner wall turns at {steady_diag['inner_wall_angular_velocity']:.4f} rad/s, "
     f"max I {steady_diag['inertial_number_max']:.3f}, "
@@ -223,31 +218,30 @@ XDMFSeries(out / "steady.xdmf", domain.mesh, output_fields(steady)).write(0.0)
 # %%
 dt, t_end = (0.1, 0.2) if quick else (0.1, 0.6)
 stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True, coupling_tol=1e-8)
-flow = TransientFlow(domain, rod_law, conditions(1.5), stepping, shape=rods, density=rho_s)
-flow.set_initial(pressure=P, fabric=np.eye(2) / 2)  # at rest, isotropic fabric
+rod_material = Material.of_shape(rod_law, rods)
+flow = build_annular_cell(
+    replace(cell, tau_ratio=1.5), rod_material, stepping, domain=domain
+)  # at rest, A = 1/2
 
 writer = XDMFSeries(out / "transient.xdmf", domain.mesh, output_fields(flow))
 writer.write(0.0)
-v_t, _ = ufl.split(flow.w)
-omega_t = (x[0] * v_t[1] - x[1] * v_t[0]) / (x[0] ** 2 + x[1] ** 2)
-A = flow.fabric.A
-anisotropy = 2 * ufl.sqrt(((A[0, 0] - A[1, 1]) / 2) ** 2 + A[0, 1] ** 2)  # λ1 - λ2 of A
-record = {"t": [], "inner wall ω [rad/s]": [], "mean λ1 - λ2 of A [1]": [], "max I [1]": []}
+# probes: derived quantities with a time series (the scene's: the inner wall's ω, the fabric's λ1 - λ2)
+probes = annular_cell_probes(rod_material)
+record_probes = recorder(probes, writer)
+max_I: list[float] = []
 
 
 def after_step(f: TransientFlow, info) -> None:
-    """Write the fields and record the histories after every step."""
-    writer.write(f.t)
-    diag = fields.diagnostics(f, boundaries=[])
-    record["t"].append(f.t)
-    record["inner wall ω [rad/s]"].append(fields.boundary_average(f, "inner", omega_t, key="omega"))
-    record["mean λ1 - λ2 of A [1]"].append(fields.average(f, anisotropy, key="anisotropy"))
-    record["max I [1]"].append(diag["inertial_number_max"])
+    """Record the probes, write the fields, and keep the largest inertial number after every step."""
+    record_probes(f, info)
+    max_I.append(fields.diagnostics(f, boundaries=[])["inertial_number_max"])
 
 
 flow.run(t_end, callback=after_step, progress=ProgressLine(t_end, quiet=quick))
 transient_diag = fields.diagnostics(flow)
 steps = fields.history_arrays(flow.history)  # StepInfo as arrays: t, dt, newton_iterations, ...
+v_t, _ = ufl.split(flow.w)
+record = {"t": probes[0].t} | {probe.name: probe.data for probe in probes} | {"max I [1]": max_I}
 say(
     f"transient: {len(flow.history)} steps to t = {flow.t:.3g} s, inner wall at "
     f"{record['inner wall ω [rad/s]'][-1]:.4f} rad/s, "

@@ -25,7 +25,7 @@ from ..fem import (
     Velocity,
     VolumeMean,
 )
-from ..fem.meshes import annulus
+from ..fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, annulus
 from ..material import Material
 from ..validate import positive_fields
 
@@ -36,9 +36,9 @@ __all__ = ["AnnularCell", "build_annular_cell", "annular_cell_probes"]
 class AnnularCell:
     """The cell's geometry and loading (m, Pa); ``tau_ratio`` = τ_w / P on the inner wall."""
 
-    R_i: float = 1.0
-    R_o: float = 1.5
-    h: float = 0.1
+    R_i: float = ANNULUS_R_I
+    R_o: float = ANNULUS_R_O
+    h: float = ANNULUS_H
     P: float = 1.0
     tau_ratio: float = 0.6
 
