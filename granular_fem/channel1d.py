@@ -15,7 +15,8 @@ div v = 0 holds identically) and ``L = grad v = (∂v1/∂y) e1⊗e2``:
   3.40 read with the sign of ``MODEL.md``). With τ = p μ(I(p)) S(L, A) and S
   independent of p (:mod:`granular_fem.stress`), (1) is
   ``p (1 - μ(I(p)) S22) = P_wall``: linear in p for constant μ, a vectorised
-  scalar Newton iteration otherwise (:func:`wall_pressure`).
+  scalar Newton iteration otherwise (:func:`wall_pressure`, which is
+  :func:`granular_fem.confinement.confining_pressure`).
 * x-momentum::
 
       ρ ∂v1/∂t = ∂T12/∂y,    T12 = τ12(L, A, p)                      (2)
@@ -44,7 +45,7 @@ prescribed wall velocities), and L, A, p and the stress at the cell centres
   (the total momentum changes only by the wall tractions) and its diffusion
   stencil is compact (no odd-even decoupling, unlike central differences of
   collocated nodal values, which is what the thesis's scheme does;
-  :mod:`benchmarks.thesis_fd`);
+  :mod:`granular_fem.verification.thesis_fd`);
 * the wall shear stress is the stress of the wall cell: the half control
   volume at a wall gives ``T12(wall) = T12_{1/2} - (h/2) ρ ∂v/∂t(wall) + O(h²)``
   and the wall velocity is constant, so this is second-order accurate.
@@ -95,26 +96,25 @@ No dolfinx: this module is the mesh-free reference the FE solver is checked agai
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
 from scipy.integrate import solve_ivp
 
+from .confinement import confining_pressure as wall_pressure
+from .confinement import unit_friction_law
 from .fabric import FabricModel
 from .friction import ConstantFriction, FrictionLaw
+from .parameters import THESIS_ETA, THESIS_MU_S, THESIS_PHI, channel_parameters
 from .shape import GrainShape
 from .stress import (
-    NonDissipativeWarning,
     StressLaw,
     deviatoric_stress,
     dissipation_density,
     inertial_number_of,
-    phi_from_thesis,
 )
 from .validate import finite, positive
 
@@ -125,6 +125,7 @@ __all__ = [
     "THESIS_PHI",
     "THESIS_ETA",
     "THESIS_MU_S",
+    "channel_parameters",
     "ChannelConfig",
     "ChannelResult",
     "ChannelBreakdownError",
@@ -138,31 +139,6 @@ __all__ = [
 STARTS = ("linear", "rest")
 REVERSAL_MODES = ("walls", "field")
 INTEGRATORS = ("LSODA", "Radau", "BDF")
-
-THESIS_PHI = 4.01
-"""φ of the thesis's 2-D fit (Table 3.2), thesis units; the library's φ is THESIS_PHI/sqrt(2)."""
-THESIS_ETA = -0.26
-"""η (= ν, thesis eq. 3.11) of the thesis's 2-D fit (Table 3.2)."""
-THESIS_MU_S = 0.4
-"""μ_s of chapter 3 (thesis eq. 3.16)."""
-
-
-def channel_parameters(r_g: float) -> tuple[float, float]:
-    """(φ, η) of the channel's 2-D law for shape ratio 0 <= r_g <= 0.5, library normalisation.
-
-    r_g = 0: spheres (φ = 1, η = 0); r_g = 0.5: the thesis's Table 3.2
-    (φ = 4.01/sqrt(2), η = -0.26), its only 2-D fit. In between (the thesis
-    runs r_g = 0.2 but prints no parameters, and no 2-D DEM data exist for it)
-    a stated stand-in: φ and η linear in r_g between those two,
-    φ(0.2) = 1.734, η(0.2) = -0.104. Not a calibration.
-    """
-    if not 0.0 <= r_g <= 0.5:
-        raise ValueError(
-            f"channel_parameters: r_g = {r_g!r}; the stand-in covers 0 <= r_g <= 0.5, "
-            "pass phi and eta otherwise"
-        )
-    s = r_g / 0.5
-    return 1.0 + s * (phi_from_thesis(THESIS_PHI) - 1.0), s * THESIS_ETA
 
 
 def thesis_channel_law(
@@ -325,86 +301,6 @@ class ChannelBreakdownError(RuntimeError):
 # ---------------------------------------------------------------------------
 
 
-def _unit_friction_law(law: StressLaw) -> StressLaw:
-    """The same law with μ ≡ 1: its τ at p = 1 is S(L, A) = τ/(p μ), independent of p."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NonDissipativeWarning)  # already warned when law was built
-        return dataclasses.replace(law, friction=ConstantFriction(1.0), allow_non_dissipative=True)
-
-
-def wall_pressure(
-    law: StressLaw,
-    L: np.ndarray,
-    A: np.ndarray | None,
-    p_wall: float,
-    *,
-    S: np.ndarray | None = None,
-    p0: np.ndarray | None = None,
-    tol: float = 1e-14,
-    max_iter: int = 50,
-) -> np.ndarray:
-    """Pressure p with -p + τ22(p; L, A) = -P_wall at every point (eq. (1) of the module).
-
-    τ = p μ(I(p)) S with ``S = τ/(p μ)`` independent of p, so the equation is
-    ``g(p) = p (1 - μ(I(p)) S22) - P_wall = 0``. For constant μ it is linear,
-    ``p = P_wall/(1 - μ S22)``; otherwise Newton's method, vectorised, with
-    ``g'(p) = 1 - S22 (μ - I μ'(I)/2)`` (because ``dI/dp = -I/(2p)``), started
-    from p0 (default P_wall) and kept positive by step halving.
-
-    Args:
-        law: the stress law.
-        L: (n, 2, 2) (or (n, 3, 3)) velocity gradients; e2 is the wall normal.
-        A: fabrics of the same shape (None if the law does not need them).
-        p_wall: P_wall > 0.
-        S: τ/(p μ) if already known (from the same law with μ ≡ 1), same shape as L.
-        p0: initial guess (n,), for the Newton iteration.
-        tol: relative tolerance on the Newton step.
-        max_iter: iteration limit.
-
-    Returns:
-        p, shape (n,).
-
-    Raises:
-        ValueError: no positive pressure exists (1 - μ S22 ≤ 0, or g' ≤ 0), or
-            Newton did not converge.
-    """
-    if S is None:
-        S = deviatoric_stress(_unit_friction_law(law), L, A, 1.0)
-    s22 = S[..., 1, 1]
-    f = law.friction
-    if isinstance(f, ConstantFriction):
-        den = 1.0 - f.mu_s * s22
-        if np.any(den <= 0.0):
-            k = int(np.argmin(den))
-            raise ValueError(
-                f"wall_pressure: 1 - μ S22 = {den.flat[k]:.3g} <= 0 at {int(np.count_nonzero(den <= 0))} "
-                f"point(s) (worst: {k}, ∂v1/∂y = {np.asarray(L)[..., 0, 1].flat[k]:.4g}): no positive "
-                "pressure gives -T22 = P_wall (the normal stress of the ν-term outgrows p)"
-            )
-        return p_wall / den
-    p = np.full(s22.shape, float(p_wall)) if p0 is None else np.array(p0, dtype=float)
-    for _ in range(max_iter):
-        I = inertial_number_of(law, L, p)
-        mu = f.mu(I)
-        dmu = f.dmu_dI(I)
-        Imu = np.where(np.isfinite(dmu), I * dmu, 0.0)  # I μ'(I) → 0 where μ' is singular at I = 0
-        g = p * (1.0 - mu * s22) - p_wall
-        slope = 1.0 - s22 * (mu - 0.5 * Imu)
-        if np.any(slope <= 0.0):
-            raise ValueError(
-                "wall_pressure: d(-T22)/dp <= 0 at some point: the confined pressure is not unique"
-            )
-        step = g / slope
-        new = p - step
-        while np.any(new <= 0.0):
-            step = np.where(new <= 0.0, 0.5 * step, step)
-            new = p - step
-        p = new
-        if np.all(np.abs(step) <= tol * p):
-            return p
-    raise ValueError(f"wall_pressure: Newton did not converge in {max_iter} iterations")
-
-
 def channel_stress(
     law: StressLaw, L: np.ndarray, A: np.ndarray | None, p_wall: float, p0: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -420,7 +316,7 @@ def channel_stress(
     Returns:
         (p, T12), each of shape (n,); T12 = p μ(I(p)) S12 = τ12(L, A, p).
     """
-    S = deviatoric_stress(_unit_friction_law(law), L, A, 1.0)
+    S = deviatoric_stress(unit_friction_law(law), L, A, 1.0)
     p = wall_pressure(law, L, A, p_wall, S=S, p0=p0)
     mu = law.friction.mu(inertial_number_of(law, L, p))
     return p, p * mu * S[..., 0, 1]
@@ -445,7 +341,7 @@ class _Semidiscrete:
         self.N = cfg.n_cells
         self.h = cfg.h
         self.law = cfg.law
-        self.unit_law = _unit_friction_law(cfg.law)
+        self.unit_law = unit_friction_law(cfg.law)
         self.fabric = cfg.fabric
         self.constant_mu = isinstance(cfg.law.friction, ConstantFriction)
         self.p_guess = np.full(self.N, cfg.p_wall)

@@ -44,20 +44,17 @@ Nadler's with λ = 0) no fabric is carried: A stays at its start, 1/d by default
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
+from .confinement import confining_pressure
 from .fabric import FABRIC_METHODS, FabricMethod, FabricModel, check_fabric, isotropic_fabric
-from .friction import ConstantFriction
 from .stress import (
-    NonDissipativeWarning,
     StressLaw,
     cauchy_stress,
-    deviatoric_stress,
     dissipation_density,
     inertial_number_of,
 )
@@ -406,70 +403,6 @@ def _time_grid(t_end: float, dt: float, breakpoints) -> np.ndarray:
             keep &= (np.abs(t - b) > snap) | (t == 0.0) | (t == t_end)
         t = np.unique(np.concatenate([t[keep], inner]))
     return t
-
-
-def _quiet_law(law: StressLaw, **changes) -> StressLaw:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NonDissipativeWarning)
-        return replace(law, **changes)
-
-
-def confining_pressure(
-    law: StressLaw, L, A, wall_pressure: float, tol: float = 1e-14, max_iter: int = 60
-) -> np.ndarray:
-    """Pressure p for which ``T22 = -p + τ22(p) = -P_wall`` (the channel's wall condition).
-
-    ``τ22 = p μ(I(p)) g22``, g22 = τ22 of the law with μ ≡ 1 at p = 1
-    (independent of p). For :class:`~granular_fem.friction.ConstantFriction`
-    ``p = P_wall/(1 - μ_s g22)``; otherwise Newton on
-    ``F(p) = p (1 - μ(I(p)) g22) - P_wall`` with ``I(p) = I(1) p^{-1/2}``,
-    ``F'(p) = 1 - g22 (μ - I μ'(I)/2)``, vectorised over the batch.
-
-    Args:
-        law: the stress law.
-        L: (n, d, d) or (d, d) velocity gradients (1/s).
-        A: fabrics of the same shape (or None for a law without fabric).
-        wall_pressure: P_wall (Pa), > 0.
-        tol: relative tolerance on F.
-        max_iter: Newton iteration limit.
-
-    Returns:
-        p (Pa), shape (n,) or () .
-
-    Raises:
-        ValueError: no positive pressure balances the wall stress (τ22/p ≥ 1), or
-            Newton did not converge.
-    """
-    L = np.asarray(L, dtype=float)
-    one = np.ones(L.shape[:-2])
-    g22 = deviatoric_stress(_quiet_law(law, friction=ConstantFriction(1.0)), L, A, one)[..., 1, 1]
-    P = float(wall_pressure)
-    if isinstance(law.friction, ConstantFriction):
-        denom = 1.0 - law.friction.mu_s * g22
-        if np.any(denom <= 0.0):
-            raise ValueError(
-                "confining_pressure: τ22/p = μ g22 >= 1, so no positive pressure gives T22 = -P_wall "
-                f"(min 1 - μ g22 = {float(np.min(denom)):.3g})"
-            )
-        return P / denom
-    I1 = inertial_number_of(law, L, one)
-    p = np.full(L.shape[:-2], P)
-    for _ in range(max_iter):
-        I = I1 / np.sqrt(p)
-        mu = law.friction.mu(I)
-        F = p * (1.0 - mu * g22) - P
-        if np.all(np.abs(F) <= tol * P):
-            return p
-        dF = 1.0 - g22 * (mu - 0.5 * I * law.friction.dmu_dI(I))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = F / dF
-        p_new = p - step
-        bad = ~np.isfinite(p_new) | (p_new <= 0.0)
-        p = np.where(bad, 0.5 * p, p_new)  # keep p > 0
-    raise ValueError(
-        f"confining_pressure: Newton did not converge in {max_iter} iterations "
-        f"(max |F|/P_wall = {float(np.max(np.abs(F))) / P:.3g}); τ22/p may exceed 1"
-    )
 
 
 def run_homogeneous(config: HomogeneousConfig) -> HomogeneousResult:

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .confinement import confining_pressure
 from .friction import FrictionLaw, illposedness_coefficient
 from .kinematics import regularised_norm, simple_shear_gradient, strain_rate
 from .stress import StressLaw, deviatoric_stress
@@ -184,42 +185,10 @@ def _check_hold(hold: str) -> None:
         raise ValueError(f"hold = {hold!r} is unknown; valid: {', '.join(map(repr, HOLDS))}")
 
 
-def _pressure_at_normal_stress(law: StressLaw, L, A, P_n):
-    """Pressure p such that -T22 = p - τ22(L, A, p) equals P_n > 0 (Newton, vectorised over A's batch)."""
-    P_n = np.asarray(P_n, dtype=float)
-    p = np.array(
-        np.broadcast_to(P_n, np.broadcast_shapes(P_n.shape, np.shape(A)[:-2] if A is not None else ()))
-    )
-
-    def g(p):
-        return p - deviatoric_stress(law, L, A, p)[..., 1, 1] - P_n
-
-    for _ in range(60):
-        r = g(p)
-        h = _FD * p
-        slope = 1.0 - (
-            deviatoric_stress(law, L, A, p + h)[..., 1, 1] - deviatoric_stress(law, L, A, p - h)[..., 1, 1]
-        ) / (2.0 * h)
-        if np.any(slope <= 0.0):
-            raise ValueError(
-                "no pressure gives the requested normal stress -T22: d(-T22)/dp = 1 - dτ22/dp <= 0 "
-                "(the normal stress falls as the pressure rises at this shear rate and fabric)"
-            )
-        step = r / slope
-        new = p - step
-        while np.any(new <= 0.0):  # keep p > 0
-            step = np.where(new <= 0.0, 0.5 * step, step)
-            new = p - step
-        p = new
-        if np.all(np.abs(step) <= 1e-14 * p):
-            return p
-    raise ValueError("pressure for the requested normal stress -T22 did not converge")
-
-
 def _plane_shear_tau12(law: StressLaw, A, p, gamma_dot: float, d: int, hold: str):
     L = simple_shear_gradient(gamma_dot, d)
     if hold == "T22":
-        p = _pressure_at_normal_stress(law, L, A, p)
+        p = confining_pressure(law, L, A, p)
     return deviatoric_stress(law, L, A, p)[..., 0, 1], p
 
 

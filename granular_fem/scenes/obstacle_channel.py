@@ -93,6 +93,7 @@ from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity
 from ..fem.domain import Domain
 from ..fem.transient import TimeStepping, TransientError, TransientFlow
 from ..friction import FrictionLaw, PowerLawFriction
+from ..parameters import THESIS_ETA
 from ..shape import GrainShape
 from ..stress import StressLaw
 
@@ -151,7 +152,7 @@ class ObstacleChannel:
     U: float = 1.0
     P: float = 1.0
     r_g: float = 0.5
-    eta: float = -0.26
+    eta: float = THESIS_ETA
     phi: float | None = None
     nu_weight: str = "unit"
     friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))

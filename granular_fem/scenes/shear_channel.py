@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from mpi4py import MPI
 
-from ..channel1d import channel_parameters
 from ..fem import NormalStress, SolverOptions, Velocity, rectangle
 from ..fem.domain import Domain
 from ..fem.transient import TimeStepping, TransientFlow
 from ..friction import ConstantFriction
+from ..parameters import THESIS_ETA, THESIS_PHI, channel_parameters
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields
@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 #: The thesis's 2-D parameters for r_g = 0.5 (Table 3.2): (φ_thesis, η).
-THESIS_R05 = (4.01, -0.26)
+THESIS_R05 = (THESIS_PHI, THESIS_ETA)
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class ShearChannel:
     Attributes:
         r_g: shape ratio (0 spheres).
         phi: φ in the library's normalisation; None takes
-            :func:`granular_fem.channel1d.channel_parameters` (the thesis's at
+            :func:`granular_fem.parameters.channel_parameters` (the thesis's at
             r_g = 0.5, 1 for spheres, a stated stand-in between).
         eta: η (= ν, thesis 3.11); None as for phi.
         nu_weight: "unit" (default) or "rate" (the thesis's |D| A^dev form).
