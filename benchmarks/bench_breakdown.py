@@ -138,9 +138,9 @@ def scene_flow(ny: int, nx: int, dt: float):
 
 def smooth_flow(dt: float):
     """The well-posed smooth start of the BDF-order test (power-law μ(I), 1 x 8 cells), after one step."""
-    from test_transient_channel import _smooth_start
+    from granular_fem.verification.smooth_start import smooth_start
 
-    return _smooth_start("bdf2", dt, dt)
+    return smooth_start("bdf2", dt, dt)
 
 
 def breakdown(

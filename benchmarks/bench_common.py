@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 FIGURES = ROOT / "docs" / "figures"
 RESULTS = ROOT / "results" / "benchmarks"
-for _p in (str(ROOT), str(BENCH), str(ROOT / "tests")):
+for _p in (str(ROOT), str(BENCH)):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 

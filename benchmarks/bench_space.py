@@ -1,11 +1,12 @@
 """Item 2: spatial work-precision: error against DOFs and against solve time, by element degree.
 
-Two steady verification cases with known solutions (the tests' reference code, imported):
+Two steady verification cases with known solutions (:mod:`granular_fem.verification`,
+the references the tests use):
 
-* Bagnold flow down an incline (``tests/test_steady_bagnold.py``): isotropic
+* Bagnold flow down an incline (``verification.bagnold``): isotropic
   Jop μ(I), analytic profile ``u ∝ h^{3/2} - (h - y)^{3/2}``; its surface
   singularity limits every degree to about O(h²) in L2.
-* Annular Couette (``tests/test_annular_couette.py``): power-law μ(I) between a
+* Annular Couette (``verification.annular_couette``): power-law μ(I) between a
   turning inner wall and a confining outer wall, semi-analytic solution
   (``AnnularCouette``), smooth (H^{4-ε}); unstructured gmsh meshes with
   second-order (curved) geometry.
@@ -33,51 +34,27 @@ def global_dofs(space) -> int:
 
 
 def bagnold_problem(ny: int, degree: int = 2, delta: float = 1e-4, initial_velocity: bool = True, comm=None):
-    """The Bagnold case of ``tests/test_steady_bagnold.py`` at any degree: (problem, initial state, error fn).
+    """The Bagnold case at any degree: (problem, initial state, error fn).
 
-    Same geometry, law, body force and boundary data as the test's ``solve_bagnold``
-    (which fixes the degree to 2); the relative L2 velocity error is computed
-    against the test's analytic profile at quadrature degree 2k + 6.
+    The problem is :func:`granular_fem.verification.bagnold.bagnold_flow` (the one
+    the test solves at degree 2); the relative L2 velocity error is computed
+    against the analytic profile at quadrature degree 2k + 6.
     """
-    import test_steady_bagnold as tb
     import ufl
     from dolfinx import fem
     from mpi4py import MPI
 
     from granular_fem import _compat as C
-    from granular_fem.fem import SolverOptions, SteadyFlow, Traction, Velocity, rectangle
-    from granular_fem.friction import JopFriction
-    from granular_fem.stress import StressLaw
+    from granular_fem.verification import bagnold as vb
 
     comm = comm or MPI.COMM_WORLD
-    H = tb.H
-    dom = rectangle(comm, 0.25, H, 2, ny)
-    law = StressLaw.isotropic(JopFriction(tb.MU_S, tb.MU_2, tb.I_0), d_g=tb.D_G, rho_s=1.0, delta=delta)
-    pg = tb.G * math.cos(tb.THETA)
-
-    def t_right(x):
-        p = pg * (H - x[1])
-        return ufl.as_vector([-p, math.tan(tb.THETA) * p])
-
-    def t_left(x):
-        p = pg * (H - x[1])
-        return ufl.as_vector([p, -math.tan(tb.THETA) * p])
-
-    problem = SteadyFlow(
-        dom,
-        law,
-        [Velocity("bottom", (0.0, 0.0)), Traction("right", t_right), Traction("left", t_left)],
-        body_force=(tb.G * math.sin(tb.THETA), -tb.G * math.cos(tb.THETA)),
-        density=1.0,
-        options=SolverOptions(degree=degree, p_min=1e-8),
-    )
-    problem.set_initial(
-        velocity=(lambda x: np.vstack([tb.u_exact(x[1]) * 0.5, 0 * x[0]])) if initial_velocity else None,
-        pressure=0.5 * pg,
-    )
+    problem = vb.bagnold_flow(ny, degree, delta=delta, initial_velocity=initial_velocity, comm=comm)
+    dom = problem.domain
+    H = vb.H
+    pg = vb.G * math.cos(vb.THETA)
     w0 = problem.w.x.array.copy()
     x = ufl.SpatialCoordinate(dom.mesh)
-    ue = 2.0 / 3.0 * tb.I_THETA / tb.D_G * math.sqrt(pg) * (H**1.5 - (H - x[1]) ** 1.5)
+    ue = 2.0 / 3.0 * vb.I_THETA / vb.D_G * math.sqrt(pg) * (H**1.5 - (H - x[1]) ** 1.5)
     dxq = ufl.dx(domain=dom.mesh, metadata={"quadrature_degree": 2 * degree + 6})
     v, _ = ufl.split(problem.w)
     err_form = C.form(((v[0] - ue) ** 2 + v[1] ** 2) * dxq)
@@ -97,33 +74,20 @@ def _reset(problem, w0):
 
 
 def annulus_problem(reference, h: float, degree: int = 2, comm=None):
-    """The annular Couette case of ``tests/test_annular_couette.py`` at any degree: (problem, w0, error)."""
-    import test_annular_couette as ta
+    """The annular Couette case at any degree: (problem, w0, error).
+
+    The problem is :func:`granular_fem.verification.annular_couette.annulus_flow`
+    (curved, second-order geometry).
+    """
     import ufl
     from mpi4py import MPI
 
     from granular_fem import _compat as C
-    from granular_fem.fem import NormalStress, SolverOptions, SteadyFlow, Traction, Velocity
-    from granular_fem.fem.meshes import annulus
+    from granular_fem.verification.annular_couette import annulus_flow
 
     comm = comm or MPI.COMM_WORLD
-    domain = annulus(comm, R_i=ta.R_I, R_o=ta.R_O, h=h, order=2)
-    tau_i = reference.tau_i
-
-    def inner_wall(x):
-        return np.vstack([-ta.U * x[1] / ta.R_I, ta.U * x[0] / ta.R_I])
-
-    def outer_shear(x):
-        r2 = x[0] ** 2 + x[1] ** 2
-        return -tau_i * ta.R_I**2 / r2 * ufl.as_vector([-x[1], x[0]]) / ufl.sqrt(r2)
-
-    problem = SteadyFlow(
-        domain,
-        ta.make_law(),
-        [Velocity("inner", inner_wall), NormalStress("outer", ta.P), Traction("outer", outer_shear)],
-        options=SolverOptions(degree=degree, p_min=1e-8),
-    )
-    problem.set_initial(velocity=lambda x: 0.5 * reference.velocity(x), pressure=ta.P)
+    problem = annulus_flow(reference, h, degree, order=2, comm=comm)
+    domain = problem.domain
     w0 = problem.w.x.array.copy()
     msh = domain.mesh
     X, weights = C.quadrature_points(msh, 2 * degree + 4)
@@ -163,7 +127,7 @@ def _measure(build, repeats: int) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    import test_annular_couette as ta
+    from granular_fem.verification import annular_couette as ta
 
     repeats = 3
     cases = {

@@ -10,7 +10,7 @@ for the constant velocity gradient), sampled finely.
 
 Methods (all the library's law):
 
-* the thesis's scheme (``benchmarks/thesis_fd.py``: collocated second-order
+* the thesis's scheme (``granular_fem/verification/thesis_fd.py``: collocated second-order
   differences, explicit Euler), on N = 4 intervals (the coarsest it accepts; the
   flow is homogeneous, so N does not change its error, only its cost) and on
   N = 16 (the FE scene's resolution), at step sizes from its largest stable
@@ -80,7 +80,7 @@ def fd_runs(N: int, t_ref, T_ref, P: float, min_error: float, max_cost: float, r
     """The thesis scheme on N intervals from its largest stable step down by factors of 4."""
     from dataclasses import replace
 
-    import thesis_fd as fd
+    from granular_fem.verification import thesis_fd as fd
 
     law, shape = _law()
     t_end = STRAIN  # γ̇ = 2V/H = 1
@@ -209,12 +209,11 @@ def _cheapest(rows, err: float, key: str = "cpu"):
 
 def run(quick: bool = False) -> dict:
     try:
-        import thesis_fd  # noqa: F401
-
         from granular_fem import channel1d  # noqa: F401
+        from granular_fem.verification import thesis_fd  # noqa: F401
     except ImportError as exc:
         raise RuntimeError(
-            f"item 4 needs benchmarks/thesis_fd.py and granular_fem/channel1d.py ({exc})"
+            f"item 4 needs granular_fem/verification/thesis_fd.py and granular_fem/channel1d.py ({exc})"
         ) from exc
     repeats = 3
     t_ref, T_ref, P = _exact(STRAIN)
@@ -297,9 +296,9 @@ def run(quick: bool = False) -> dict:
         "The thesis's own scene: the channel with the linear start (r_g = 0.5, Table 3.2 law, 'unit' "
         f"weight, constant μ = 0.4, δ = 1e-3) to strain {STRAIN:g}. Accuracy: max over the recorded "
         "times of |T12 - T12_exact|/P_wall; the exact history is the 0-D model (the flow stays "
-        "homogeneous). The thesis scheme (`benchmarks/thesis_fd.py`: collocated differences, explicit "
-        "Euler) runs from its largest stable step down by factors of 4; the FE solver at Δt = 0.1 and "
-        "0.05 (the history sampled at least every 0.1 of strain); `granular_fem.channel1d` at "
+        "homogeneous). The thesis scheme (`granular_fem/verification/thesis_fd.py`: collocated differences, "
+        "explicit Euler) runs from its largest stable step down by factors of 4; the FE solver at "
+        "Δt = 0.1 and 0.05 (the history sampled at least every 0.1 of strain); `granular_fem.channel1d` at "
         f"tolerances 1e-4 to 1e-10. Cost: CPU time of the time loop (median of {repeats}; wall times in "
         "the JSON).",
         "",

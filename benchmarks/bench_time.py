@@ -1,7 +1,7 @@
 """Item 3: temporal work-precision of the channel: error against Δt and against run time, BDF1 vs BDF2.
 
 * The smooth, well-posed inhomogeneous transient of
-  ``tests/test_transient_channel.py::_smooth_start`` (rate-dependent power-law
+  :func:`granular_fem.verification.smooth_start.smooth_start` (rate-dependent power-law
   μ(I), every point flowing, inertia mattering): error = max |v - v_ref| over
   the velocity DOFs at t_end, the reference a BDF2 run with a far smaller step
   (self-convergence, as in the test). The fabric's error (max over the DG
@@ -63,7 +63,7 @@ def _timed_smooth(scheme: str, dt: float, repeats: int, times=()):
     """
     import statistics
 
-    from test_transient_channel import _smooth_start
+    from granular_fem.verification.smooth_start import smooth_start
 
     walls, cpus, flow, states = [], [], None, {}
 
@@ -73,7 +73,7 @@ def _timed_smooth(scheme: str, dt: float, repeats: int, times=()):
 
     for _ in range(repeats):
         with run_clock() as spent:
-            flow = _smooth_start(scheme, dt, T_END, callback=record)
+            flow = smooth_start(scheme, dt, T_END, callback=record)
         walls.append(spent["wall"])
         cpus.append(spent["cpu"])
     return flow, statistics.median(walls), statistics.median(cpus), states
@@ -86,15 +86,15 @@ def relaxed_orders(divs, ref_div: int, t0: float = 0.05, duration: float = 0.2) 
     the solution from it is smooth; the runs restart from it with a BDF1 first
     step, like the raw start.
     """
-    from test_transient_channel import _smooth_start
+    from granular_fem.verification.smooth_start import smooth_start
 
-    relaxed = _smooth_start("bdf2", T_END / 256, t0)
+    relaxed = smooth_start("bdf2", T_END / 256, t0)
     horizon = relaxed.t + duration
-    ref = _smooth_start("bdf2", T_END / ref_div, horizon, relaxed_from=relaxed)
+    ref = smooth_start("bdf2", T_END / ref_div, horizon, relaxed_from=relaxed)
     v_ref, A_ref = ref.velocity().x.array, ref.fabric.values()
     rows = []
     for k in divs:
-        flow = _smooth_start("bdf2", T_END / k, horizon, relaxed_from=relaxed)
+        flow = smooth_start("bdf2", T_END / k, horizon, relaxed_from=relaxed)
         rows.append(
             {
                 "dt": T_END / k,
@@ -245,7 +245,7 @@ def run(quick: bool = False) -> dict:
         "## 3. Time: error against Δt and run time for the channel, BDF1 against BDF2",
         "",
         "The smooth, well-posed inhomogeneous transient of the BDF-order test "
-        "(`tests/test_transient_channel.py::_smooth_start`: power-law μ(I), r_g = 0.5, "
+        "(`granular_fem.verification.smooth_start`: power-law μ(I), r_g = 0.5, "
         f"8 cells across, t_end = {T_END:g} s). Error: max |v - v_ref| over the velocity DOFs at t_end; "
         f"reference: BDF2 at Δt = t_end/{ref_div}. Time: wall clock of `TransientFlow.run` "
         f"(median of {repeats}; the CPU times are in the table). The linear start of the channel scene "

@@ -17,14 +17,16 @@ import warnings
 
 import numpy as np
 
+from granular_fem.parameters import THESIS_ETA, THESIS_PHI_LIBRARY
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "benchmarks"
 FIGURES = ROOT / "docs" / "figures"
 DOC = ROOT / "docs" / "stability.md"
 
 #: Thesis 2-D values (Table 3.2) in the library's normalisation, at r_g = 0.5.
-PHI_05 = 4.01 / math.sqrt(2.0)
-ETA_05 = -0.26
+PHI_05 = THESIS_PHI_LIBRARY
+ETA_05 = THESIS_ETA
 
 
 def scaled_parameters(r_g: float) -> tuple[float, float]:

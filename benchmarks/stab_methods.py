@@ -151,39 +151,11 @@ def _fe_euler(quick: bool, h_max: float) -> dict:
 
 
 def _bagnold(ny: int, delta: float, **options):
-    """Bagnold flow down an incline from rest (the set-up of tests/test_steady_bagnold.py)."""
-    import ufl
-    from mpi4py import MPI
+    """Bagnold flow down an incline from rest (:func:`granular_fem.verification.bagnold.bagnold_flow`)."""
+    from granular_fem.verification.bagnold import H, bagnold_flow, u_exact
 
-    from granular_fem.fem import SolverOptions, SteadyFlow, Traction, Velocity, rectangle
-    from granular_fem.friction import JopFriction
-    from granular_fem.stress import StressLaw
-
-    theta, d_g, g, H = 0.43, 0.04, 1.0, 1.0
-    dom = rectangle(MPI.COMM_WORLD, 0.25, H, 2, ny)
-    law = StressLaw.isotropic(JopFriction(0.38, 0.64, 0.3), d_g=d_g, rho_s=1.0, delta=delta)
-    pg = g * math.cos(theta)
-
-    def t_right(x):
-        p = pg * (H - x[1])
-        return ufl.as_vector([-p, math.tan(theta) * p])
-
-    def t_left(x):
-        p = pg * (H - x[1])
-        return ufl.as_vector([p, -math.tan(theta) * p])
-
-    problem = SteadyFlow(
-        dom,
-        law,
-        [Velocity("bottom", (0.0, 0.0)), Traction("right", t_right), Traction("left", t_left)],
-        body_force=(g * math.sin(theta), -g * math.cos(theta)),
-        density=1.0,
-        options=SolverOptions(p_min=1e-8, **options),
-    )
-    problem.set_initial(pressure=0.5 * pg)
-    I_theta = 0.3 * (math.tan(theta) - 0.38) / (0.64 - math.tan(theta))
-    u_top = 2.0 / 3.0 * I_theta / d_g * math.sqrt(pg) * H**1.5
-    return problem, u_top
+    problem = bagnold_flow(ny, delta=delta, initial_velocity=False, **options)
+    return problem, float(u_exact(H))
 
 
 def _top_velocity(res) -> float:

@@ -12,32 +12,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from granular_fem.calibration import fit_by_shape, model_stress
 from granular_fem.scenes import calibration_box as cb
+from granular_fem.verification import synthetic_dem as GEN
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _generator():
-    path = REPO / "benchmarks" / "make_synthetic_dem.py"
-    spec = importlib.util.spec_from_file_location("make_synthetic_dem", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-GEN = _generator()
 PARAMS = GEN.SyntheticParameters()
 
 

@@ -1,4 +1,4 @@
-"""The 1-D channel reference (granular_fem.channel1d) and the thesis's FD scheme (benchmarks/thesis_fd.py).
+"""The 1-D channel reference (granular_fem.channel1d) and the thesis's FD scheme (verification.thesis_fd).
 
 Verification against independent results: the 0-D model (granular_fem.homogeneous)
 for the homogeneous linear start, hand formulas for spheres, the steady fabric
@@ -8,10 +8,7 @@ step limit of the explicit scheme.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import pathlib
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -32,12 +29,7 @@ from granular_fem.friction import ConstantFriction, JopFriction, PowerLawFrictio
 from granular_fem.homogeneous import HomogeneousConfig, ShearReversal, SimpleShear, run_homogeneous
 from granular_fem.shape import GrainShape
 from granular_fem.stress import StressLaw, deviatoric_stress
-
-_FD_PATH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "thesis_fd.py"
-_spec = importlib.util.spec_from_file_location("thesis_fd", _FD_PATH)
-thesis_fd = importlib.util.module_from_spec(_spec)
-sys.modules.setdefault("thesis_fd", thesis_fd)  # dataclasses look the module up
-_spec.loader.exec_module(thesis_fd)
+from granular_fem.verification import thesis_fd
 
 P_WALL = 0.1
 GAMMA_DOT = -2.0  # (V_top - V_bottom)/H of the thesis's walls, H = 1

@@ -7,8 +7,9 @@
   discretisation error to measure; with explicit Euler inside, the coupled
   scheme shows Euler's order.
 * A smooth inhomogeneous start (inertia matters, every point flowing, a
-  rate-dependent power-law μ(I) so the problem is well-posed): the temporal
-  order of BDF1 and BDF2 by self-convergence against a small-step solution.
+  rate-dependent power-law μ(I) so the problem is well-posed;
+  :mod:`granular_fem.verification.smooth_start`): the temporal order of BDF1
+  and BDF2 by self-convergence against a small-step solution.
 * r_g = 0 carries no fabric and reduces to isotropic μ(I).
 * The thesis's "rate" weight started from rest is detected as ill-posed.
 * 1 and 2 ranks give the same history.
@@ -18,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from granular_fem.verification.smooth_start import smooth_start, states_at
 
 pytestmark = pytest.mark.fem
 
@@ -125,68 +128,12 @@ def test_spheres_carry_no_fabric_and_give_mu_p():
     assert np.allclose(hist[:, 2], -cfg.P_wall, rtol=1e-9)
 
 
-def _smooth_start(scheme, dt, t_end, relaxed_from=None, callback=None):
-    """A well-posed inhomogeneous transient: rate-dependent μ(I), every point flowing.
-
-    The initial data (the velocity profile, p = 0.1, the isotropic fabric) are not
-    in balance: near the walls, where the shear rate is smallest and the power-law
-    μ(I)'s tangent viscosity largest, they launch a stiff initial layer (the first
-    interior velocity node accelerates at about 1 m/s², the wall shear rate falls
-    from 0.041 to 0.025 in 5 ms). With ``relaxed_from`` (a flow of the same set-up
-    run past that layer) the run starts from that flow's state and time instead.
-    """
-    from mpi4py import MPI
-
-    from granular_fem.fem import NormalStress, Velocity, rectangle
-    from granular_fem.fem.transient import TimeStepping, TransientFlow
-    from granular_fem.friction import PowerLawFriction
-    from granular_fem.shape import GrainShape
-    from granular_fem.stress import StressLaw, phi_from_thesis
-
-    H, length = 2.0, 0.25
-    dom = rectangle(MPI.COMM_WORLD, length, H, 1, 8)
-    law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), phi_from_thesis(4.01), -0.26, d_g=0.05)
-    walls = [Velocity("bottom", (1.0,), (0,)), Velocity("top", (-1.0,), (0,))]
-    flow = TransientFlow(
-        dom,
-        law,
-        walls + [NormalStress("bottom", 0.1), NormalStress("top", 0.1)],
-        TimeStepping(dt=dt, t_end=t_end, scheme=scheme),
-        shape=GrainShape(0.5),
-        periodic=("right", "left", (-length, 0.0)),
-    )
-    flow.set_initial(
-        velocity=lambda x: np.vstack([1 - x[1] + 0.3 * np.sin(np.pi * x[1]), 0 * x[0]]), pressure=0.1
-    )
-    if relaxed_from is not None:  # same mesh and spaces, so the same DOF layout
-        for dst in (flow.w, flow.w_n, flow.w_nm1):
-            dst.x.array[:] = relaxed_from.w.x.array
-        flow.fabric.set(relaxed_from.fabric.values())
-        flow.t = relaxed_from.t
-    flow.run(callback=callback)
-    return flow
-
-
-def _states_at(scheme, dt, t_end, times):
-    """(velocity DOFs, fabric) of the smooth start at the given times (on the step grid)."""
-    out = {}
-
-    def record(flow, info):
-        for t in times:
-            if abs(flow.t - t) < 1e-9:
-                out[t] = (flow.velocity().x.array.copy(), flow.fabric.values())
-
-    _smooth_start(scheme, dt, t_end, callback=record)
-    assert set(out) == set(times), (sorted(out), times)
-    return out
-
-
 @pytest.mark.parametrize("scheme, order", [("bdf1", 1.0), ("bdf2", 2.0)])
 def test_bdf_order_on_a_smooth_inhomogeneous_transient(scheme, order):
     t_end = 0.4
-    ref = _smooth_start("bdf2", t_end / 128, t_end).velocity().x.array
+    ref = smooth_start("bdf2", t_end / 128, t_end).velocity().x.array
     dts = [t_end / 4, t_end / 8, t_end / 16]
-    errors = [np.abs(_smooth_start(scheme, dt, t_end).velocity().x.array - ref).max() for dt in dts]
+    errors = [np.abs(smooth_start(scheme, dt, t_end).velocity().x.array - ref).max() for dt in dts]
     rates = np.diff(np.log(errors)) / np.diff(np.log(dts))
     assert np.all(rates > order - 0.2), (errors, rates)
 
@@ -205,11 +152,11 @@ def test_bdf2_fabric_order_on_the_smooth_transient():
     2.02; 1.86, 1.94).
     """
     t_end = 0.4
-    relaxed = _smooth_start("bdf2", t_end / 256, 0.05)
+    relaxed = smooth_start("bdf2", t_end / 256, 0.05)
     horizon = relaxed.t + 0.2
-    ref = _smooth_start("bdf2", t_end / 512, horizon, relaxed_from=relaxed)
+    ref = smooth_start("bdf2", t_end / 512, horizon, relaxed_from=relaxed)
     dts = [t_end / 16, t_end / 32, t_end / 64]
-    runs = [_smooth_start("bdf2", dt, horizon, relaxed_from=relaxed) for dt in dts]
+    runs = [smooth_start("bdf2", dt, horizon, relaxed_from=relaxed) for dt in dts]
     e_v = [np.abs(r.velocity().x.array - ref.velocity().x.array).max() for r in runs]
     e_A = [np.abs(r.fabric.values() - ref.fabric.values()).max() for r in runs]
     rates_v = np.diff(np.log(e_v)) / np.diff(np.log(dts))
@@ -219,14 +166,14 @@ def test_bdf2_fabric_order_on_the_smooth_transient():
 
     # from the raw initial data: the fabric keeps the first step's error, the velocity forgets it
     t1, t_short = t_end / 32, 0.1
-    ref_states = _states_at("bdf2", t_end / 1024, t_short, (t1, t_short))
-    states = _states_at("bdf2", t1, t_short, (t1, t_short))
+    ref_states = states_at("bdf2", t_end / 1024, t_short, (t1, t_short))
+    states = states_at("bdf2", t1, t_short, (t1, t_short))
     e_A1, e_Aend = (np.abs(states[t][1] - ref_states[t][1]).max() for t in (t1, t_short))
     e_v1, e_vend = (np.abs(states[t][0] - ref_states[t][0]).max() for t in (t1, t_short))
     assert e_A1 > 0.7 * e_Aend, (e_A1, e_Aend)
     assert e_vend < 0.3 * e_v1, (e_v1, e_vend)
     raw = [
-        np.abs(_states_at("bdf2", dt, t_short, (t_short,))[t_short][1] - ref_states[t_short][1]).max()
+        np.abs(states_at("bdf2", dt, t_short, (t_short,))[t_short][1] - ref_states[t_short][1]).max()
         for dt in dts
     ]
     rates_raw = np.diff(np.log(raw)) / np.diff(np.log(dts))
