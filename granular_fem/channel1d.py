@@ -116,7 +116,7 @@ from .stress import (
     dissipation_density,
     inertial_number_of,
 )
-from .validate import finite, positive
+from .validate import finite, integer, positive
 
 __all__ = [
     "STARTS",
@@ -243,11 +243,8 @@ class ChannelConfig:
         object.__setattr__(self, "max_step", positive(owner, "max_step", self.max_step, allow_inf=True))
         for name in ("v_bottom", "v_top"):
             object.__setattr__(self, name, finite(owner, name, getattr(self, name)))
-        for name, low in (("n_cells", 2), ("n_output", 2)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise ValueError(f"{owner}: {name} = {v!r} must be an integer >= {low}")
-            object.__setattr__(self, name, int(v))
+        for name in ("n_cells", "n_output"):
+            object.__setattr__(self, name, integer(owner, name, getattr(self, name), 2))
         if self.start not in STARTS:
             raise ValueError(
                 f"{owner}: start = {self.start!r} is unknown; valid: {', '.join(map(repr, STARTS))}"

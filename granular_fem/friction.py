@@ -29,13 +29,13 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import numbers
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .backend import NUMPY
+from .validate import finite
 
 __all__ = [
     "FrictionLaw",
@@ -75,20 +75,11 @@ def _quiet(xp):
     return contextlib.nullcontext()
 
 
-def _check_real(owner: str, name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a real number")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}: {name} = {value!r} must be finite (NaN and Inf are rejected)")
-    return value
-
-
 def _validate(law, rules: dict[str, tuple[str, object]]) -> None:
     """Check each field against (range description, predicate) and store it as a float."""
     owner = type(law).__name__
     for name, (valid, ok) in rules.items():
-        value = _check_real(owner, name, getattr(law, name))
+        value = finite(owner, name, getattr(law, name))
         if not ok(value):
             raise ValueError(f"{owner}: {name} = {value!r} is out of range; valid: {valid}")
         object.__setattr__(law, name, value)

@@ -58,6 +58,7 @@ from .stress import (
     dissipation_density,
     inertial_number_of,
 )
+from .validate import finite, integer, positive
 
 __all__ = [
     "VelocityGradientHistory",
@@ -96,11 +97,6 @@ def _check_dim(owner: str, dim) -> None:
         raise ValueError(f"{owner}: dim = {dim!r}; the dimension must be 2 or 3")
 
 
-def _check_rate(owner: str, name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a finite number")
-
-
 @dataclass(frozen=True)
 class SimpleShear:
     """Simple shear ``v = γ̇ x2 e1``: ``L = γ̇ e1⊗e2`` (γ̇ < 0 shears the other way).
@@ -114,7 +110,7 @@ class SimpleShear:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("SimpleShear", "gamma_dot", self.gamma_dot)
+        finite("SimpleShear", "gamma_dot", self.gamma_dot)
         _check_dim("SimpleShear", self.dim)
 
     def L(self, t: float) -> np.ndarray:
@@ -146,14 +142,14 @@ class ShearReversal:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("ShearReversal", "gamma_dot", self.gamma_dot)
+        finite("ShearReversal", "gamma_dot", self.gamma_dot)
         _check_dim("ShearReversal", self.dim)
         if self.gamma_dot == 0.0:
             raise ValueError("ShearReversal: gamma_dot must be non-zero")
         if (self.reversal_strain is None) == (self.reversal_time is None):
             raise ValueError("ShearReversal: give exactly one of reversal_strain and reversal_time")
         v = self.reversal_strain if self.reversal_time is None else self.reversal_time
-        _check_rate("ShearReversal", "reversal time/strain", v)
+        finite("ShearReversal", "reversal time/strain", v)
         if v <= 0.0:
             raise ValueError(f"ShearReversal: the reversal must come after t = 0 (got {v!r})")
 
@@ -189,7 +185,7 @@ class PlanarExtension:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("PlanarExtension", "rate", self.rate)
+        finite("PlanarExtension", "rate", self.rate)
         _check_dim("PlanarExtension", self.dim)
 
     def L(self, t: float) -> np.ndarray:
@@ -217,7 +213,7 @@ class RigidRotation:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("RigidRotation", "omega", self.omega)
+        finite("RigidRotation", "omega", self.omega)
         _check_dim("RigidRotation", self.dim)
 
     def L(self, t: float) -> np.ndarray:
@@ -314,27 +310,19 @@ class HomogeneousConfig:
         if not (callable(getattr(self.flow, "L", None)) and dim in (2, 3)):
             raise ValueError(f"HomogeneousConfig: flow = {self.flow!r} has no L(t) or a dim other than 2, 3")
         for name in ("t_end", "dt"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0:
-                raise ValueError(f"HomogeneousConfig: {name} = {v!r} must be a positive finite number (s)")
+            positive("HomogeneousConfig", name, getattr(self, name))
         if (self.pressure is None) == (self.wall_pressure is None):
             raise ValueError(
                 "HomogeneousConfig: give exactly one of pressure (imposed p) and wall_pressure "
                 "(confining stress T22 = -P_wall)"
             )
         if self.pressure is not None and not callable(self.pressure):
-            if not (
-                isinstance(self.pressure, (int, float)) and math.isfinite(self.pressure) and self.pressure > 0
-            ):
-                raise ValueError(f"HomogeneousConfig: pressure = {self.pressure!r} must be > 0 (Pa)")
+            positive("HomogeneousConfig", "pressure", self.pressure)
         if self.wall_pressure is not None:
-            w = self.wall_pressure
-            if not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
-                raise ValueError(f"HomogeneousConfig: wall_pressure = {w!r} must be > 0 (Pa)")
+            positive("HomogeneousConfig", "wall_pressure", self.wall_pressure)
         if self.method not in FABRIC_METHODS:
             raise ValueError(f"HomogeneousConfig: method = {self.method!r}; choose one of {FABRIC_METHODS}")
-        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
-            raise ValueError(f"HomogeneousConfig: substeps = {self.substeps!r} must be an integer >= 1")
+        integer("HomogeneousConfig", "substeps", self.substeps)
         if self.A0 is not None:
             A0 = np.array(self.A0, dtype=float)
             if A0.shape != (dim, dim):

@@ -18,6 +18,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from .validate import finite, positive
+
 if TYPE_CHECKING:
     from .fabric.model import NadlerFabric
 
@@ -61,9 +63,7 @@ class GrainShape:
         if self.psi is None:
             object.__setattr__(self, "psi", diffusion_parameter(r))
         for name in ("lam", "psi"):
-            v = getattr(self, name)
-            if not math.isfinite(v):
-                raise ValueError(f"GrainShape: {name} = {v!r} is not finite")
+            finite("GrainShape", name, getattr(self, name))
         if not -1.0 <= self.lam <= 1.0:
             raise ValueError(f"GrainShape: lam = {self.lam!r} is outside [-1, 1]")
         if self.psi < 0.0:
@@ -72,8 +72,7 @@ class GrainShape:
     @classmethod
     def from_aspect_ratio(cls, Q: float, **kwargs) -> GrainShape:
         """Shape from the aspect ratio Q = l/d > 0 (Q > 1 prolate, Q < 1 oblate)."""
-        if not math.isfinite(Q) or Q <= 0.0:
-            raise ValueError(f"GrainShape.from_aspect_ratio: Q = {Q!r} must be a positive finite number")
+        positive("GrainShape.from_aspect_ratio", "Q", Q)
         return cls(r_g=(Q - 1.0) / (Q + 1.0), **kwargs)
 
     @property

@@ -7,16 +7,17 @@ Mesh-free (NumPy only). Every frozen configuration dataclass calls these from
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable
 
 import numpy as np
 
-__all__ = ["real", "positive", "finite", "positive_int", "positive_fields"]
+__all__ = ["real", "positive", "finite", "integer", "positive_int", "positive_fields"]
 
 
 def real(owner: str, name: str, value) -> float:
     """``value`` as a float; a ValueError naming ``owner.name`` if it is not a real number."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{owner}: {name} = {value!r} must be a real number")
     return float(value)
 
@@ -35,6 +36,13 @@ def finite(owner: str, name: str, value) -> float:
     if not math.isfinite(value):
         raise ValueError(f"{owner}: {name} = {value!r} must be finite")
     return value
+
+
+def integer(owner: str, name: str, value, minimum: int = 1) -> int:
+    """``value`` an integer (int or NumPy integer, not a bool or a float) ≥ ``minimum``, as an int."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{owner}: {name} = {value!r} must be an integer >= {minimum}")
+    return int(value)
 
 
 def positive_int(owner: str, name: str, value) -> int:

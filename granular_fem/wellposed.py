@@ -56,6 +56,7 @@ from .confinement import confining_pressure
 from .friction import FrictionLaw, illposedness_coefficient
 from .kinematics import regularised_norm, simple_shear_gradient, strain_rate
 from .stress import StressLaw, deviatoric_stress
+from .validate import positive
 
 __all__ = [
     "barker_coefficient",
@@ -256,8 +257,7 @@ def shear_rate_sensitivity(
         A :class:`PlaneShearSensitivity`.
     """
     _check_hold(hold)
-    if not (math.isfinite(gamma_dot) and gamma_dot > 0.0):
-        raise ValueError(f"shear_rate_sensitivity: gamma_dot = {gamma_dot!r} must be positive and finite")
+    positive("shear_rate_sensitivity", "gamma_dot", gamma_dot)
     dim = _dim_of(A, d)
     A = None if A is None else np.asarray(A, dtype=float)
     tau12, p_state = _plane_shear_tau12(law, A, p, gamma_dot, dim, hold)

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from granular_fem.validate import finite, positive, positive_int
+from granular_fem.validate import finite, integer, positive, positive_int
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, True, "1", None])
@@ -35,3 +36,14 @@ def test_finite_refuses(bad):
     with pytest.raises(ValueError, match="Owner: v"):
         finite("Owner", "v", bad)
     assert finite("Owner", "v", -2.5) == -2.5
+
+
+@pytest.mark.parametrize("bad", [1, 0, -3, 2.0, 2.5, math.nan, True, np.float64(3.0), "3"])
+def test_integer_refuses(bad):
+    with pytest.raises(ValueError, match=r"Owner: n = .* must be an integer >= 2"):
+        integer("Owner", "n", bad, 2)
+
+
+def test_integer_accepts_numpy_integers():
+    assert integer("Owner", "n", np.int64(4), 2) == 4 and type(integer("Owner", "n", np.int64(4))) is int
+    assert integer("Owner", "n", 1) == 1

@@ -96,6 +96,7 @@ from ..friction import FrictionLaw, PowerLawFriction
 from ..parameters import THESIS_ETA
 from ..shape import GrainShape
 from ..stress import StressLaw
+from ..validate import positive_fields
 
 __all__ = [
     "ObstacleChannel",
@@ -166,22 +167,22 @@ class ObstacleChannel:
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
-        for name in (
-            "length",
-            "height",
-            "radius",
-            "U",
-            "P",
-            "d_g",
-            "delta",
-            "p_floor",
-            "density",
-            "h",
-            "h_obstacle",
-        ):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"ObstacleChannel: {name} = {v!r} must be a positive number")
+        positive_fields(
+            self,
+            (
+                "length",
+                "height",
+                "radius",
+                "U",
+                "P",
+                "d_g",
+                "delta",
+                "p_floor",
+                "density",
+                "h",
+                "h_obstacle",
+            ),
+        )
         R, xc = self.radius, self.centre_x
         if not (R < 0.5 * self.height and 5 * R <= xc <= self.length - 5 * R):
             raise ValueError(
