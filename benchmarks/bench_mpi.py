@@ -72,14 +72,15 @@ def worker(
     import granular_fem.fem.steady as steady_module
     from granular_fem.fem.steady import SolverOptions
     from granular_fem.friction import PowerLawFriction
+    from granular_fem.parameters import THESIS_ETA, THESIS_PHI_LIBRARY
     from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
     from granular_fem.shape import GrainShape
-    from granular_fem.stress import StressLaw, phi_from_thesis
+    from granular_fem.stress import StressLaw
 
     PETSc.Log.begin()
     comm = MPI.COMM_WORLD
     t_setup = time.perf_counter()
-    law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), phi_from_thesis(4.01), -0.26, d_g=0.05)
+    law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), THESIS_PHI_LIBRARY, THESIS_ETA, d_g=0.05)
     cfg = ShearedLayer(
         dim=2, gamma_dot=1.0, P_wall=0.1, height=1.0, length=float(length_ratio), n=n, periodic=periodic
     )

@@ -216,8 +216,9 @@ def _bdf_run(case: str, scheme: str, dt: float, t_end: float, ny: int):
     """The channel from rest; history per step. case: "power_law" (rate-dependent μ(I)) or "constant"."""
     from granular_fem.fem.transient import TimeStepping, TransientError
     from granular_fem.friction import PowerLawFriction
+    from granular_fem.parameters import THESIS_ETA, THESIS_PHI_LIBRARY
     from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
-    from granular_fem.stress import StressLaw, phi_from_thesis
+    from granular_fem.stress import StressLaw
 
     try:
         from stab_mesh import channel_flow
@@ -227,7 +228,7 @@ def _bdf_run(case: str, scheme: str, dt: float, t_end: float, ny: int):
     stepping = TimeStepping(dt=dt, t_end=t_end, scheme=scheme)
     if case == "power_law":
         law = StressLaw.thesis_2d(
-            PowerLawFriction(0.4, 1.0, 1.0), phi_from_thesis(4.01), -0.26, d_g=0.1, delta=1e-3
+            PowerLawFriction(0.4, 1.0, 1.0), THESIS_PHI_LIBRARY, THESIS_ETA, d_g=0.1, delta=1e-3
         )
         flow = channel_flow(law, SHAPE, ny, 1, stepping, "rest")
     else:

@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from ..parameters import THESIS_ETA, THESIS_PHI
+from ..parameters import THESIS_ETA, THESIS_PHI_LIBRARY
 
 __all__ = ["smooth_start", "states_at"]
 
@@ -53,13 +53,11 @@ def smooth_start(
     from ..fem.transient import TimeStepping, TransientFlow
     from ..friction import PowerLawFriction
     from ..shape import GrainShape
-    from ..stress import StressLaw, phi_from_thesis
+    from ..stress import StressLaw
 
     H, length = 2.0, 0.25
     dom = rectangle(MPI.COMM_WORLD, length, H, 1, 8)
-    law = StressLaw.thesis_2d(
-        PowerLawFriction(0.4, 0.6, 0.5), phi_from_thesis(THESIS_PHI), THESIS_ETA, d_g=0.05
-    )
+    law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), THESIS_PHI_LIBRARY, THESIS_ETA, d_g=0.05)
     walls = [Velocity("bottom", (1.0,), (0,)), Velocity("top", (-1.0,), (0,))]
     flow = TransientFlow(
         dom,
