@@ -17,7 +17,9 @@ def test_mesh_free_modules_import_no_dolfinx_or_petsc():
     code = (
         "import sys, granular_fem\n"
         "from granular_fem import backend, kinematics, shape, friction, stress, fabric, homogeneous, "
-        "calibration, wellposed, validate, channel1d\n"
+        "calibration, wellposed, validate, channel1d, confinement, parameters\n"
+        "from granular_fem.verification import (annular_couette, bagnold, smooth_start, synthetic_dem, "
+        "thesis_fd)\n"
         "bad = [m for m in ('dolfinx', 'petsc4py', 'ufl') if m in sys.modules]\n"
         "assert not bad, bad\n"
     )
