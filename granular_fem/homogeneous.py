@@ -44,24 +44,21 @@ Nadler's with λ = 0) no fabric is carried: A stays at its start, 1/d by default
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
+from .confinement import confining_pressure
 from .fabric import FABRIC_METHODS, FabricMethod, FabricModel, check_fabric, isotropic_fabric
-from .friction import ConstantFriction
 from .stress import (
-    NonDissipativeWarning,
     StressLaw,
     cauchy_stress,
-    deviatoric_stress,
     dissipation_density,
     inertial_number_of,
 )
-from .validate import is_real
+from .validate import finite, integer, positive
 
 __all__ = [
     "VelocityGradientHistory",
@@ -100,11 +97,6 @@ def _check_dim(owner: str, dim) -> None:
         raise ValueError(f"{owner}: dim = {dim!r}; the dimension must be 2 or 3")
 
 
-def _check_rate(owner: str, name: str, value) -> None:
-    if not is_real(value) or not math.isfinite(value):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a finite number")
-
-
 @dataclass(frozen=True)
 class SimpleShear:
     """Simple shear ``v = γ̇ x2 e1``: ``L = γ̇ e1⊗e2`` (γ̇ < 0 shears the other way).
@@ -118,7 +110,7 @@ class SimpleShear:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("SimpleShear", "gamma_dot", self.gamma_dot)
+        finite("SimpleShear", "gamma_dot", self.gamma_dot)
         _check_dim("SimpleShear", self.dim)
 
     def L(self, t: float) -> np.ndarray:
@@ -150,14 +142,14 @@ class ShearReversal:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("ShearReversal", "gamma_dot", self.gamma_dot)
+        finite("ShearReversal", "gamma_dot", self.gamma_dot)
         _check_dim("ShearReversal", self.dim)
         if self.gamma_dot == 0.0:
             raise ValueError("ShearReversal: gamma_dot must be non-zero")
         if (self.reversal_strain is None) == (self.reversal_time is None):
             raise ValueError("ShearReversal: give exactly one of reversal_strain and reversal_time")
         v = self.reversal_strain if self.reversal_time is None else self.reversal_time
-        _check_rate("ShearReversal", "reversal time/strain", v)
+        finite("ShearReversal", "reversal time/strain", v)
         if v <= 0.0:
             raise ValueError(f"ShearReversal: the reversal must come after t = 0 (got {v!r})")
 
@@ -193,7 +185,7 @@ class PlanarExtension:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("PlanarExtension", "rate", self.rate)
+        finite("PlanarExtension", "rate", self.rate)
         _check_dim("PlanarExtension", self.dim)
 
     def L(self, t: float) -> np.ndarray:
@@ -221,7 +213,7 @@ class RigidRotation:
     dim: int = 2
 
     def __post_init__(self) -> None:
-        _check_rate("RigidRotation", "omega", self.omega)
+        finite("RigidRotation", "omega", self.omega)
         _check_dim("RigidRotation", self.dim)
 
     def L(self, t: float) -> np.ndarray:
@@ -318,29 +310,19 @@ class HomogeneousConfig:
         if not (callable(getattr(self.flow, "L", None)) and dim in (2, 3)):
             raise ValueError(f"HomogeneousConfig: flow = {self.flow!r} has no L(t) or a dim other than 2, 3")
         for name in ("t_end", "dt"):
-            v = getattr(self, name)
-            if not is_real(v) or not math.isfinite(v) or v <= 0.0:
-                raise ValueError(f"HomogeneousConfig: {name} = {v!r} must be a positive finite number (s)")
+            positive("HomogeneousConfig", name, getattr(self, name))
         if (self.pressure is None) == (self.wall_pressure is None):
             raise ValueError(
                 "HomogeneousConfig: give exactly one of pressure (imposed p) and wall_pressure "
                 "(confining stress T22 = -P_wall)"
             )
         if self.pressure is not None and not callable(self.pressure):
-            if not (is_real(self.pressure) and math.isfinite(self.pressure) and self.pressure > 0):
-                raise ValueError(f"HomogeneousConfig: pressure = {self.pressure!r} must be > 0 (Pa)")
+            positive("HomogeneousConfig", "pressure", self.pressure)
         if self.wall_pressure is not None:
-            w = self.wall_pressure
-            if not (is_real(w) and math.isfinite(w) and w > 0):
-                raise ValueError(f"HomogeneousConfig: wall_pressure = {w!r} must be > 0 (Pa)")
+            positive("HomogeneousConfig", "wall_pressure", self.wall_pressure)
         if self.method not in FABRIC_METHODS:
             raise ValueError(f"HomogeneousConfig: method = {self.method!r}; choose one of {FABRIC_METHODS}")
-        if (
-            not isinstance(self.substeps, (int, np.integer))
-            or isinstance(self.substeps, bool)
-            or self.substeps < 1
-        ):
-            raise ValueError(f"HomogeneousConfig: substeps = {self.substeps!r} must be an integer >= 1")
+        integer("HomogeneousConfig", "substeps", self.substeps)
         if self.A0 is not None:
             A0 = np.array(self.A0, dtype=float)
             if A0.shape != (dim, dim):
@@ -409,70 +391,6 @@ def _time_grid(t_end: float, dt: float, breakpoints) -> np.ndarray:
             keep &= (np.abs(t - b) > snap) | (t == 0.0) | (t == t_end)
         t = np.unique(np.concatenate([t[keep], inner]))
     return t
-
-
-def _quiet_law(law: StressLaw, **changes) -> StressLaw:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NonDissipativeWarning)
-        return replace(law, **changes)
-
-
-def confining_pressure(
-    law: StressLaw, L, A, wall_pressure: float, tol: float = 1e-14, max_iter: int = 60
-) -> np.ndarray:
-    """Pressure p for which ``T22 = -p + τ22(p) = -P_wall`` (the channel's wall condition).
-
-    ``τ22 = p μ(I(p)) g22``, g22 = τ22 of the law with μ ≡ 1 at p = 1
-    (independent of p). For :class:`~granular_fem.friction.ConstantFriction`
-    ``p = P_wall/(1 - μ_s g22)``; otherwise Newton on
-    ``F(p) = p (1 - μ(I(p)) g22) - P_wall`` with ``I(p) = I(1) p^{-1/2}``,
-    ``F'(p) = 1 - g22 (μ - I μ'(I)/2)``, vectorised over the batch.
-
-    Args:
-        law: the stress law.
-        L: (n, d, d) or (d, d) velocity gradients (1/s).
-        A: fabrics of the same shape (or None for a law without fabric).
-        wall_pressure: P_wall (Pa), > 0.
-        tol: relative tolerance on F.
-        max_iter: Newton iteration limit.
-
-    Returns:
-        p (Pa), shape (n,) or () .
-
-    Raises:
-        ValueError: no positive pressure balances the wall stress (τ22/p ≥ 1), or
-            Newton did not converge.
-    """
-    L = np.asarray(L, dtype=float)
-    one = np.ones(L.shape[:-2])
-    g22 = deviatoric_stress(_quiet_law(law, friction=ConstantFriction(1.0)), L, A, one)[..., 1, 1]
-    P = float(wall_pressure)
-    if isinstance(law.friction, ConstantFriction):
-        denom = 1.0 - law.friction.mu_s * g22
-        if np.any(denom <= 0.0):
-            raise ValueError(
-                "confining_pressure: τ22/p = μ g22 >= 1, so no positive pressure gives T22 = -P_wall "
-                f"(min 1 - μ g22 = {float(np.min(denom)):.3g})"
-            )
-        return P / denom
-    I1 = inertial_number_of(law, L, one)
-    p = np.full(L.shape[:-2], P)
-    for _ in range(max_iter):
-        I = I1 / np.sqrt(p)
-        mu = law.friction.mu(I)
-        F = p * (1.0 - mu * g22) - P
-        if np.all(np.abs(F) <= tol * P):
-            return p
-        dF = 1.0 - g22 * (mu - 0.5 * I * law.friction.dmu_dI(I))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = F / dF
-        p_new = p - step
-        bad = ~np.isfinite(p_new) | (p_new <= 0.0)
-        p = np.where(bad, 0.5 * p, p_new)  # keep p > 0
-    raise ValueError(
-        f"confining_pressure: Newton did not converge in {max_iter} iterations "
-        f"(max |F|/P_wall = {float(np.max(np.abs(F))) / P:.3g}); τ22/p may exceed 1"
-    )
 
 
 def run_homogeneous(config: HomogeneousConfig) -> HomogeneousResult:

@@ -17,6 +17,7 @@ __all__ = [
     "real",
     "positive",
     "finite",
+    "integer",
     "positive_int",
     "index",
     "finite_vector",
@@ -54,6 +55,13 @@ def finite(owner: str, name: str, value) -> float:
     if not math.isfinite(value):
         raise ValueError(f"{owner}: {name} = {value!r} must be finite")
     return value
+
+
+def integer(owner: str, name: str, value, minimum: int = 1) -> int:
+    """``value`` an integer (int or NumPy integer, not a bool or a float) ≥ ``minimum``, as an int."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{owner}: {name} = {value!r} must be an integer >= {minimum}")
+    return int(value)
 
 
 def positive_int(owner: str, name: str, value) -> int:

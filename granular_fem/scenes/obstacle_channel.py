@@ -93,9 +93,10 @@ from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity, fields
 from ..fem.domain import Domain
 from ..fem.transient import TimeStepping, TransientError, TransientFlow
 from ..friction import FrictionLaw, PowerLawFriction
+from ..parameters import THESIS_ETA
 from ..shape import GrainShape
 from ..stress import StressLaw
-from ..validate import is_real
+from ..validate import positive_fields
 
 __all__ = [
     "ObstacleChannel",
@@ -152,7 +153,7 @@ class ObstacleChannel:
     U: float = 1.0
     P: float = 1.0
     r_g: float = 0.5
-    eta: float = -0.26
+    eta: float = THESIS_ETA
     phi: float | None = None
     nu_weight: str = "unit"
     friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
@@ -166,22 +167,22 @@ class ObstacleChannel:
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
-        for name in (
-            "length",
-            "height",
-            "radius",
-            "U",
-            "P",
-            "d_g",
-            "delta",
-            "p_floor",
-            "density",
-            "h",
-            "h_obstacle",
-        ):
-            v = getattr(self, name)
-            if not is_real(v) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"ObstacleChannel: {name} = {v!r} must be a positive number")
+        positive_fields(
+            self,
+            (
+                "length",
+                "height",
+                "radius",
+                "U",
+                "P",
+                "d_g",
+                "delta",
+                "p_floor",
+                "density",
+                "h",
+                "h_obstacle",
+            ),
+        )
         R, xc = self.radius, self.centre_x
         if not (R < 0.5 * self.height and 5 * R <= xc <= self.length - 5 * R):
             raise ValueError(
