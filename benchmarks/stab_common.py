@@ -8,7 +8,6 @@ Solver states are checked for finiteness where they are produced.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import pathlib
@@ -17,8 +16,14 @@ import warnings
 
 import numpy as np
 
+try:
+    import results_io
+except ImportError:  # imported as benchmarks.stab_common
+    from . import results_io
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "benchmarks"
+RAW = ROOT / "results" / "raw"
 FIGURES = ROOT / "docs" / "figures"
 DOC = ROOT / "docs" / "stability.md"
 
@@ -61,13 +66,16 @@ def _clean(obj):
     return obj
 
 
-def write_json(name: str, data: dict, quick: bool) -> pathlib.Path:
-    """Write results/benchmarks/stability_<name>[_quick].json (NaN refused)."""
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / f"stability_{name}{'_quick' if quick else ''}.json"
-    data = {"benchmark": f"stability_{name}", "quick": quick, **data}
-    path.write_text(json.dumps(_clean(data), indent=1, allow_nan=False) + "\n")
-    return path
+def write_json(name: str, data: dict, quick: bool, raw: bool = False) -> pathlib.Path:
+    """Write results/benchmarks/stability_<name>[_quick].json, or with ``raw`` results/raw/ (NaN refused).
+
+    The committed file holds what docs/stability.md quotes (``results_io.dumps``); the raw
+    file, on one line in the ignored folder results/raw, the full result with its series.
+    """
+    folder = RAW if raw else RESULTS
+    path = folder / f"stability_{name}{'_quick' if quick else ''}.json"
+    data = _clean({"benchmark": f"stability_{name}", "quick": quick, **data})
+    return (results_io.write_raw if raw else results_io.write_summary)(path, data)
 
 
 def plt():

@@ -415,7 +415,11 @@ def summarise(res: dict) -> dict:
         "writer "
         f"refuses a NaN field ({met['d'].get('error', 'not refused!')})."
     )
-    return {"verdicts": v, "item8": s8, "item9": s9}
+    # the stretches read the growth rates of every k (results/raw): the report quotes these
+    stretches = {
+        name: interior_stretches(c, hom_an["k"], hom_an["strain"]) for name, c in hom_an["cases"].items()
+    }
+    return {"verdicts": v, "item8": s8, "item9": s9, "interior_stretches": stretches}
 
 
 def _bdf_verdict(c: dict) -> str:

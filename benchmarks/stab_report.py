@@ -340,12 +340,9 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
             rows,
         )
     )
-    from stab_doc import interior_stretches
-
-    hom_an = res["homogeneous"]["analytic"]
     rows = []
-    for name, c in an.items():
-        for x in interior_stretches(c, hom_an["k"], hom_an["strain"]):
+    for name in an:
+        for x in summary["interior_stretches"][name]:
             rows.append(
                 [name, x["kind"], f"{f(x['strain'][0])}–{f(x['strain'][1])}"]
                 + [f(v_) for v_ in x["max_real_sigma"]]

@@ -13,14 +13,16 @@
     continuation, BDF1/BDF2 at large Δt, and the NaN guard of the writer
     (``stab_methods.py``).
 
-Writes ``results/benchmarks/stability_{maps,homogeneous,mesh,methods,summary}.json``,
-the charts ``docs/figures/stab_*.png`` and ``docs/stability.md``. ``--quick`` (under a
-minute) runs reduced versions and writes ``stability_*_quick.json``, its charts and
-its report into one folder outside the repository (a new temporary folder, or
-``--out DIR``), so that the committed results and report are not touched.
-``--doc-only`` rebuilds docs/stability.md from the full JSON files.
+Writes ``results/benchmarks/stability_{maps,homogeneous,mesh,methods,summary}.json``
+(what the report quotes, committed), ``results/raw/stability_*.json`` (the full results
+with their series, ignored by git), the charts ``docs/figures/stab_*.png`` and
+``docs/stability.md``. ``--quick`` (under a minute) runs reduced versions and writes
+``stability_*_quick.json``, its charts and its report into one folder outside the
+repository (a new temporary folder, or ``--out DIR``), so that the committed results
+and report are not touched. ``--from-results`` (alias ``--doc-only``) rebuilds
+docs/stability.md from the committed summaries.
 
-Run: ``.venv/bin/python benchmarks/stability.py [--quick | --doc-only]``;
+Run: ``.venv/bin/python benchmarks/stability.py [--quick | --from-results]``;
 ``main(quick=...)`` is what ``benchmarks/run_all.py`` calls.
 """
 
@@ -41,6 +43,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
+import results_io  # noqa: E402
 import stab_common as common  # noqa: E402
 import stab_doc  # noqa: E402
 
@@ -97,15 +100,27 @@ def compute(quick: bool, figures: pathlib.Path) -> dict:
     return out
 
 
+NAMES = ("maps", "homogeneous", "mesh", "methods")
+
+
+def _render(figures_rel: str):
+    return lambda res, summary: stab_doc.report(res, summary, figures_rel=figures_rel)
+
+
 def main(quick: bool = False, out: pathlib.Path | None = None) -> dict:
-    """Run the stability benchmark; write the JSON files, charts and the report.
+    """Run the stability benchmark; write the results, charts and the report.
+
+    The full results (with every series) go on one line to ``results/raw/stability_*.json``
+    (ignored by git); ``results/benchmarks/stability_*.json`` keep the values the report
+    reads (found by ``results_io.quoted``, checked to give the same report), from which
+    ``--from-results`` rebuilds docs/stability.md.
 
     Args:
         quick: reduced runs; everything goes to ``out`` (default: a new temporary
-            folder): ``out/results/stability_*_quick.json``, ``out/figures``,
+            folder): ``out/results/stability_*_quick.json``, ``out/raw``, ``out/figures``,
             ``out/figures/stability.md``.
         out: the folder of a quick run (ignored by a full run, which writes
-            results/benchmarks, docs/figures and docs/stability.md).
+            results/benchmarks, results/raw, docs/figures and docs/stability.md).
 
     Returns:
         The summary (headline numbers, verdicts, wall times).
@@ -115,6 +130,7 @@ def main(quick: bool = False, out: pathlib.Path | None = None) -> dict:
     if quick:
         out = pathlib.Path(out) if out is not None else pathlib.Path(tempfile.mkdtemp(prefix="stab_quick_"))
         common.RESULTS = out / "results"
+        common.RAW = out / "raw"
         figures = out / "figures"
     else:
         figures = common.FIGURES
@@ -123,24 +139,28 @@ def main(quick: bool = False, out: pathlib.Path | None = None) -> dict:
     summary["wall_time_s"] = round(time.perf_counter() - t0, 1)
     summary["load_average_start_end"] = [load0, os.getloadavg()[0]]
     summary["timings"] = res["timings"]
-    for name in ("maps", "homogeneous", "mesh", "methods"):
-        common.write_json(name, res[name], quick)
-    common.write_json("summary", summary, quick)
+    summary = _round_trip(summary)
+    for name in NAMES:
+        common.write_json(name, res[name], quick, raw=True)
+    common.write_json("summary", summary, quick, raw=True)
+    render = _render("figures" if not quick else str(figures))
+    text, parts = results_io.quoted(render, {k: res[k] for k in NAMES}, summary)
+    if render(*parts) != text:
+        raise RuntimeError("the values recorded as read do not rebuild docs/stability.md (results_io.quoted)")
+    for name in NAMES:
+        common.write_json(name, parts[0][name], quick)
+    common.write_json("summary", parts[1], quick)
     doc = figures / "stability.md" if quick else common.DOC
-    doc.write_text(stab_doc.report(res, summary, figures_rel="figures" if not quick else str(figures)))
+    doc.write_text(text)
     summary["report"] = str(doc)
     return summary
 
 
-def doc_only() -> None:
-    """Rebuild docs/stability.md from the full JSON files (no computation)."""
-    res = {}
-    for name in ("maps", "homogeneous", "mesh", "methods", "summary"):
-        res[name] = json.loads((common.RESULTS / f"stability_{name}.json").read_text())
-    summary = stab_doc.summarise(res)
-    summary.update({k: res["summary"][k] for k in ("wall_time_s", "load_average_start_end", "timings")})
-    common.write_json("summary", summary, False)
-    common.DOC.write_text(stab_doc.report(res, summary, figures_rel="figures"))
+def from_results() -> str:
+    """docs/stability.md from the committed summaries results/benchmarks/stability_*.json."""
+    res = {name: json.loads((common.RESULTS / f"stability_{name}.json").read_text()) for name in NAMES}
+    summary = json.loads((common.RESULTS / "stability_summary.json").read_text())
+    return _render("figures")(res, summary)
 
 
 if __name__ == "__main__":
@@ -148,13 +168,18 @@ if __name__ == "__main__":
     ap.add_argument(
         "--quick", action="store_true", help="reduced runs (< 1 minute); report to a temporary folder"
     )
-    ap.add_argument("--doc-only", action="store_true", help="rebuild docs/stability.md from the JSON files")
+    ap.add_argument(
+        "--from-results",
+        "--doc-only",
+        action="store_true",
+        help="rebuild docs/stability.md from results/benchmarks/stability_*.json (no computation)",
+    )
     ap.add_argument(
         "--out", type=pathlib.Path, help="--quick only: the folder for its results, charts, report"
     )
     args = ap.parse_args()
-    if args.doc_only:
-        doc_only()
+    if args.from_results:
+        common.DOC.write_text(from_results())
         print(f"wrote {common.DOC}")
     else:
         s = main(quick=args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1", out=args.out)
