@@ -10,7 +10,6 @@ per-core work). Each item says which clock its conclusion uses.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import statistics
@@ -28,9 +27,12 @@ ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 FIGURES = ROOT / "docs" / "figures"
 RESULTS = ROOT / "results" / "benchmarks"
+RAW = ROOT / "results" / "raw"
 for _p in (str(ROOT), str(BENCH), str(ROOT / "tests")):
     if _p not in sys.path:
         sys.path.insert(0, _p)
+
+import results_io  # noqa: E402
 
 DPI = 100
 
@@ -173,11 +175,17 @@ def _jsonable(obj):
 
 
 def save_json(name: str, data: dict) -> Path:
-    """Write results/benchmarks/<name>.json (NumPy values converted; inf/nan as strings)."""
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / f"{name}.json"
-    path.write_text(json.dumps(_jsonable(data), indent=1))
-    return path
+    """Write results/benchmarks/<name>.json without ``data``, and with it results/raw/<name>.json.
+
+    NumPy values are converted, inf/nan become strings. The committed file holds
+    what docs/benchmarks.md quotes (``results_io.dumps``); the item's ``data`` (its
+    series and tables) go on one line to the ignored folder results/raw.
+    """
+    data = _jsonable(data)
+    if "data" in data:
+        results_io.write_raw(RAW / f"{name}.json", data)
+        data = {k: v for k, v in data.items() if k != "data"}
+    return results_io.write_summary(RESULTS / f"{name}.json", data)
 
 
 def g(v, digits: int = 3) -> str:

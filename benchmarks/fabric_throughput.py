@@ -27,7 +27,6 @@ Run: ``python3 benchmarks/fabric_throughput.py [--quick]``.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -310,9 +309,9 @@ def main() -> None:
             "scipy_speedup_rk4_min": min(r["speedup"] for r in cmp_rows if r["ours_integrator"] == "rk4"),
         },
     }
-    out = ROOT / "results" / "benchmarks" / "fabric_throughput.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
+    from results_io import write_summary  # benchmarks/ is on the path (script or bench_fabric)
+
+    out = write_summary(ROOT / "results" / "benchmarks" / "fabric_throughput.json", result)
 
     title = "quick, 10^5 points" if quick else "10^6 points"
     print(

@@ -28,12 +28,23 @@ def _scalar(x: Any) -> bool:
     return not isinstance(x, (dict, list, tuple))
 
 
+#: the longest dict of scalars written on one line by :func:`dumps`
+ROW = 400
+
+
 def dumps(obj: Any, indent: int = 1, _level: int = 0) -> str:
-    """JSON with one dict key per line and each list of scalars on one line (``allow_nan=False``)."""
+    """JSON with one dict key per line, each list of scalars and each short dict of scalars on one line.
+
+    ``allow_nan=False``: the callers store ±inf and NaN as strings or null.
+    """
     pad, inner = " " * (indent * _level), " " * (indent * (_level + 1))
     if isinstance(obj, dict):
         if not obj:
             return "{}"
+        if all(_scalar(v) for v in obj.values()):  # a table row, a small record
+            line = json.dumps(obj, allow_nan=False, ensure_ascii=False)
+            if len(line) <= ROW:
+                return line
         items = [f"{inner}{json.dumps(str(k))}: {dumps(v, indent, _level + 1)}" for k, v in obj.items()]
         return "{\n" + ",\n".join(items) + "\n" + pad + "}"
     if isinstance(obj, (list, tuple)):
