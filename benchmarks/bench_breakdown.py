@@ -10,7 +10,7 @@ XDMF output). The pieces are timed without touching the package:
   assembly), ``SNESJacobianEval`` (Jacobian assembly and the periodic
   reduction PᵀJP), ``KSPSolve`` (MUMPS factorisation and solve), ``SNESSolve``;
 * ``time.perf_counter`` wrappers, installed on the flow's objects for the run
-  (instance attributes; ``granular_fem.fem.transient.advance_fabric`` patched
+  (instance attributes; the fabric model's ``advance`` patched
   and restored): the fabric update (L at the DG nodes, the exponential
   update, reading and writing A), the per-step diagnostics (dissipation,
   roughness), the record callback, ``XDMFSeries.write``.
@@ -77,15 +77,14 @@ class Clock:
 
 
 @contextlib.contextmanager
-def patched_advance(clock: Clock):
-    import granular_fem.fem.transient as tr
-
-    original = tr.advance_fabric
-    tr.advance_fabric = clock.wrap("fabric: exponential update", original)
+def patched_advance(clock: Clock, flow):
+    model = type(flow.fabric_model)  # the class: a frozen model takes no instance attribute
+    original = model.advance
+    model.advance = clock.wrap("fabric: exponential update", original)
     try:
         yield
     finally:
-        tr.advance_fabric = original
+        model.advance = original
 
 
 def stokes_baseline(flow, repeats: int) -> dict:
@@ -185,7 +184,7 @@ def breakdown(
         writer = XDMFSeries(Path(tmp) / "bench.xdmf", flow.domain.mesh, fields)
         writer.write(0.0)
     steps, degraded = [], []
-    with patched_advance(clock):
+    with patched_advance(clock, flow):
         for k in range(n_steps + 1):
             e0 = _events()
             c0 = time.process_time()

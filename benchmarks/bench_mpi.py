@@ -69,7 +69,6 @@ def worker(
     from mpi4py import MPI
     from petsc4py import PETSc
 
-    import granular_fem.fem.steady as steady_module
     from granular_fem.fem.steady import SolverOptions
     from granular_fem.friction import PowerLawFriction
     from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
@@ -113,7 +112,8 @@ def worker(
 
         return wrapped
 
-    steady_module.steady_fabric = cpu_wrap("fabric: steady A at the nodes", steady_module.steady_fabric)
+    model = type(problem.fabric_model)  # the class: a frozen model takes no instance attribute
+    model.steady = cpu_wrap("fabric: steady A at the nodes", model.steady)
     problem.fabric.velocity_gradient = cpu_wrap("fabric: L at the nodes", problem.fabric.velocity_gradient)
     newton_solve = cpu_wrap("Newton solves", problem.solver.solve)
     lin_its = [0]

@@ -130,12 +130,8 @@ def _stored(key: str, quick: bool) -> dict | None:
     return data if data.get("item") == key else None
 
 
-def write_document(results: dict, quick: bool, doc: Path, run_line: str) -> None:
-    """docs/benchmarks.md: docs/templates/benchmarks.md.in filled with the tables and sections.
-
-    The run line is stored with the results (``benchmarks_md.json``) so that
-    ``--from-results`` writes the same document.
-    """
+def document(results: dict, quick: bool, run_line: str) -> str:
+    """The text of docs/benchmarks.md: docs/templates/benchmarks.md.in filled with the tables and sections."""
     machine = next((r.get("machine") for r in results.values() if r and r.get("machine")), None)
     head = []
     if machine:
@@ -162,7 +158,7 @@ def write_document(results: dict, quick: bool, doc: Path, run_line: str) -> None
             f"{g(res['elapsed_wall_s'])} | {g(la[0])} → {g(la[1])} |"
         )
     sections = "\n\n".join(res["markdown"].rstrip() for res in results.values() if res is not None)
-    text = fill(
+    return fill(
         "benchmarks.md.in",
         quick_flag=" --quick" if quick else "",
         machine_and_run="".join(line + "\n" for line in head),
@@ -170,16 +166,20 @@ def write_document(results: dict, quick: bool, doc: Path, run_line: str) -> None
         runs="\n".join(runs),
         sections=sections,
     )
+
+
+def write_document(results: dict, quick: bool, doc: Path, run_line: str) -> None:
+    """Write :func:`document` to ``doc``, and its run line to ``benchmarks_md.json`` (for --from-results)."""
     doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text(text)
+    doc.write_text(document(results, quick, run_line))
     save_json("benchmarks_md" + ("_quick" if quick else ""), {"quick": quick, "run_line": run_line})
 
 
-def from_results(doc: Path) -> None:
-    """Rebuild docs/benchmarks.md from the committed summaries results/benchmarks/*.json (no run)."""
+def from_results() -> str:
+    """docs/benchmarks.md from the committed summaries results/benchmarks/*.json (no run)."""
     stored = bench_common.RESULTS / "benchmarks_md.json"
     run_line = json.loads(stored.read_text())["run_line"] if stored.exists() else ""
-    write_document({key: _stored(key, False) for key in ITEMS}, False, doc, run_line)
+    return document({key: _stored(key, False) for key in ITEMS}, False, run_line)
 
 
 def run_stability(quick: bool, out: Path | None = None) -> tuple[str, bool]:
@@ -225,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.from_results:
         if quick or args.only:
             ap.error("--from-results rebuilds the committed document alone (no --quick, no --only)")
-        from_results(ROOT / "docs" / "benchmarks.md")
+        (ROOT / "docs" / "benchmarks.md").write_text(from_results())
         say(f"written {ROOT / 'docs' / 'benchmarks.md'} from {bench_common.RESULTS}")
         return 0
     t0 = time.perf_counter()
