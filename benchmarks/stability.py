@@ -20,9 +20,11 @@ with their series, ignored by git), the charts ``docs/figures/stab_*.png`` and
 ``stability_*_quick.json``, its charts and its report into one folder outside the
 repository (a new temporary folder, or ``--out DIR``), so that the committed results
 and report are not touched. ``--from-results`` (alias ``--doc-only``) rebuilds
-docs/stability.md from the committed summaries.
+docs/stability.md from the committed summaries; ``--from-raw`` rebuilds the summaries
+and the report from ``results/raw`` (after a change to the report's code, where the
+full run was made).
 
-Run: ``.venv/bin/python benchmarks/stability.py [--quick | --from-results]``;
+Run: ``.venv/bin/python benchmarks/stability.py [--quick | --from-results | --from-raw]``;
 ``main(quick=...)`` is what ``benchmarks/run_all.py`` calls.
 """
 
@@ -143,17 +145,39 @@ def main(quick: bool = False, out: pathlib.Path | None = None) -> dict:
     for name in NAMES:
         common.write_json(name, res[name], quick, raw=True)
     common.write_json("summary", summary, quick, raw=True)
-    render = _render("figures" if not quick else str(figures))
+    doc = figures / "stability.md" if quick else common.DOC
+    _write(res, summary, quick, "figures" if not quick else str(figures), doc)
+    summary["report"] = str(doc)
+    return summary
+
+
+def _write(res: dict, summary: dict, quick: bool, figures_rel: str, doc: pathlib.Path) -> None:
+    """Write the summaries (the values the report reads) and the report."""
+    render = _render(figures_rel)
     text, parts = results_io.quoted(render, {k: res[k] for k in NAMES}, summary)
     if render(*parts) != text:
         raise RuntimeError("the values recorded as read do not rebuild docs/stability.md (results_io.quoted)")
     for name in NAMES:
         common.write_json(name, parts[0][name], quick)
     common.write_json("summary", parts[1], quick)
-    doc = figures / "stability.md" if quick else common.DOC
     doc.write_text(text)
-    summary["report"] = str(doc)
-    return summary
+
+
+def from_raw() -> None:
+    """Summaries and docs/stability.md again from results/raw (after a change to the report's code).
+
+    The raw files exist where the full benchmark ran; the wall times are those of that run.
+    """
+
+    def load(name: str) -> dict:
+        data = json.loads((common.RAW / f"stability_{name}.json").read_text())
+        return {k: v for k, v in data.items() if k not in ("benchmark", "quick")}
+
+    res = {name: load(name) for name in NAMES}
+    run = load("summary")
+    summary = stab_doc.summarise(res)
+    summary.update({k: run[k] for k in ("wall_time_s", "load_average_start_end", "timings")})
+    _write(res, _round_trip(summary), False, "figures", common.DOC)
 
 
 def from_results() -> str:
@@ -175,12 +199,20 @@ if __name__ == "__main__":
         help="rebuild docs/stability.md from results/benchmarks/stability_*.json (no computation)",
     )
     ap.add_argument(
+        "--from-raw",
+        action="store_true",
+        help="rebuild the summaries and docs/stability.md from results/raw (no computation)",
+    )
+    ap.add_argument(
         "--out", type=pathlib.Path, help="--quick only: the folder for its results, charts, report"
     )
     args = ap.parse_args()
     if args.from_results:
         common.DOC.write_text(from_results())
         print(f"wrote {common.DOC}")
+    elif args.from_raw:
+        from_raw()
+        print(f"wrote {common.DOC} and the summaries from {common.RAW}")
     else:
         s = main(quick=args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1", out=args.out)
         print(json.dumps(s.get("verdicts", {}), indent=1))
