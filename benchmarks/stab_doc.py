@@ -419,7 +419,17 @@ def summarise(res: dict) -> dict:
     stretches = {
         name: interior_stretches(c, hom_an["k"], hom_an["strain"]) for name, c in hom_an["cases"].items()
     }
-    return {"verdicts": v, "item8": s8, "item9": s9, "interior_stretches": stretches}
+    mesh = res["mesh"]
+    runs_d = {**mesh["D"]["vs_nx"], **mesh["D"]["vs_ny"], **mesh["D"].get("vs_rho_P", {})}
+    runs_d.update({k: r for k, r in mesh["D"].items() if k.startswith("spheres")})
+    series = {  # the ends of the per-step series that the report quotes
+        "C_final_wall_T12_over_P": {
+            label: {ny: r["wall_T12_over_P"][-1] for ny, r in rr.items()} for label, rr in mesh["C"].items()
+        },
+        "B_max_roughness": {ny: float(np.max(r["roughness"])) for ny, r in mesh["B"].items()},
+        "D_max_roughness": {key: float(np.max(r["roughness"])) for key, r in runs_d.items()},
+    }
+    return {"verdicts": v, "item8": s8, "item9": s9, "interior_stretches": stretches, "series": series}
 
 
 def _bdf_verdict(c: dict) -> str:

@@ -212,7 +212,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
                 f(r["t_stop"]),
                 f(r.get("growth_rate_roughness_clean")),
                 f(r.get("strain_R_above_1e-6")),
-                f(np.max(r["roughness"])),
+                f(summary["series"]["B_max_roughness"][ny]),
                 _first_line(r["error"], 160),
             ]
         )
@@ -271,7 +271,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
                     ny,
                     f(r["h"]),
                     r["status"],
-                    f(r["wall_T12_over_P"][-1], 4),
+                    f(summary["series"]["C_final_wall_T12_over_P"][label][ny], 4),
                     f(r["band_width"]),
                     f(r["band_width"] / r["h"]),
                 ]
@@ -467,9 +467,12 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         "between 1e-12 and 1e-4):\n"
     )
     rows = []
-    scaled = {f"16x2, {k.replace('_', ', ')}": r for k, r in D.get("vs_rho_P", {}).items()}
-    for key, r in {**D["vs_nx"], **D["vs_ny"], **scaled}.items():
-        rows.append([key, f(r["growth_rate_max_v2"]), r["status"], f(r["t_stop"]), f(np.max(r["roughness"]))])
+    max_r = summary["series"]["D_max_roughness"]
+    for key, r in {**D["vs_nx"], **D["vs_ny"]}.items():
+        rows.append([key, f(r["growth_rate_max_v2"]), r["status"], f(r["t_stop"]), f(max_r[key])])
+    for key, r in D.get("vs_rho_P", {}).items():
+        label = f"16x2, {key.replace('_', ', ')}"
+        rows.append([label, f(r["growth_rate_max_v2"]), r["status"], f(r["t_stop"]), f(max_r[key])])
     for key in (k for k in D if k.startswith("spheres")):
         r = D[key]
         rows.append(
@@ -478,7 +481,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
                 f(r["growth_rate_max_v2"]),
                 r["status"],
                 f(r["t_stop"]),
-                f(np.max(r["roughness"])),
+                f(max_r[key]),
             ]
         )
     add(
