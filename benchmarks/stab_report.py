@@ -19,7 +19,9 @@ def _first_line(msg, n: int = 240) -> str:
 
 
 def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a report, read top to bottom
-    """Assemble the report."""
+    """Fill docs/templates/stability.md.in: the template holds the headings and the fixed
+    paragraphs; each ``cut(name)`` below ends the generated lines of the field ``{name}``.
+    """
     v = summary["verdicts"]
     s8, s9 = summary["item8"], summary["item9"]
     t = summary.get("timings", {})
@@ -41,7 +43,6 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
 
     # ------------------------------------------------------------------ 8
     m = res["maps"]
-    add("### The isotropic μ(I) law: Barker et al. (2015)\n")
     add(f"![C(I)]({fig}/stab_barker.png)\n")
     rows = []
     for e in m["barker"]["laws"].values():
@@ -58,24 +59,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         f"{f(s8['barker_gray_intervals'][-1][1])} (its μ_∞ I term makes it ill-posed beyond), with "
         f"I_1^N = {f(s8['I_1N'], 4)}.\n"
     )
-    add("### The anisotropic 2-D law over (I, r_g)\n")
-    add(
-        "State: simple shear L = γ̇ e1⊗e2, γ̇ = γ̇_ref = 1, p = 1, ρ_s = 1, d_g = I (so the inertial "
-        "number is I), "
-        "δ = 1e-6, the steady fabric A_ss(r_g) of simple shear; φ = 1 + (r_g/0.5)(2.836 - 1), "
-        "η = ν = -0.26 r_g/0.5 (demos/shear_channel_2d.py's scaling; r_g > 0.5 is an extrapolation). "
-        "Criteria "
-        "(`granular_fem.wellposed`): plane shear ∂τ12/∂γ̇ at fixed fabric, at fixed p and at fixed -T22 "
-        "(the exact "
-        "modulus of layered waves in a channel confined by a wall pressure); all short waves at fixed fabric "
-        "(`short_wave_stability`, every direction, incompressible, pressure perturbation included; 180 "
-        "directions "
-        "refined around the worst); fabric softening along the homogeneous path from the isotropic fabric at "
-        "fixed -T22 (`fabric_softening_modulus`: softening with a rate-independent τ12 is ill-posed, with "
-        "∂τ12/∂γ̇ > 0 a localisation of bounded growth rate). 'All criteria' combines fixed -T22, short "
-        "waves "
-        "and softening.\n"
-    )
+    cut("item8_1")  # the fixed text that follows is in the template
     for name in m["maps"]["maps"]:
         fname = name.split("/")[0]
         if name.endswith("/unit"):
@@ -117,7 +101,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
             rows,
         )
     )
-    add("\nWell-posed I (all criteria) by r_g (first and last grid values of each well-posed stretch):\n")
+    cut("item8_2")  # the fixed text that follows is in the template
     keys = list(s8["per"])
     r_list = list(next(iter(s8["per"].values()))["ranges"])
     rows = [
@@ -134,14 +118,8 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
     )
 
     # ------------------------------------------------------------------ 9
-    cut("item8")
+    cut("item8_end")
     me = res["mesh"]
-    add(
-        "FE scene `granular_fem.scenes.shear_channel` (Taylor-Hood P2/P1, DG1 fabric, BDF2, Δt = 0.05, "
-        "periodic "
-        "length 0.25, nx = 1 unless stated). `StepInfo.roughness` R = sqrt(Σ_F ∫ h [[∇v]]² / ∫ |∇v|²).\n"
-    )
-    add("### 9a. The 'rate' weight from rest\n")
     add(f"![rate weight]({fig}/stab_rate_weight.png)\n")
     rows = []
     for ny, r in me["A"].items():
@@ -201,7 +179,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         + cause
         + "\n"
     )
-    add("### 9b. The 'rate' weight from the linear start (homogeneous until round-off grows)\n")
+    cut("item9_1")  # the fixed text that follows is in the template
     rows = []
     for ny, r in me["B"].items():
         rows.append(
@@ -260,7 +238,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         )
         + "\n"
     )
-    add("### 9c. The 'unit' weight from rest: does it converge in h, does softening localise?\n")
+    cut("item9_2")  # the fixed text that follows is in the template
     add(f"![unit from rest]({fig}/stab_unit_rest.png)\n")
     rows = []
     for label, rr in me["C"].items():
@@ -295,18 +273,10 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         "is only as converged as the table says. The rate-dependent μ(I) shears the whole channel and "
         "converges.\n"
     )
-    add("### 9d. The homogeneous 'unit' channel: physical instability or ill-posedness?\n")
+    cut("item9_3")  # the fixed text that follows is in the template
     add(f"![homogeneous modes]({fig}/stab_homogeneous_modes.png)\n")
     an = res["homogeneous"]["analytic"]["cases"]
-    add(
-        "**Linearised 1-D equations** (module docstring of `benchmarks/stab_homogeneous.py`): for a "
-        "layered mode "
-        "δv = v̂ sin(ky), ρσĝ = -k²(t·Â + κĝ), σÂ = JÂ + bĝ with t = ∂τ12/∂A at fixed T22 = -P_wall (the "
-        "pressure feedback included), κ = ∂τ12/∂γ̇ (O(δ²): the law is rate-independent), J, b the fabric "
-        "ODE's "
-        "linearisation; H = t·b = dτ12/dγ. Asymptotics: σ² ≈ -k²H/ρ. Stretches of the 0-D path (coefficients "
-        "frozen):\n"
-    )
+    cut("item9_4")  # the fixed text that follows is in the template
     rows = []
     for name, c in an.items():
         for st in c["stretches"]:
@@ -347,10 +317,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
                 [name, x["kind"], f"{f(x['strain'][0])}–{f(x['strain'][1])}"]
                 + [f(v_) for v_ in x["max_real_sigma"]]
             )
-    add(
-        "\nThe same inside each stretch, where |H| ≥ 1/4 of its extreme (next to the ends H → 0 and the "
-        "large-k limit sets in only at ever larger k):\n"
-    )
+    cut("item9_5")  # the fixed text that follows is in the template
     add(table(["ρ, P_wall", "stretch", "strain", "max Re σ, k≈10", "k≈100", "k≈1000", "k≈10⁴"], rows))
     c0 = an["rho1_P0.1"]
     eig = c0["fabric_jacobian_eigenvalues_at_end"][0]
@@ -428,11 +395,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
             )
     add(table(["ρ, P_wall", "N", "h", "measured (1/strain)", "linearised at k = 2/h", "finite"], rows))
     sw = res["homogeneous"]["short_waves"]
-    add(
-        "\n**2-D short waves at fixed fabric** along the same path (`short_wave_stability` with the "
-        "channel's "
-        "constant μ; σ = -|k|² η_eff m/ρ in the worst direction):\n"
-    )
+    cut("item9_6")  # the fixed text that follows is in the template
     rows = []
     for label, e in sw.items():
         st_ = np.asarray(e["strain"])
@@ -462,10 +425,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         )
     )
     D = me["D"]
-    add(
-        "\n**FE, linear start, round-off seeded** (growth of max|v2|, which is 0 for a layered flow; fitted "
-        "between 1e-12 and 1e-4):\n"
-    )
+    cut("item9_7")  # the fixed text that follows is in the template
     rows = []
     max_r = summary["series"]["D_max_roughness"]
     for key, r in {**D["vs_nx"], **D["vs_ny"]}.items():
@@ -525,11 +485,11 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
     )
 
     # ------------------------------------------------------------------ 10
-    cut("item9")
+    cut("item9_end")
     mt = res["methods"]
     add(f"![methods]({fig}/stab_methods.png)\n")
     a = mt["a"]
-    add("### 10a. Explicit Euler for the fabric beyond its step limit\n")
+    cut("item10_1")  # the fixed text that follows is in the template
     rows = []
     for name, s in a["starts"].items():
         rows.append(
@@ -620,7 +580,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
     )
     add(f"\n**Verdict:** {v['10_euler']}\n")
     b = mt["b"]
-    add("### 10b. Newton without continuation at small δ\n")
+    cut("item10_2")  # the fixed text that follows is in the template
     d = b["direct"]
     cont = b["continuation"]
     add(f"Bagnold flow (`tests/test_steady_bagnold.py`'s set-up, ny = {b['ny']}) from rest at δ = 1e-8.\n")
@@ -651,7 +611,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
     )
     add(f"\n**Verdict:** {v['10_newton']}\n")
     c = mt["c"]
-    add("### 10c. Time steps too large for BDF2 (channel from rest)\n")
+    cut("item10_3")  # the fixed text that follows is in the template
     add(
         f"ny = {c['ny']}, t_end = {f(c['t_end'])}; reference BDF2 at Δt = "
         f"{f(next(iter(c['cases'].values()))['reference'].get('dt', 0.025))}. 'power_law': μ = 0.4 + I "
@@ -734,11 +694,11 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         "come only from Newton failures in the degenerate constant-μ case; every run recovers and "
         "completes.\n"
     )
-    add("### 10d. No NaN is written\n")
+    cut("item10_4")  # the fixed text that follows is in the template
     add(
         f"{v['10_nan']} Every FE run above records `every_recorded_state_finite` and "
         "`solution_finite_after_stop` in `stability_mesh.json`.\n"
     )
 
-    cut("item10")
+    cut("item10_end")
     return fill("stability.md.in", **blocks)
