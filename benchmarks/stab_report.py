@@ -697,7 +697,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
     cut("item10_4")  # the fixed text that follows is in the template
     add(
         f"{v['10_nan']} Every FE run above records `every_recorded_state_finite` and "
-        "`solution_finite_after_stop` in `stability_mesh.json`.\n"
+        "`solution_finite_after_stop` in `results/raw/stability_mesh.json`.\n"
     )
 
     cut("item10_end")
