@@ -158,7 +158,6 @@ def breakdown(
     ``max_degraded`` of them (on fine meshes the linear start breaks down early).
     """
     from granular_fem.fem.output import FIELD_NAMES, XDMFSeries, fabric_fields
-    from granular_fem.scenes import shear_channel as sc
 
     _log_begin()
     flow = make_flow()
@@ -195,7 +194,7 @@ def breakdown(
             e1 = _events()
             t1 = time.perf_counter()
             flow.boundary_traction("top")
-            sc._mean_fabric(flow)
+            flow.mean_fabric()
             t_record = time.perf_counter() - t1
             t_out = 0.0
             if writer is not None:
