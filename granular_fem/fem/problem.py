@@ -44,6 +44,7 @@ from .solver import ITERATIVE_OPTIONS, NonlinearSolver
 __all__ = ["FlowProblem", "LinearSolver", "SolverOptions", "collapsed"]
 
 LinearSolver = Literal["direct", "iterative"]
+FabricSolver = Literal["local", "pseudo_time"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,10 @@ class SolverOptions:
         fabric_degree: 0 or 1, the DG degree of the fabric field.
         fabric_tol: fixed-point tolerance on max |ΔA|.
         fabric_max_it: fixed-point iteration limit.
+        fabric_solver: the steady fabric: "local" (A = A_ss(L) at every node,
+            a fixed point; exact in plane shear) or "pseudo_time" (the coupled
+            transient problem marched to steady state, defined where |D| → 0;
+            granular_fem.fem.pseudo_time).
         quadrature_degree: quadrature degree of the nonlinear forms; default
             2k (UFL's own estimate for the μ(I) law is far higher and costly).
     """
@@ -77,6 +82,7 @@ class SolverOptions:
     fabric_degree: int = 1
     fabric_tol: float = 1e-9
     fabric_max_it: int = 40
+    fabric_solver: FabricSolver = "local"
     quadrature_degree: int | None = None
 
     def __post_init__(self) -> None:
@@ -90,6 +96,10 @@ class SolverOptions:
             )
         if not self.continuation_factor > 1:
             raise ValueError("SolverOptions: continuation_factor must be > 1")
+        if self.fabric_solver not in get_args(FabricSolver):
+            raise ValueError(
+                f"SolverOptions: fabric_solver = {self.fabric_solver!r}; use 'local' or 'pseudo_time'"
+            )
         if self.fabric_degree not in (0, 1):
             raise ValueError(f"SolverOptions: fabric_degree = {self.fabric_degree!r}; use 0 or 1")
 

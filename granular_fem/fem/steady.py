@@ -30,6 +30,17 @@ settle (observed in the annular cell: max |ΔA| oscillating between 0.2 and
 ``TimeStepping(advect_fabric=True)`` run to steady state there (the obstacle
 channel scene does so).
 
+Where the local-equilibrium fixed point diverges also in rectilinear flow:
+A_ss(L) depends only on the direction of L, so where |D| → 0 (a free surface,
+a plug, a stagnant corner) the spurious transverse gradients of the
+discretisation set it (the inclined layer on triangles and quadrilaterals:
+max |ΔA| growing from the surface down). The fixed point stops as soon as
+max |ΔA| has grown over ``GROWTH_ITERATIONS`` successive iterations and says
+so. ``SolverOptions(fabric_solver="pseudo_time")`` is the formulation
+defined everywhere: the coupled transient problem marched to steady state
+(:mod:`granular_fem.fem.pseudo_time`), with the fabric transported where the
+mesh has inflow and outflow; rigid zones keep the fabric they have.
+
 Continuation in δ: if Newton fails at the target δ, it is solved for a
 sequence δ_0 > δ_1 > ... > δ (factor ``continuation_factor``), each from the
 previous solution, and the failure is raised only if that fails too.
@@ -44,9 +55,13 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from .problem import FlowProblem, SolverOptions, collapsed
+from .pseudo_time import PseudoTime, PseudoTimeResult, march_to_steady
 from .solver import SolveError
 
-__all__ = ["SolverOptions", "SteadyFlow", "SteadyResult"]
+__all__ = ["PseudoTime", "SolverOptions", "SteadyFlow", "SteadyResult"]
+
+#: successive growing fabric changes after which the local fixed point is declared divergent
+GROWTH_ITERATIONS = 4
 
 
 @dataclass
@@ -61,6 +76,7 @@ class SteadyResult:
         fabric_iterations: fixed-point iterations (0 without fabric).
         fabric_change: max |ΔA| at the last fixed-point iteration.
         delta_path: the δ values solved for (one value without continuation).
+        pseudo_time: what the pseudo-time march did ("pseudo_time" mode), else None.
     """
 
     velocity: fem.Function
@@ -70,19 +86,23 @@ class SteadyResult:
     fabric_iterations: int = 0
     fabric_change: float = 0.0
     delta_path: list[float] = field(default_factory=list)
+    pseudo_time: PseudoTimeResult | None = None
 
 
 class SteadyFlow(FlowProblem):
     """A steady flow problem: domain, law, boundary conditions, body force.
 
     The arguments are those of :class:`~granular_fem.fem.problem.FlowProblem`;
-    the density defaults to ``law.rho_s``.
+    the density defaults to ``law.rho_s``. ``pseudo_time`` sets the march of
+    ``SolverOptions(fabric_solver="pseudo_time")`` (default :class:`PseudoTime`).
     """
 
     kind = "SteadyFlow"
 
-    def __init__(self, domain, law, conditions, **kwargs):
+    def __init__(self, domain, law, conditions, *, pseudo_time: PseudoTime | None = None, **kwargs):
         super().__init__(domain, law, conditions, **kwargs)
+        self.pseudo_time = pseudo_time or PseudoTime()
+        self._init_kwargs = {k: kwargs[k] for k in ("body_force", "density", "periodic") if k in kwargs}
         self._default_pressure(conditions)
 
     def _default_pressure(self, conditions) -> None:
@@ -133,38 +153,68 @@ class SteadyFlow(FlowProblem):
         result.delta_path.extend(path)
 
     def solve(self) -> SteadyResult:
-        """Solve the steady problem (with the fabric fixed point if grains are elongated)."""
+        """Solve the steady problem (with the steady fabric of ``options.fabric_solver`` if grains are elongated)."""
         result = SteadyResult(None, None, None)
-        comm = self.domain.comm
         if not self.has_fabric:
             self._solve_momentum(result)
+        elif self.options.fabric_solver == "pseudo_time":
+            self._solve_pseudo_time(result)
         else:
-            for it in range(1, self.options.fabric_max_it + 1):
-                self._solve_momentum(result)
-                A_old = self.fabric.values()
-                A_new = self.fabric_model.steady(self.fabric.velocity_gradient())
-                n_own = self.fabric.num_owned
-                change = float(np.max(np.abs(A_new - A_old)[:n_own], initial=0.0))
-                change = comm.allreduce(change, op=MPI.MAX)
-                self.fabric.set(A_new)
-                result.fabric_iterations, result.fabric_change = it, change
-                if change < self.options.fabric_tol:
-                    # one last momentum solve with the converged fabric
-                    self._solve_momentum(result)
-                    break
-            else:
-                raise SolveError(
-                    f"the fabric fixed point did not converge in {self.options.fabric_max_it} iterations "
-                    f"(last max |dA| = {change:.3e} > fabric_tol = {self.options.fabric_tol:g}); if the "
-                    "streamlines are curved, the local-equilibrium fabric A_ss(L) is not the steady fabric "
-                    "(it drops the transport (v·grad)A): run TransientFlow with advect_fabric=True to "
-                    "steady state instead (see this module's docstring)"
-                )
+            self._solve_local(result)
+        if self.has_fabric:
             result.fabric = self.fabric.A.copy()
             result.fabric.name = "fabric"
         result.velocity, result.pressure = collapsed(self.w, 0, "velocity"), collapsed(self.w, 1, "pressure")
         self.check_pressure(result)
         return result
+
+    def _solve_pseudo_time(self, result: SteadyResult) -> None:
+        """Momentum at the initial fabric, the pseudo-time march, and a last steady momentum solve."""
+        try:
+            self._solve_momentum(result)
+        except SolveError:
+            pass  # march from the initial guess itself: the transient step needs no balanced start
+        result.pseudo_time = march_to_steady(self, self.pseudo_time)
+        result.fabric_iterations = result.pseudo_time.steps
+        result.fabric_change = result.pseudo_time.fabric_change
+        self._solve_momentum(result)
+
+    def _solve_local(self, result: SteadyResult) -> None:
+        """The local-equilibrium fixed point A = A_ss(L), stopped early where it diverges."""
+        comm = self.domain.comm
+        changes: list[float] = []
+        for it in range(1, self.options.fabric_max_it + 1):
+            self._solve_momentum(result)
+            A_old = self.fabric.values()
+            A_new = self.fabric_model.steady(self.fabric.velocity_gradient())
+            n_own = self.fabric.num_owned
+            change = float(np.max(np.abs(A_new - A_old)[:n_own], initial=0.0))
+            change = comm.allreduce(change, op=MPI.MAX)
+            self.fabric.set(A_new)
+            changes.append(change)
+            result.fabric_iterations, result.fabric_change = it, change
+            if change < self.options.fabric_tol:
+                # one last momentum solve with the converged fabric
+                self._solve_momentum(result)
+                return
+            recent = changes[-GROWTH_ITERATIONS - 1 :]
+            if len(recent) > GROWTH_ITERATIONS and all(
+                b > a for a, b in zip(recent, recent[1:], strict=False)
+            ):
+                raise SolveError(
+                    f"the local-equilibrium fabric fixed point diverges: max |dA| grew over "
+                    f"{GROWTH_ITERATIONS} successive iterations ({', '.join(f'{c:.2e}' for c in recent)}); "
+                    "A_ss(L) depends only on the direction of L, which spurious gradients set where |D| -> 0 "
+                    "(free surface, plug, stagnant corner): use SolverOptions(fabric_solver='pseudo_time') "
+                    "(docs/stability.md, 'Steady fabric')"
+                )
+        raise SolveError(
+            f"the fabric fixed point did not converge in {self.options.fabric_max_it} iterations "
+            f"(last max |dA| = {change:.3e} > fabric_tol = {self.options.fabric_tol:g}); if the "
+            "streamlines are curved, the local-equilibrium fabric A_ss(L) is not the steady fabric "
+            "(it drops the transport (v·grad)A): use SolverOptions(fabric_solver='pseudo_time') "
+            "(see this module's docstring)"
+        )
 
     def check_pressure(self, result: SteadyResult, rtol: float = 1e-3) -> float:
         """Minimum nodal pressure; raise where the grains would be in tension.
