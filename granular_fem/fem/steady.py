@@ -61,7 +61,7 @@ from .solver import SolveError
 __all__ = ["PseudoTime", "SolverOptions", "SteadyFlow", "SteadyResult"]
 
 #: successive growing fabric changes after which the local fixed point is declared divergent
-GROWTH_ITERATIONS = 4
+GROWTH_ITERATIONS = 3
 
 
 @dataclass
@@ -153,7 +153,7 @@ class SteadyFlow(FlowProblem):
         result.delta_path.extend(path)
 
     def solve(self) -> SteadyResult:
-        """Solve the steady problem (with the steady fabric of ``options.fabric_solver`` if grains are elongated)."""
+        """Solve the steady problem (elongated grains: the fabric of ``options.fabric_solver``)."""
         result = SteadyResult(None, None, None)
         if not self.has_fabric:
             self._solve_momentum(result)
