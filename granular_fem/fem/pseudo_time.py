@@ -65,6 +65,8 @@ class PseudoTime:
             the exponential step moves toward A_ss(L) in one step.
         tol: steady-state tolerance on the changes per unit strain, > 0.
         max_steps: step limit (an error if the test has not passed by then).
+        max_rising: stop (an error) when the rate of change has grown over this
+            many successive steps: the march is leaving the steady state.
         advect: transport the fabric, (v·∇)A; None: on unless the problem has
             periodic sides (the transport does not support them).
         inflow_fabric: the fabric entering through inflow boundaries when
@@ -75,6 +77,7 @@ class PseudoTime:
     max_strain_step: float = 2.0
     tol: float = 1e-6
     max_steps: int = 400
+    max_rising: int = 12
     advect: bool | None = None
     inflow_fabric: np.ndarray | None = None
 
@@ -83,8 +86,10 @@ class PseudoTime:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"PseudoTime: {name} = {v!r} must be a positive number")
-        if int(self.max_steps) != self.max_steps or self.max_steps < 1:
-            raise ValueError(f"PseudoTime: max_steps = {self.max_steps!r} must be a positive integer")
+        for name in ("max_steps", "max_rising"):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ValueError(f"PseudoTime: {name} = {v!r} must be a positive integer")
 
 
 @dataclass
@@ -164,7 +169,7 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
     n_fab = twin.fabric.num_owned
 
     out = PseudoTimeResult()
-    strain_step, r_prev = settings.first_strain_step, None
+    strain_step, r_prev, rising = settings.first_strain_step, None, 0
     try:
         for k in range(1, settings.max_steps + 1):
             rate = max(_rate_scale(twin), float(steady.law.delta))
@@ -187,6 +192,15 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
             if dv < settings.tol and dA < settings.tol:
                 break
             r = max(dv, dA)
+            rising = rising + 1 if r_prev is not None and r > r_prev else 0
+            if rising >= settings.max_rising:
+                raise SolveError(
+                    f"pseudo-time continuation: the rate of change grew over {rising} successive steps "
+                    f"(now ‖Δv‖/(Δσ‖v‖) = {dv:.2e}, max|ΔA|/Δσ = {dA:.2e}, after strain {out.strain:.3g}): "
+                    "the state moves away from steady, so the steady state is unstable here or the law "
+                    "is ill-posed at this state (docs/stability.md 8, 'Steady fabric'); a march from "
+                    "another start, a coarser mesh or a well-posed law may reach one"
+                )
             factor = 2.0 if r_prev is None else min(2.0, max(0.5, r_prev / max(r, 1e-300)))
             strain_step = min(settings.max_strain_step, taken * factor)
             r_prev = r
