@@ -103,6 +103,10 @@ class SteadyFlow(FlowProblem):
         super().__init__(domain, law, conditions, **kwargs)
         self.pseudo_time = pseudo_time or PseudoTime()
         self._init_kwargs = {k: kwargs[k] for k in ("body_force", "density", "periodic") if k in kwargs}
+        if self.has_fabric:
+            # at least one Newton step after each fabric update: otherwise a fabric change whose
+            # residual is below snes_atol passes unseen and the fixed point "converges" at once
+            self.solver.snes.setForceIteration(True)
         self._default_pressure(conditions)
 
     def _default_pressure(self, conditions) -> None:
