@@ -213,8 +213,11 @@ def test_local_fixed_point_refuses_from_the_exact_state():
         problem.solve()
 
 
-@pytest.mark.parametrize("diagonal", ["crossed", "right", "left"])
-def test_pseudo_time_converges_on_triangles(diagonal):
+@pytest.mark.parametrize(
+    ("cell", "diagonal"),
+    [("triangle", "crossed"), ("triangle", "right"), ("triangle", "left"), ("quadrilateral", "crossed")],
+)
+def test_pseudo_time_converges_on_structured_meshes(cell, diagonal):
     """Pseudo-time steady fabric: v, T11/T22, A and u_s converge to the 1-D solution (order >= 1.4).
 
     8, 16, 32 cells across the depth: on 4 the stress error is pre-asymptotic (rate 1.2 from
@@ -222,7 +225,7 @@ def test_pseudo_time_converges_on_triangles(diagonal):
     """
     runs = []
     for ny in LADDER:
-        problem = build_layer(ny, diagonal=diagonal)
+        problem = build_layer(ny, cell=cell, diagonal=diagonal)
         res = problem.solve()
         assert res.pseudo_time.velocity_change < 1e-6 and res.pseudo_time.fabric_change < 1e-6
         runs.append(errors(problem, res))

@@ -14,8 +14,11 @@ A frozen, recompute A_ss from the new L, repeat until A changes by less than
 A_ss(L) is the root of a pointwise nonlinear system, not a UFL expression,
 so a consistent Jacobian would need dA_ss/dL by the implicit-function
 theorem at every node; the stress depends on A only through bounded,
-rate-independent terms, so the fixed point contracts quickly (a few outer
-iterations to 1e-8 in the verification cases).
+rate-independent terms, so in homogeneous plane shear the fixed point
+converges in two updates. Every momentum solve after a fabric update takes
+at least one Newton step (SNES force iteration): a fabric change whose
+residual is below ``snes_atol`` would otherwise pass unseen and the fixed
+point would "converge" without testing its stability.
 
 Where the local-equilibrium fabric is the steady fabric, and where it is not:
 A_ss(L) solves Nadler's equation with the material derivative replaced by
@@ -26,8 +29,9 @@ not: in annular Couette flow the Cartesian components of the fabric rotate
 along the circular streamlines, (v·∇)A ≠ 0, and A_ss(L) attributes the flow's
 rotation to spin that transport would cancel; the fixed point then does not
 settle (observed in the annular cell: max |ΔA| oscillating between 0.2 and
-0.8). Use :class:`~granular_fem.fem.transient.TransientFlow` with
-``TimeStepping(advect_fabric=True)`` run to steady state there (the obstacle
+0.8). Use ``SolverOptions(fabric_solver="pseudo_time")`` there (below), or
+:class:`~granular_fem.fem.transient.TransientFlow` with
+``TimeStepping(advect_fabric=True)`` run to steady state (the obstacle
 channel scene does so).
 
 Where the local-equilibrium fixed point diverges also in rectilinear flow:
