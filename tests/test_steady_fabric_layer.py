@@ -268,3 +268,19 @@ def test_pseudo_time_stops_where_the_state_moves_away():
     problem = build_layer(32, cell="unstructured")
     with pytest.raises(SolveError, match="grew over 12 successive steps"):
         problem.solve()
+
+
+def test_the_layer_state_is_ill_posed_at_fixed_fabric():
+    """Why a march can leave the steady state: at fixed fabric short waves grow (Hadamard), every depth.
+
+    docs/validation.md cites this: the transient that pseudo-time marches is ill-posed
+    here, so its growth appears first on fine meshes.
+    """
+    from granular_fem.wellposed import short_wave_stability
+
+    law = material().law
+    for depth in (0.9, 0.5, 0.1):
+        p = G * math.cos(THETA) * depth / (1 + S)
+        rate = I_REF * math.sqrt(p) / D_G
+        r = short_wave_stability(law, np.array([[0.0, rate], [0.0, 0.0]]), A_SS, p)
+        assert not r.well_posed and r.min_modulus == pytest.approx(-0.203, abs=5e-3)
