@@ -202,8 +202,14 @@ class SteadyFlow(FlowProblem):
             changes.append(change)
             result.fabric_iterations, result.fabric_change = it, change
             if change < self.options.fabric_tol:
-                # one last momentum solve with the converged fabric
-                self._solve_momentum(result)
+                # one last momentum solve with the converged fabric, not forced: the fabric
+                # test has passed, and a forced step from a residual below snes_atol only
+                # moves an ill-conditioned state (the 'rate' weight) by round-off times |J^-1|
+                self.solver.snes.setForceIteration(False)
+                try:
+                    self._solve_momentum(result)
+                finally:
+                    self.solver.snes.setForceIteration(True)
                 return
             recent = changes[-GROWTH_ITERATIONS - 1 :]
             if len(recent) > GROWTH_ITERATIONS and all(
