@@ -284,3 +284,14 @@ def test_the_layer_state_is_ill_posed_at_fixed_fabric():
         rate = I_REF * math.sqrt(p) / D_G
         r = short_wave_stability(law, np.array([[0.0, rate], [0.0, 0.0]]), A_SS, p)
         assert not r.well_posed and r.min_modulus == pytest.approx(-0.203, abs=5e-3)
+
+
+def test_settings_are_validated():
+    from granular_fem.fem import SolverOptions
+    from granular_fem.fem.steady import PseudoTime
+
+    with pytest.raises(ValueError, match="fabric_solver"):
+        SolverOptions(fabric_solver="transport")
+    for bad in ({"tol": 0.0}, {"max_strain_step": -1.0}, {"max_steps": 0}, {"max_rising": 1.5}):
+        with pytest.raises(ValueError, match="PseudoTime"):
+            PseudoTime(**bad)

@@ -21,6 +21,10 @@ from 5e-2 to 1.6e-1 over 100 steps on 4 crossed cells). Nadler's
 RHS is proportional to L, so where |D| → 0 the fabric keeps what it has (the
 initial fabric, or what the flow carried in): rigid zones are left
 undetermined by the steady equations and the march writes that value there.
+Precisely: a node with |L| ≪ γ̇_c (below) sees the strain σ |L|/γ̇_c over a
+march of total strain σ (σ = 1-50 in the inclined layer), so its fabric
+moves from the value it had toward A_ss(L) by that fraction of an e-folding
+at most; ``PseudoTimeResult.strain`` reports σ.
 
 Step control (switched evolution relaxation, Mulder & van Leer 1985): the
 step is measured in strain, Δσ = Δt γ̇_c with γ̇_c the largest nodal |L|, and
