@@ -19,6 +19,7 @@ from .output import ProgressLine, XDMFSeries, output_fields
 from .periodic import PeriodicConstraint
 from .probes import BoundaryMean, MeanFabric, Probe, VolumeMean, WallForce, WallTraction, recorder
 from .problem import FlowProblem, SolverOptions
+from .pseudo_time import PseudoTime
 from .solver import NonlinearSolver, SolveError
 from .steady import SteadyFlow, SteadyResult
 from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError
@@ -42,6 +43,7 @@ __all__ = [
     "SolverOptions",
     "SteadyFlow",
     "SteadyResult",
+    "PseudoTime",
     "TransientFlow",
     "TimeStepping",
     "StepInfo",
