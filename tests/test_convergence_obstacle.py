@@ -1,0 +1,79 @@
+"""Mesh convergence of the towed cylinder's drag (scenes/obstacle_channel.py, fabric advected).
+
+The scene's default law (r_g = 0.5, η = ν = -0.26, φ = 1/(1 + η), power-law
+μ = 0.4 + 0.5 I^0.4, δ = 0.05) is ill-posed at fixed fabric in parts of the
+flow it reaches: at small I where the pressure is high ahead of the cylinder
+(the power law's rate sensitivity I μ'/μ vanishes as I -> 0, Barker et al.
+2015) and at I > 1 where the pressure falls behind it. With Barker & Gray's
+regularised μ(I) (the OpenFOAM-muI values) the same grains are well-posed at
+every state the run reaches, and the drag by reaction converges on the
+ladder h = 0.1, 0.1/√2, 0.05 (docs/validation.md has both ladders, from
+benchmarks/convergence.py).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+_PATH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "convergence.py"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("convergence_bench", _PATH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _scene_law(friction=None):
+    from granular_fem.scenes.obstacle_channel import ObstacleChannel, channel_laws
+
+    cfg = ObstacleChannel() if friction is None else ObstacleChannel(friction=friction)
+    return channel_laws(cfg)[0]
+
+
+@pytest.mark.parametrize("p, I", [(40.0, 1e-3), (1.0, 3.0)])
+def test_default_law_is_ill_posed_at_high_pressure_small_I_and_at_large_I(p, I):
+    """Plane shear at the steady fabric: ill-posed ahead of the cylinder (p = 40 P, I = 1e-3) and at I = 3."""
+    from granular_fem.fabric.steady import steady_fabric
+    from granular_fem.shape import GrainShape
+    from granular_fem.wellposed import short_wave_stability
+
+    law = _scene_law()
+    gd = I * math.sqrt(p / law.rho_s) / law.d_g
+    L = np.array([[0.0, gd], [0.0, 0.0]])
+    shape = GrainShape(0.5)
+    A = steady_fabric(L, shape.lam, shape.psi)
+    s = short_wave_stability(law, L, A, p, n_directions=180)
+    assert not s.well_posed, s.reason
+    bench = _bench()
+    wp = _scene_law(bench.WELL_POSED_FRICTION)
+    assert short_wave_stability(wp, L, A, p, n_directions=180).well_posed
+
+
+@pytest.mark.fem
+def test_well_posed_drag_converges_in_h():
+    """Barker-Gray μ(I): no ill-posed state is reached, and the drag's Cauchy differences contract."""
+    pytest.importorskip("dolfinx")
+    pytest.importorskip("gmsh")
+    bench = _bench()
+    rows = [
+        bench.run_obstacle(h, 0.3 * h, dt=0.1, t_end=T_END, friction=bench.WELL_POSED_FRICTION) for h in HS
+    ]
+    for r in rows:
+        print({k: r[k] for k in ("h", "status", "drag_x", "drag_x_previous_step", "cpu_s", "verdict")})
+        assert r["status"] == "completed", r["status"]
+        assert r["verdict"]["ill_posed_fraction"] == 0.0, r["verdict"]
+    o = bench.observed_orders(rows, ["drag_x"])["drag_x"]
+    print(o)
+    d1, d2 = o["differences"]
+    assert d2 < 0.6 * d1, f"drag differences {d1:.3g}, {d2:.3g} do not contract"
+
+
+HS = (0.1, 0.1 / math.sqrt(2), 0.05)
+T_END = 2.0
