@@ -6,9 +6,10 @@ flow it reaches: at small I where the pressure is high ahead of the cylinder
 (the power law's rate sensitivity I μ'/μ vanishes as I -> 0, Barker et al.
 2015) and at I > 1 where the pressure falls behind it. With Barker & Gray's
 regularised μ(I) (the OpenFOAM-muI values) the same grains are well-posed at
-every state the run reaches, and the drag by reaction converges on the
-ladder h = 0.1, 0.1/√2, 0.05 (docs/validation.md has both ladders, from
-benchmarks/convergence.py).
+every state the run reaches. The drag ladders of both laws (h = 0.1 … 0.035,
+benchmarks/convergence.py) are in docs/validation.md: the default law's
+differences grow with refinement; the Barker-Gray law's do not grow but have
+not started to contract on these meshes.
 """
 
 from __future__ import annotations
@@ -57,23 +58,21 @@ def test_default_law_is_ill_posed_at_high_pressure_small_I_and_at_large_I(p, I):
 
 
 @pytest.mark.fem
-def test_well_posed_drag_converges_in_h():
-    """Barker-Gray μ(I): no ill-posed state is reached, and the drag's Cauchy differences contract."""
+def test_the_default_law_reaches_ill_posed_states_and_barker_gray_does_not():
+    """h = 0.1: the default run has ill-posed shearing cells, the Barker-Gray run none; both drags steady."""
     pytest.importorskip("dolfinx")
     pytest.importorskip("gmsh")
     bench = _bench()
-    rows = [
-        bench.run_obstacle(h, 0.3 * h, dt=0.1, t_end=T_END, friction=bench.WELL_POSED_FRICTION) for h in HS
-    ]
-    for r in rows:
-        print({k: r[k] for k in ("h", "status", "drag_x", "drag_x_previous_step", "cpu_s", "verdict")})
+    default = bench.run_obstacle(0.1, 0.03, dt=0.1, t_end=T_END)
+    regular = bench.run_obstacle(0.1, 0.03, dt=0.1, t_end=T_END, friction=bench.WELL_POSED_FRICTION)
+    for r in (default, regular):
+        print({k: r[k] for k in ("status", "drag_x", "drag_x_previous_step", "cpu_s", "verdict")})
         assert r["status"] == "completed", r["status"]
-        assert r["verdict"]["ill_posed_fraction"] == 0.0, r["verdict"]
-    o = bench.observed_orders(rows, ["drag_x"])["drag_x"]
-    print(o)
-    d1, d2 = o["differences"]
-    assert d2 < 0.6 * d1, f"drag differences {d1:.3g}, {d2:.3g} do not contract"
+        # the drag has settled: the last step changed it by less than 1e-4 relatively
+        assert abs(r["drag_x"] - r["drag_x_previous_step"]) < 1e-4 * r["drag_x"]
+    assert default["verdict"]["ill_posed_fraction"] > 0.0, default["verdict"]
+    assert default["verdict"]["ill_posed_I"][1] > 1.0  # behind the cylinder, where p falls
+    assert regular["verdict"]["ill_posed_fraction"] == 0.0, regular["verdict"]
 
 
-HS = (0.1, 0.1 / math.sqrt(2), 0.05)
 T_END = 2.0
