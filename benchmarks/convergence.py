@@ -61,7 +61,8 @@ def annulus_functionals(flow, cfg: AnnularCell) -> dict:
     v = ufl.split(flow.w)[0]
     r = ufl.sqrt(x[0] ** 2 + x[1] ** 2)
     v_theta = (x[0] * v[1] - x[1] * v[0]) / r
-    A = flow.fabric.A
+    # without a fabric (isotropic law) the samples are those of the isotropic fabric 1/2
+    A = flow.fabric.A if flow.fabric is not None else ufl.Identity(2) / 2
     # A in the polar frame: A_rr, A_rθ (the fabric's orientation relative to the flow)
     er = ufl.as_vector([x[0] / r, x[1] / r])
     et = ufl.as_vector([-x[1] / r, x[0] / r])
@@ -95,7 +96,9 @@ def state_verdict(flow, law: StressLaw, n_max: int = 300, n_directions: int = 90
     d = msh.geometry.dim
     n_own = msh.topology.index_map(d).size_local
     L = fields.sample(ufl.grad(v), msh).x.array.reshape(-1, d, d)[:n_own]
-    A = fields.sample(flow.fabric.A, msh).x.array.reshape(-1, d, d)[:n_own]
+    A = None
+    if flow.fabric is not None:
+        A = fields.sample(flow.fabric.A, msh).x.array.reshape(-1, d, d)[:n_own]
     P = fields.sample(p, msh).x.array[:n_own]
     L = L - np.einsum("nii->n", L)[:, None, None] * np.eye(d) / d  # the isochoric part
     D = 0.5 * (L + np.transpose(L, (0, 2, 1)))
@@ -107,7 +110,8 @@ def state_verdict(flow, law: StressLaw, n_max: int = 300, n_directions: int = 90
     )
     moduli, I_bad = [], []
     for k in pick:
-        s = short_wave_stability(law, L[k], A[k], float(P[k]), n_directions=n_directions)
+        Ak = None if A is None else A[k]
+        s = short_wave_stability(law, L[k], Ak, float(P[k]), n_directions=n_directions)
         moduli.append(s.min_modulus)
         if not s.well_posed:
             gd = math.sqrt(2.0) * float(np.linalg.norm(D[k]))
@@ -147,7 +151,7 @@ def run_annulus(
     stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True, coupling_tol=1e-8)
     domain = annulus(comm, R_i=cfg.R_i, R_o=cfg.R_o, h=h)
     flow = build_annular_cell(cfg, material, stepping, domain=domain, comm=comm)
-    flow.set_initial(pressure=cfg.P, fabric=np.eye(2) / 2)
+    flow.set_initial(pressure=cfg.P, fabric=np.eye(2) / 2 if material.needs_fabric else None)
     x = ufl.SpatialCoordinate(domain.mesh)
     v = ufl.split(flow.w)[0]
     omega = (x[0] * v[1] - x[1] * v[0]) / (x[0] ** 2 + x[1] ** 2)
