@@ -4,10 +4,17 @@ Each scene is run on the Cauchy ladder h, h/√2, h/2 and compared between
 successive meshes: for a functional Q_h, the observed order is
 ``log(|Q_h - Q_{h/√2}| / |Q_{h/√2} - Q_{h/2}|) / log √2``. The laws are
 checked first with :func:`granular_fem.wellposed.short_wave_stability` at the
-fabric and flow reached (``docs/stability.md``, section 10; the numbers are in
+fabric and flow reached (``docs/stability.md``, section 11; the numbers are in
 ``docs/validation.md``).
 
-Run: ``PYTHONPATH=. .venv/bin/python benchmarks/convergence.py [annulus|obstacle|wellposed] [--h H]``.
+Run (``PYTHONPATH=. .venv/bin/python benchmarks/convergence.py …``; the ladders of docs/validation.md):
+
+* ``wellposed``: the scene laws' ill-posed I ranges (docs/stability.md section 11);
+* ``annulus --hs 0.2 0.1414 0.1 0.0707 0.05 --t_end 0.5``: the demo's rods;
+* ``annulus --friction barker_gray --phi 1.3513513513513513 --tau 0.45 --hs … --t_end 0.5``;
+* ``annulus --friction barker_gray --phi 1 --eta 0 --tau 0.6 …``: spheres (the control);
+* ``obstacle --hs 0.1 0.0707 0.05 0.0354 [--friction barker_gray]``: the drag;
+* ``--out FILE`` writes a ladder's rows as JSON; ``one --h H`` runs one annulus mesh.
 """
 
 from __future__ import annotations

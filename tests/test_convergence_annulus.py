@@ -3,7 +3,7 @@
 The law of demos/custom_geometry.py (thesis_2d φ = 2.836, η = ν = -0.26,
 μ = 0.4 + 0.5 I^0.4) is Hadamard ill-posed at fixed fabric wherever the cell
 shears: its effective friction c φ μ exceeds 1, and a short wave's pressure
-is then undetermined (docs/stability.md, section 10). A well-posed law for
+is then undetermined (docs/stability.md, section 11). A well-posed law for
 the same grains: Barker & Gray's regularised μ(I) with φ = 1/(1 + η), well
 posed for 1e-6 < I < 10 at the plane-shear and the isotropic fabric. Its
 transient from rest converges in h on the Cauchy ladder h, h/√2, h/2 at a
@@ -117,7 +117,7 @@ def test_well_posed_rods_balance_the_torque_and_converge_on_the_coarse_ladder():
         # the two walls' torques add up to the rate of change of the angular momentum
         balance = r["torque_inner"] + r["torque_outer"] - r["dJ_dt"]
         print(f"  M_in {r['torque_inner']:.5f} M_out {r['torque_outer']:.5f} dJ/dt {r['dJ_dt']:.5f}")
-        assert abs(balance) < 0.02 * r["imposed_torque"]
+        assert abs(balance) < 1e-3 * r["imposed_torque"]  # dJ/dt itself is 0.8-1.5 % of M here
     for k, o in bench.observed_orders(rows, ["omega_inner", "torque_outer"]).items():
         print(k, o)
         assert o["order"][0] > 1.5, f"{k}: observed order {o['order'][0]:.2f} ({o['differences']})"
