@@ -85,7 +85,16 @@ from scipy.optimize import least_squares
 from .fabric import check_fabric, steady_fabric
 from .friction import ConstantFriction, FrictionLaw
 from .shape import GrainShape
-from .stress import NonDissipativeWarning, StressLaw, cauchy_stress, deviatoric_stress, dissipation_density
+from .stress import (
+    NonDissipativeWarning,
+    StressLaw,
+    cauchy_stress,
+    deviatoric_stress,
+    dissipation_density,
+    dissipation_margin,
+    dissipation_region,
+    is_dissipative,
+)
 
 __all__ = [
     "DemState",
@@ -476,7 +485,9 @@ class FitResult:
         nu_weight: "unit" or "rate".
         fit_nu: whether ν was a free parameter.
         normalisation: "T22" or "p" (see :func:`model_stress`).
-        dissipative: φ ≥ 0, η ≥ -1/2 and T:D ≥ 0 at every fitted state.
+        dissipative: φ ≥ 0, (η, ν) inside the exact dissipation region of the law
+            (:func:`~granular_fem.stress.is_dissipative`: T:D ≥ 0 for every fabric and
+            flow; 3-D, ν = 0: η ≥ -3/4) and T:D ≥ 0 at every fitted state.
         success: the optimiser's flag.
         message: the optimiser's message.
         se_weighted: whether the residuals were divided by the data's standard errors.
@@ -487,6 +498,10 @@ class FitResult:
             se_weighted, else from the residual scatter (NaN without spare data).
         reduced_chi2: Σ ((model - data)/σ)² / (n - p) over the fitted components
             if se_weighted (≫ 1: the model does not fit within the errors), else NaN.
+        constrained: whether the fit was constrained (``eta_bounds`` or ``admissible``).
+        at_bound: the optimum lies on a constraint (η on a bound, or |ν| = ν_max(η));
+            the covariance is then the linearised one of the unconstrained problem
+            at that point, not a confidence region of the constrained fit.
     """
 
     phi: float
@@ -509,6 +524,8 @@ class FitResult:
     objective: float = float("nan")
     covariance: np.ndarray | None = None
     reduced_chi2: float = float("nan")
+    constrained: bool = False
+    at_bound: bool = False
 
     @property
     def phi_thesis(self) -> float:
@@ -536,6 +553,8 @@ def fit_parameters(
     x0: tuple[float, ...] | None = None,
     normalisation: str = "T22",
     use_se: bool | None = None,
+    eta_bounds: tuple[float, float] | None = None,
+    admissible: bool = False,
 ) -> FitResult:
     """Fit φ, η (and optionally ν) of the stress law to DEM states by minimising (2.34).
 
@@ -563,13 +582,22 @@ def fit_parameters(
         use_se: divide each residual by the datum's standard error (module
             docstring). None (default): if every fitted datum (T11, T12 and, in
             3-D, T33 of every row) has one; True: require them; False: ignore them.
+        eta_bounds: (lower, upper) bounds on η (either may be ±inf).
+        admissible: constrain (η, ν) to the exact dissipation region of the law
+            (:func:`~granular_fem.stress.dissipation_region`: T:D ≥ 0 for every
+            fabric and flow). With ν fixed it is a bound on η (3-D ν = 0: η ≥ -3/4;
+            2-D ν = η, "unit": η ≥ -(2 - √2)); with ``fit_nu`` the fit runs in
+            (φ, η, t), ν = t ν_max(η), |t| ≤ 1. The "rate" weight admits no ν ≠ 0,
+            so it cannot be combined with a fitted or 2-D (ν = η) ν.
 
     Returns:
         A :class:`FitResult`.
 
     Raises:
-        ValueError: no rows, mixed dimensions, bad weights, or standard errors
-            given for some fitted data but not all (with ``use_se`` None or True).
+        ValueError: no rows, mixed dimensions, bad weights, empty bounds, an
+            admissible fit that cannot exist (the "rate" weight with ν ≠ 0), or
+            standard errors given for some fitted data but not all (with
+            ``use_se`` None or True).
     """
     rows = list(rows)
     if not rows:
@@ -624,13 +652,37 @@ def fit_parameters(
         )
     scale = sigma if use_se else np.ones_like(sigma)
 
+    nx = 3 if fit_nu else 2
+    lo = [0.0, -5.0, -10.0][:nx]
+    hi = [1e3, 5.0, 10.0][:nx]
+    if eta_bounds is not None:
+        lo[1], hi[1] = max(lo[1], float(eta_bounds[0])), min(hi[1], float(eta_bounds[1]))
+    region = dissipation_region(d, template.nu_weight)
+    through_t = bool(admissible and fit_nu)  # ν = t ν_max(η), |t| ≤ 1
+    if admissible:
+        if template.nu_weight == "rate" and (fit_nu or d == 2):
+            raise ValueError(
+                "fit_parameters: admissible=True with the 'rate' weight allows only nu = 0 (no nu != 0 "
+                "dissipates at every rate); use nu_weight='unit', or fit_nu=False in 3-D"
+            )
+        if d == 2 and not fit_nu:  # ν = η: 1 + η ≥ |η|/√2
+            lo[1] = max(lo[1], -1.0 / (1.0 + 1.0 / math.sqrt(2.0)))
+        else:
+            lo[1] = max(lo[1], region.eta_min)
+        if through_t:
+            lo[2], hi[2] = -1.0, 1.0
+    if lo[1] >= hi[1]:
+        raise ValueError(f"fit_parameters: the bounds on eta [{lo[1]:g}, {hi[1]:g}] are empty")
+
     def params(x):
         phi, eta = x[0], x[1]
-        nu = x[2] if fit_nu else (eta if d == 2 else 0.0)
+        if through_t:
+            nu = x[2] * region.nu_max(eta)
+        else:
+            nu = x[2] if fit_nu else (eta if d == 2 else 0.0)
         return phi, eta, nu
 
-    def residual(x):
-        phi, eta, nu = params(x)
+    def residual_p(phi, eta, nu):
         out = []
         for S, (t11, t12, t33), sc in zip(bases, data, scale, strict=True):
             d_ = S.shape[-1]
@@ -642,9 +694,15 @@ def fit_parameters(
                 out.append(sw[2] * (T[2, 2] - t33) / sc[2])
         return np.array(out)
 
-    nx = 3 if fit_nu else 2
-    lo = [0.0, -5.0, -10.0][:nx]
-    hi = [1e3, 5.0, 10.0][:nx]
+    def residual(x):
+        return residual_p(*params(x))
+
+    def start(s):
+        x = np.array(s[:nx], dtype=float)
+        if through_t:
+            x[2] = x[2] / max(region.nu_max(float(np.clip(x[1], lo[1], hi[1]))), 1e-12)
+        return np.clip(x, lo, hi)
+
     starts = (
         [tuple(x0)]
         if x0 is not None
@@ -654,7 +712,7 @@ def fit_parameters(
     for s in starts:
         sol = least_squares(
             residual,
-            np.array(s, dtype=float),
+            start(s),
             bounds=(lo, hi),
             method="trf",
             x_scale="jac",
@@ -666,12 +724,15 @@ def fit_parameters(
         if best is None or sol.cost < best.cost:
             best = sol
     phi, eta, nu = params(best.x)
+    nu_checked = nu if template.nu_weight == "unit" else 0.0  # what StressLaw checks
     law = _quiet_replace(
         template,
         phi=float(phi),
         eta=float(eta),
         nu=float(nu),
-        allow_non_dissipative=bool(template.allow_non_dissipative or eta < -0.5),
+        allow_non_dissipative=bool(
+            template.allow_non_dissipative or dissipation_margin(eta, nu_checked, template.dim or 3) < 0.0
+        ),
     )
 
     models, res, rel, diss = [], [], [], []
@@ -694,7 +755,7 @@ def fit_parameters(
             f"{2 * best.cost:.6g}: the stress law is not linear in (φ, φη, φν) as assumed"
         )
     # linearised covariance (sandwich): δx = -H⁻¹ Jᵀ δr, δr_k = -sqrt(w_k) δe_k / s_k
-    J = np.asarray(best.jac)
+    J = np.asarray(best.jac) if not through_t else _jacobian(residual_p, (phi, eta, nu))
     wk = np.concatenate([[b_w, a_w] + ([k_w] if not math.isnan(t[2]) else []) for t in data])
     n_data, n_par = J.shape
     H_inv = np.linalg.pinv(J.T @ J)
@@ -709,7 +770,11 @@ def fit_parameters(
         var_r = wk * s2
         reduced = float("nan")
     covariance = H_inv @ (J.T @ (var_r[:, None] * J)) @ H_inv
-    dissipative = bool(phi >= 0.0 and eta >= -0.5 and min(diss) >= 0.0)
+    dissipative = bool(phi >= 0.0 and is_dissipative(eta, nu, d, template.nu_weight) and min(diss) >= 0.0)
+    x = np.asarray(best.x)
+    tight = 1e-9 * np.maximum(1.0, np.abs(x))
+    on_bound = (np.abs(x - np.asarray(lo)) <= tight) | (np.abs(x - np.asarray(hi)) <= tight)
+    constrained = bool(admissible or eta_bounds is not None)
     return FitResult(
         phi=float(phi),
         eta=float(eta),
@@ -731,7 +796,20 @@ def fit_parameters(
         objective=objective,
         covariance=covariance,
         reduced_chi2=reduced,
+        constrained=constrained,
+        at_bound=bool(constrained and on_bound[1:].any()),
     )
+
+
+def _jacobian(f, p, h: float = 1e-7) -> np.ndarray:
+    """Central-difference Jacobian of the residual f(φ, η, ν) in (φ, η, ν)."""
+    p = np.asarray(p, dtype=float)
+    cols = []
+    for k in range(p.size):
+        e = np.zeros_like(p)
+        e[k] = h * max(1.0, abs(p[k]))
+        cols.append((f(*(p + e)) - f(*(p - e))) / (2.0 * e[k]))
+    return np.column_stack(cols)
 
 
 def fit_by_shape(

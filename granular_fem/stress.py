@@ -35,13 +35,37 @@ Special cases:
 
 Dissipation (thesis 2.21–2.25), for isochoric flow (tr D = 0):
 
-    T:D = c p μ φ [ |D|²/|D|_δ + 2η (D²:A)/|D|_δ + ν w (A - 1/d):D ].
+    T:D = c p μ φ [ |D|²/|D|_δ + 2η (D²:A)/|D|_δ + ν w (A - 1/d):D ]
+        = c p μ φ (|D|²/|D|_δ) F,   F = A:(1 + 2η N̂² + ν ω N̂),
 
-With ν = 0 it is ≥ 0 for every fabric when φ ≥ 0 and 1 + 2η a ≥ 0 for every
-eigenvalue a ≤ 1 of A, i.e. η ≥ -1/2 (thesis 2.28); the library enforces this
-3-D bound in every dimension (in 2-D, D² = |D|²/2 · 1 for traceless D, so the
-η-term alone only needs η ≥ -1). With ν ≠ 0 (thesis 3.14) the sign can only be
-checked pointwise.
+with N̂ = D/|D| (traceless, unit) and ω = w |D|_δ/|D| (1 for the "unit" weight,
+|D|_δ/γ̇_ref for "rate"). F is linear in A, so over the unit-trace PSD fabrics
+its minimum is the smallest eigenvalue of 1 + 2η N̂² + ν ω N̂, i.e. the minimum
+of g(x) = 1 + 2η x² + ν ω x over the eigenvalues x of N̂. These lie in
+[-√(2/3), √(2/3)] in 3-D (the ends are uniaxial extension and compression) and
+are exactly ±1/√2 in 2-D. The exact conditions for T:D ≥ 0 for every fabric and
+every isochoric flow (:func:`dissipation_margin`, :func:`is_dissipative`,
+:func:`dissipation_region`; derivation in docs/calibration.md, "The exact
+dissipation bound"):
+
+* ν = 0: η ≥ -3/4 in 3-D, η ≥ -1 in 2-D (:data:`ETA_MIN`). The thesis's η ≥ -1/2
+  (its 2.25–2.28, and ``MODEL.md`` section 5) is sufficient, not exact: it
+  treats D² as an arbitrary PSD tensor, but a traceless D has
+  λ_max(D²) ≤ (2/3)|D|²;
+* 3-D, "unit" weight: |ν| ≤ √(3/2)(1 + 4η/3) for -3/4 ≤ η ≤ 3/4, ν² ≤ 8η beyond;
+* 2-D: 1 + η ≥ |ν| ω/√2 (the thesis's 2-D law ν = η, "unit": η ≥ -(2 - √2));
+* "rate" weight: ω grows without bound with the rate, so no ν ≠ 0 is
+  dissipative at every rate (at a given rate, the region above with that ω).
+
+At a given fabric A (ν = 0) the binding flow is the uniaxial extension along
+A's principal axes that maximises N̂²:A = (1 + S_e)/3, S_e = √(3/2)|A^dev| ∈ [0, 1]
+(3-D), so T:D ≥ 0 for every flow at that fabric ⇔ η ≥ -3/(2(1 + S_e))
+(:func:`eta_min_at_fabric`); in 2-D N̂² = 1/2 and the bound is -1 at every fabric.
+
+:class:`StressLaw` checks its (η, ν) against this region (3-D's, the smaller,
+when ``dim`` is None). For the "rate" weight it checks the rate-free part (η);
+the ν-term's rate limit (``ω ≤ √2 (1 + η)/|ν|`` in 2-D) is a property of the
+flow, checked pointwise by the FE problems through :func:`dissipation_density`.
 
 Conventions: L = grad v, ``L[i, j] = ∂v_i/∂x_j``; d is read from L's shape.
 On NumPy, tensors are arrays of shape (..., d, d) and scalars broadcast over the
@@ -54,6 +78,7 @@ import math
 import numbers
 import warnings
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -72,15 +97,26 @@ __all__ = [
     "dissipation_density",
     "stress_over_pressure",
     "phi_from_thesis",
+    "ETA_MIN",
+    "DissipationRegion",
+    "dissipation_region",
+    "dissipation_margin",
+    "is_dissipative",
+    "eta_min_at_fabric",
 ]
 
 SQRT2 = math.sqrt(2.0)
+NuWeight = Literal["unit", "rate"]
 NU_WEIGHTS = ("unit", "rate")
-ETA_MIN = -0.5  # thesis 2.28: 1 + 2η a_j ≥ 0 for every eigenvalue a_j ≤ 1 of A
+ETA_MIN: dict[int, float] = {2: -1.0, 3: -0.75}
+"""The exact bound on η for ν = 0, per dimension: T:D ≥ 0 for every fabric and flow ⇔ η ≥ ETA_MIN[d]."""
+
+_X3 = math.sqrt(2.0 / 3.0)  # the largest |eigenvalue| of a traceless unit tensor in 3-D
+_X2 = 1.0 / SQRT2  # |eigenvalue| of a traceless unit tensor in 2-D
 
 
 class NonDissipativeWarning(UserWarning):
-    """A StressLaw was built with parameters that can violate T:D ≥ 0 (thesis 2.21)."""
+    """A StressLaw was built with (η, ν) outside the exact dissipation region: T:D < 0 somewhere (thesis 2.21)."""
 
 
 def phi_from_thesis(phi_thesis: float, c: float = SQRT2) -> float:
@@ -109,8 +145,9 @@ class StressLaw:
         friction: the friction law μ(I) (:mod:`granular_fem.friction`).
         phi: φ, interlocking factor, dimensionless, ≥ 0 (library convention:
             φ_thesis/sqrt(2), see :func:`phi_from_thesis`).
-        eta: η, alignment parameter, dimensionless, ≥ -1/2 unless
-            ``allow_non_dissipative``.
+        eta: η, alignment parameter, dimensionless; with ν, inside the exact
+            dissipation region (:func:`dissipation_region`: η ≥ -3/4 in 3-D for
+            ν = 0) unless ``allow_non_dissipative``.
         nu: ν, weight of the A^dev term, dimensionless (thesis 3-D: 0; 2-D: η).
         nu_weight: ``"unit"`` (w = |D|/|D|_δ) or ``"rate"`` (w = |D|/γ̇_ref).
         gamma_dot_ref: γ̇_ref, 1/s, > 0; only used by ``"rate"``.
@@ -118,8 +155,9 @@ class StressLaw:
         d_g: grain diameter, m, > 0.
         rho_s: grain density, kg/m³, > 0.
         c: normalisation, dimensionless, > 0; sqrt(2) makes φ = 1, η = ν = 0 Jop's law.
-        allow_non_dissipative: accept η < -1/2 with a :class:`NonDissipativeWarning`
-            instead of an error (the thesis's 3-D fit has η < -1/2 for long grains).
+        allow_non_dissipative: accept (η, ν) outside the dissipation region with a
+            :class:`NonDissipativeWarning` instead of an error (unconstrained 3-D fits
+            to DEM data give η < -3/4 for long grains).
         dim: the spatial dimension the law was made for (2 or 3), or None for
             either; :meth:`thesis_2d` sets 2, :meth:`thesis_3d` 3, and the FE
             problems refuse a law made for the other dimension.
@@ -159,22 +197,26 @@ class StressLaw:
             raise ValueError(
                 f"StressLaw: allow_non_dissipative = {self.allow_non_dissipative!r} must be True or False"
             )
-        if self.eta < ETA_MIN:
-            message = (
-                f"StressLaw: eta = {self.eta!r} is below the dissipation bound eta >= -1/2 "
-                "(thesis 2.28: T:D >= 0 for every fabric needs 1 + 2 eta a >= 0 for each eigenvalue a of A)"
-            )
-            if not self.allow_non_dissipative:
-                raise ValueError(message + "; pass allow_non_dissipative=True to accept it")
-            warnings.warn(
-                message + "; accepted (allow_non_dissipative=True)", NonDissipativeWarning, stacklevel=3
-            )
         if self.dim not in (None, 2, 3):
             raise ValueError(f"StressLaw: dim = {self.dim!r}; use 2, 3 or None")
         if self.nu_weight not in NU_WEIGHTS:
             raise ValueError(
                 f"StressLaw: nu_weight = {self.nu_weight!r} is unknown; "
                 f"valid: {', '.join(map(repr, NU_WEIGHTS))}"
+            )
+        d = 3 if self.dim is None else self.dim
+        nu = self.nu if self.nu_weight == "unit" else 0.0  # "rate": its rate limit is the flow's
+        if dissipation_margin(self.eta, nu, d) < 0.0:
+            region = dissipation_region(d, self.nu_weight)
+            message = (
+                f"StressLaw: (eta, nu) = ({self.eta!r}, {self.nu!r}) is outside the exact dissipation "
+                f"region of the {d}-D law ({region.description}): T:D < 0 for some fabric and flow "
+                "(docs/calibration.md, 'The exact dissipation bound')"
+            )
+            if not self.allow_non_dissipative:
+                raise ValueError(message + "; pass allow_non_dissipative=True to accept it")
+            warnings.warn(
+                message + "; accepted (allow_non_dissipative=True)", NonDissipativeWarning, stacklevel=3
             )
 
     @classmethod
@@ -355,3 +397,148 @@ def stress_over_pressure(law: StressLaw, L, A, p: float = 1.0) -> np.ndarray:
     A = None if A is None else np.asarray(A, dtype=float)
     p = np.asarray(p, dtype=float)
     return cauchy_stress(law, L, A, p) / p[..., None, None]
+
+
+# ----------------------------------------------------------------------------
+# The exact dissipation region (module docstring; docs/calibration.md)
+# ----------------------------------------------------------------------------
+
+
+def _check_region_args(d: int, nu_weight: str) -> None:
+    if d not in (2, 3):
+        raise ValueError(f"dissipation region: d = {d!r}; use 2 or 3")
+    if nu_weight not in NU_WEIGHTS:
+        raise ValueError(
+            f"dissipation region: nu_weight = {nu_weight!r} is unknown; valid: {', '.join(map(repr, NU_WEIGHTS))}"
+        )
+
+
+def dissipation_margin(eta, nu=0.0, d: int = 3, omega=1.0):
+    """min F over every unit-trace PSD fabric A and every isochoric flow direction N̂ (module docstring).
+
+    F = A:(1 + 2η N̂² + ν ω N̂) = T:D / (c p μ φ |D|²/|D|_δ), so T:D ≥ 0 for every
+    fabric and flow ⇔ the margin is ≥ 0. Its value is min g(x), g(x) = 1 + 2η x² + ν ω x,
+    over the eigenvalues x of a traceless unit N̂:
+
+    * 3-D, x ∈ [-√(2/3), √(2/3)]: min(1 + 4η/3 - |ν ω| √(2/3), 1 - (ν ω)²/(8η) if η > 0
+      and the vertex |ν ω|/(4η) ≤ √(2/3));
+    * 2-D, x = ±1/√2: 1 + η - |ν ω|/√2.
+
+    Args:
+        eta, nu: η, ν (scalars or arrays, broadcast).
+        d: 2 or 3.
+        omega: ω = w |D|_δ/|D|, 1 for the "unit" weight, |D|_δ/γ̇_ref for "rate".
+
+    Returns:
+        The margin (float or array): ≥ 0 exactly where the law dissipates for every A, N.
+    """
+    _check_region_args(d, "unit")
+    eta = np.asarray(eta, dtype=float)
+    b = np.abs(np.asarray(nu, dtype=float) * np.asarray(omega, dtype=float))
+    if d == 2:
+        out = 1.0 + eta - b * _X2
+    else:
+        out = 1.0 + 4.0 * eta / 3.0 - b * _X3
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inside = (eta > 0.0) & (b <= 4.0 * eta * _X3)
+            vertex = np.where(inside, 1.0 - b**2 / (8.0 * np.where(eta > 0.0, eta, 1.0)), np.inf)
+        out = np.minimum(out, vertex)
+    return float(out) if out.ndim == 0 else out
+
+
+@dataclass(frozen=True)
+class DissipationRegion:
+    """The exact set of (η, ν) for which T:D ≥ 0 for every fabric and every isochoric flow.
+
+    Attributes:
+        d: 2 or 3.
+        nu_weight: "unit" or "rate" (rate: only ν = 0 is dissipative at every rate).
+    """
+
+    d: int
+    nu_weight: NuWeight = "unit"
+
+    def __post_init__(self) -> None:
+        _check_region_args(self.d, self.nu_weight)
+
+    @property
+    def eta_min(self) -> float:
+        """The smallest admissible η (reached with ν = 0): -3/4 in 3-D, -1 in 2-D."""
+        return ETA_MIN[self.d]
+
+    def nu_max(self, eta):
+        """The largest admissible |ν| at η (NaN below :attr:`eta_min`).
+
+        3-D "unit": √(3/2)(1 + 4η/3) for η ≤ 3/4, √(8η) beyond (the two meet at
+        η = 3/4, ν = √6, where the vertex of g leaves [-√(2/3), √(2/3)]); 2-D "unit":
+        √2 (1 + η); "rate": 0.
+        """
+        eta = np.asarray(eta, dtype=float)
+        if self.nu_weight == "rate":
+            value = np.zeros_like(eta)
+        elif self.d == 2:
+            value = SQRT2 * (1.0 + eta)
+        else:
+            value = np.where(
+                eta <= 0.75, math.sqrt(1.5) * (1.0 + 4.0 * eta / 3.0), np.sqrt(8.0 * np.maximum(eta, 0.0))
+            )
+        value = np.where(eta >= self.eta_min, value, np.nan)
+        return float(value) if value.ndim == 0 else value
+
+    def contains(self, eta, nu=0.0, tol: float = 0.0):
+        """Whether (η, ν) lies in the region (margin ≥ -tol; "rate": ν = 0 and η ≥ η_min)."""
+        if self.nu_weight == "rate":
+            ok = (np.asarray(nu) == 0.0) & (np.asarray(eta, dtype=float) >= self.eta_min - tol)
+        else:
+            ok = np.asarray(dissipation_margin(eta, nu, self.d)) >= -tol
+        return bool(ok) if np.ndim(ok) == 0 else ok
+
+    @property
+    def description(self) -> str:
+        """The region in words (for messages)."""
+        if self.nu_weight == "rate":
+            return f"eta >= {self.eta_min:g} and nu = 0 (the 'rate' weight: no nu != 0 at every rate)"
+        if self.d == 2:
+            return "1 + eta >= |nu|/sqrt(2) (nu = 0: eta >= -1)"
+        return "eta >= -3/4, |nu| <= sqrt(3/2)(1 + 4 eta/3) up to eta = 3/4, nu^2 <= 8 eta beyond"
+
+
+def dissipation_region(d: int, nu_weight: NuWeight = "unit") -> DissipationRegion:
+    """The exact (η, ν) dissipation region of the law in d dimensions (:class:`DissipationRegion`)."""
+    return DissipationRegion(d, nu_weight)
+
+
+def is_dissipative(eta: float, nu: float = 0.0, d: int = 3, nu_weight: NuWeight = "unit") -> bool:
+    """T:D ≥ 0 for every fabric and every isochoric flow (at every rate for the "rate" weight)?
+
+    The exact condition (module docstring): e.g. 3-D, ν = 0: η ≥ -3/4.
+    """
+    return bool(dissipation_region(d, nu_weight).contains(eta, nu))
+
+
+def eta_min_at_fabric(A):
+    """The smallest η (ν = 0) for which T:D ≥ 0 for every isochoric flow at the fabric A.
+
+    3-D: η ≥ -3/(2(1 + S_e)), S_e = √(3/2)|A^dev| (0 isotropic, 1 fully aligned), since
+    max over traceless unit N̂ of N̂²:A = 1/3 + max N̂²:A^dev = (1 + S_e)/3 (reached by a
+    uniaxial N̂ coaxial with A; von Neumann's trace inequality rules out others).
+    2-D: N̂² = 1/2 for every traceless unit N̂, so the bound is -1 at every fabric.
+
+    Args:
+        A: fabric (..., d, d), tr A = 1.
+
+    Returns:
+        η_min (float, or array over the leading axes).
+    """
+    A = np.asarray(A, dtype=float)
+    d = A.shape[-1]
+    if A.ndim < 2 or A.shape[-2] != d or d not in (2, 3):
+        raise ValueError(f"eta_min_at_fabric: A has shape {A.shape}; expected (..., d, d) with d = 2 or 3")
+    if d == 2:
+        out = np.full(A.shape[:-2], -1.0)
+    else:
+        tr = np.trace(A, axis1=-2, axis2=-1)
+        dev = A - tr[..., None, None] * np.eye(3) / 3.0
+        S_e = math.sqrt(1.5) * np.sqrt(np.einsum("...ij,...ij->...", dev, dev))
+        out = -3.0 / (2.0 * (1.0 + S_e))
+    return float(out) if out.ndim == 0 else out

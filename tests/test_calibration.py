@@ -147,7 +147,9 @@ def test_trulsson_fit_both_weights(nu_weight, phi, eta):
     rows = load_dem_csv(TRULSSON_2018)
     f = fit_parameters(rows, MU, nu_weight=nu_weight)
     np.testing.assert_allclose(f.model[0], [[-1.14, -0.49], [-0.49, -1.0]], atol=1e-9)
-    assert f.cost < 1e-18 and f.success and f.dissipative
+    assert f.cost < 1e-18 and f.success
+    # "unit": inside the exact 2-D region 1 + η ≥ |η|/√2; "rate": ν = η ≠ 0 is not dissipative at every rate
+    assert f.dissipative == (nu_weight == "unit")
     assert abs(f.phi - phi) < 1e-4 and abs(f.eta - eta) < 1e-4  # regression
     assert math.isclose(f.phi_thesis, math.sqrt(2) * f.phi)
 
@@ -378,3 +380,68 @@ def test_relaxation_fit_round_trip_and_its_resolution_flag():
     assert not fit_relaxation(x, 0.3 + 0.01 * x, start=1.0).resolved
     with pytest.raises(ValueError, match="needs >= 4 finite points"):
         fit_relaxation(x[:3], x[:3], start=1.0)
+
+
+def _thesis_cost(law: StressLaw, rows, weights=(3.0, 1.0, 1.0)) -> float:
+    """The thesis's cost (2.34) of a law, from model_stress (independent of the fit's basis)."""
+    a, b, k = weights
+    c = 0.0
+    for r in rows:
+        T = model_stress(law, r)
+        c += a * (T[0, 1] - r.T12) ** 2 + b * (T[0, 0] - r.T11) ** 2 + k * (T[2, 2] - r.T33) ** 2
+    return c
+
+
+def test_admissible_fit_stops_on_the_exact_bound_and_minimises_along_it():
+    """Data made with η = -0.95 (outside η ≥ -3/4): the admissible fit sits on η = -3/4 at the best φ there."""
+    from scipy.optimize import minimize_scalar
+
+    with pytest.warns(UserWarning):
+        truth = StressLaw.thesis_3d(MU, phi=2.2, eta=-0.95, allow_non_dissipative=True)
+    rows = synthetic_states(truth, [0.5, 0.6], dim=3)
+    free = fit_parameters(rows, MU)
+    assert abs(free.eta + 0.95) < 1e-7 and free.cost < 1e-20 and not free.dissipative
+    assert not free.constrained and not free.at_bound
+    fit = fit_parameters(rows, MU, admissible=True)
+    assert fit.eta == pytest.approx(-0.75, abs=1e-12) and fit.at_bound and fit.constrained
+    assert fit.dissipative and not fit.law.allow_non_dissipative
+    best = minimize_scalar(
+        lambda phi: _thesis_cost(StressLaw.thesis_3d(MU, phi=phi, eta=-0.75), rows),
+        bounds=(0.5, 5.0),
+        method="bounded",
+        options={"xatol": 1e-10},
+    )
+    assert fit.phi == pytest.approx(best.x, rel=1e-6) and fit.cost == pytest.approx(best.fun, rel=1e-8)
+    # data inside the region: the constraint is inactive and the fit is the free one
+    rows = synthetic_states(StressLaw.thesis_3d(MU, phi=1.6, eta=-0.6), [0.5], dim=3)
+    fit = fit_parameters(rows, MU, admissible=True)
+    assert abs(fit.eta + 0.6) < 1e-7 and fit.cost < 1e-20 and not fit.at_bound
+    # explicit bounds on η
+    fit = fit_parameters(rows, MU, eta_bounds=(-0.5, 0.0))
+    assert fit.eta == pytest.approx(-0.5, abs=1e-12) and fit.at_bound
+
+
+def test_admissible_fit_with_free_nu_stays_in_the_exact_region():
+    """3-D, unit weight, (η, ν) = (-0.3, 1.2) outside |ν| ≤ √(3/2)(1 + 4η/3): the fit lands on that boundary."""
+    from granular_fem.stress import dissipation_region
+
+    with pytest.warns(UserWarning):
+        truth = StressLaw(MU, phi=1.5, eta=-0.3, nu=1.2, allow_non_dissipative=True)
+    rows = synthetic_states(truth, [0.4, 0.6], dim=3)
+    free = fit_parameters(rows, MU, fit_nu=True)
+    assert abs(free.nu - 1.2) < 1e-6 and not free.dissipative
+    fit = fit_parameters(rows, MU, fit_nu=True, admissible=True)
+    region = dissipation_region(3)
+    assert fit.dissipative and fit.at_bound and fit.cost > free.cost
+    assert abs(fit.nu) == pytest.approx(region.nu_max(fit.eta), rel=1e-9)
+    # more freedom than the admissible ν = 0 fit, and its covariance is finite
+    assert fit.cost < fit_parameters(rows, MU, admissible=True).cost
+    assert np.all(np.isfinite(fit.covariance))
+
+
+def test_admissible_fit_refuses_the_rate_weight_with_nu():
+    rows = synthetic_states(StressLaw(MU, phi=1.5, eta=-0.25, nu=0.4), [0.4], dim=3)
+    with pytest.raises(ValueError, match="rate"):
+        fit_parameters(rows, MU, nu_weight="rate", fit_nu=True, admissible=True)
+    with pytest.raises(ValueError, match="empty"):
+        fit_parameters(rows, MU, eta_bounds=(0.5, -0.5))

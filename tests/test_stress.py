@@ -211,10 +211,10 @@ def test_dissipation_formula_equals_T_colon_D(d):
 
 
 def test_dissipation_nonnegative_for_eta_at_bound_3d():
-    """ν = 0, η = -1/2: T:D ≥ 0 for every fabric (thesis 2.28), including fully aligned grains."""
+    """ν = 0, η = -3/4 (the exact bound): T:D ≥ 0 for every fabric, including fully aligned grains."""
     L, A, p = random_states(3, n=400, seed=50)
     A[:50] = np.eye(3)[0][:, None] * np.eye(3)[0][None, :]  # A = e1 ⊗ e1
-    law = StressLaw.thesis_3d(JOP, phi=1.0, eta=-0.5)
+    law = StressLaw.thesis_3d(JOP, phi=1.0, eta=-0.75)
     assert dissipation_density(law, L, A, p).min() >= -1e-14
 
 
@@ -315,7 +315,7 @@ def test_constructors():
     [
         (dict(phi=-0.1), "phi"),
         (dict(phi=float("nan")), "phi"),
-        (dict(eta=-0.6), "eta"),
+        (dict(eta=-0.8), "eta"),
         (dict(eta=float("inf")), "eta"),
         (dict(nu=float("nan")), "nu"),
         (dict(nu_weight="linear"), "nu_weight"),
@@ -342,7 +342,7 @@ def test_unknown_nu_weight_lists_valid_ones():
 def test_eta_below_bound_warns_when_allowed():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        StressLaw(JOP, eta=-0.5)  # on the bound: no warning
+        StressLaw(JOP, eta=-0.75)  # on the exact 3-D bound: no warning
     with pytest.warns(NonDissipativeWarning):
         law = StressLaw(JOP, eta=-0.8, allow_non_dissipative=True)
     assert law.eta == -0.8
