@@ -116,7 +116,7 @@ _X2 = 1.0 / SQRT2  # |eigenvalue| of a traceless unit tensor in 2-D
 
 
 class NonDissipativeWarning(UserWarning):
-    """A StressLaw was built with (η, ν) outside the exact dissipation region: T:D < 0 somewhere (thesis 2.21)."""
+    """Built with (η, ν) outside the exact dissipation region (T:D < 0 somewhere, thesis 2.21)."""
 
 
 def phi_from_thesis(phi_thesis: float, c: float = SQRT2) -> float:
@@ -409,12 +409,13 @@ def _check_region_args(d: int, nu_weight: str) -> None:
         raise ValueError(f"dissipation region: d = {d!r}; use 2 or 3")
     if nu_weight not in NU_WEIGHTS:
         raise ValueError(
-            f"dissipation region: nu_weight = {nu_weight!r} is unknown; valid: {', '.join(map(repr, NU_WEIGHTS))}"
+            f"dissipation region: nu_weight = {nu_weight!r} is unknown; "
+            f"valid: {', '.join(map(repr, NU_WEIGHTS))}"
         )
 
 
 def dissipation_margin(eta, nu=0.0, d: int = 3, omega=1.0):
-    """min F over every unit-trace PSD fabric A and every isochoric flow direction N̂ (module docstring).
+    """The minimum of F over every unit-trace PSD fabric A and isochoric flow direction N̂ (module docstring).
 
     F = A:(1 + 2η N̂² + ν ω N̂) = T:D / (c p μ φ |D|²/|D|_δ), so T:D ≥ 0 for every
     fabric and flow ⇔ the margin is ≥ 0. Its value is min g(x), g(x) = 1 + 2η x² + ν ω x,
@@ -425,7 +426,8 @@ def dissipation_margin(eta, nu=0.0, d: int = 3, omega=1.0):
     * 2-D, x = ±1/√2: 1 + η - |ν ω|/√2.
 
     Args:
-        eta, nu: η, ν (scalars or arrays, broadcast).
+        eta: η (scalar or array, broadcast with ν).
+        nu: ν.
         d: 2 or 3.
         omega: ω = w |D|_δ/|D|, 1 for the "unit" weight, |D|_δ/γ̇_ref for "rate".
 

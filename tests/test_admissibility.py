@@ -38,7 +38,7 @@ def _law(eta, nu, nu_weight="unit", **kw):
 
 
 def _traceless_unit(v, d):
-    """A traceless symmetric unit tensor from d(d+1)/2 - 1 numbers (the last diagonal entry closes the trace)."""
+    """A traceless symmetric unit tensor from d(d+1)/2 - 1 numbers (the last diagonal closes the trace)."""
     v = np.atleast_2d(v)
     N = np.zeros(v.shape[:-1] + (d, d))
     if d == 3:
@@ -200,7 +200,7 @@ def test_eta_min_at_fabric(d):
             law = _law(eta, 0.0, delta=1e-12)
             best = min(
                 minimize(
-                    lambda z: float(_normalised_density(law, _traceless_unit(z, d)[0], A)),
+                    lambda z, law=law, A=A: float(_normalised_density(law, _traceless_unit(z, d)[0], A)),
                     rng.normal(size=k),
                     method="BFGS",
                     options={"gtol": 1e-10},

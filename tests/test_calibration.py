@@ -393,7 +393,7 @@ def _thesis_cost(law: StressLaw, rows, weights=(3.0, 1.0, 1.0)) -> float:
 
 
 def test_admissible_fit_stops_on_the_exact_bound_and_minimises_along_it():
-    """Data made with η = -0.95 (outside η ≥ -3/4): the admissible fit sits on η = -3/4 at the best φ there."""
+    """Data made with η = -0.95 (outside η ≥ -3/4): the admissible fit sits on η = -3/4, best φ there."""
     from scipy.optimize import minimize_scalar
 
     with pytest.warns(UserWarning):
@@ -422,7 +422,7 @@ def test_admissible_fit_stops_on_the_exact_bound_and_minimises_along_it():
 
 
 def test_admissible_fit_with_free_nu_stays_in_the_exact_region():
-    """3-D, unit weight, (η, ν) = (-0.3, 1.2) outside |ν| ≤ √(3/2)(1 + 4η/3): the fit lands on that boundary."""
+    """3-D, unit weight, (η, ν) = (-0.3, 1.2) outside |ν| ≤ √(3/2)(1 + 4η/3): fit on the boundary."""
     from granular_fem.stress import dissipation_region
 
     with pytest.warns(UserWarning):
