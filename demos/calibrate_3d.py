@@ -11,11 +11,14 @@
 #
 #     C = 3 (T12_m - T12_e)² + (T11_m - T11_e)² + (T33_m - T33_e)²,
 #
-# then solve the steady sheared 3-D box (periodic x-faces, confining stress
-# e2·T e2 = -P_wall on the moving top wall) with the fitted law at each DEM
-# state's inertial number, and check that its stress equals the 0-D
-# calibration's. With ν = 0 the law has N1 = T11 - T22 = 0 for every fabric
-# (MODEL.md section 7): T11 cannot be fitted, and its deficit is reported.
+# inside the exact dissipation region η ≥ -3/4 (docs/calibration.md; the
+# unconstrained fit is reported beside it), then solve the steady sheared 3-D
+# box (periodic x-faces, confining stress e2·T e2 = -P_wall on the moving top
+# wall) with the fitted law at each DEM state's inertial number, from the 0-D
+# fabric, check that its stress equals the 0-D calibration's, and probe the
+# steady fabric fixed point there (perturbed by 1e-6: does it come back?).
+# With ν = 0 the law has N1 = T11 - T22 = 0 for every fabric (MODEL.md section 7):
+# T11 cannot be fitted, and its deficit is reported.
 # For spheres only φ(1 + 2η/3) is identifiable (isotropic fabric).
 #
 # The data default to the project's Yade file (granular_fem/data/dem_yade_clumps3d.csv)
@@ -67,10 +70,10 @@ if comm.rank == 0:
         f"{result.source['kind']} data: max |FE - 0-D| = {result.max_stress_difference:.1e} P_wall over "
         f"{sum(c.failure is None for c in result.cases)} FE cases"
         + "".join(
-            f"; FE FAILED at r_g = {c.r_g:g}, I = {c.I:.3g} (non-dissipative fit, η < -1/2)"
-            for c in result.cases
-            if c.failure is not None
+            f"; FE FAILED at r_g = {c.r_g:g}, I = {c.I:.3g}" for c in result.cases if c.failure is not None
         )
+        + f"; fabric fixed point unstable at {sum(c.fixed_point_stable is False for c in result.cases)} of "
+        f"{sum(c.fixed_point_stable is not None for c in result.cases)} probed states"
         + f"; largest T11 deficit (N1/P the law cannot give) {deficit:.3f}; "
         f"fit {result.fit_time:.2f} s, FE {result.fe_time:.1f} s, total {wall:.1f} s"
     )

@@ -5,7 +5,10 @@ normalised by |T22|; schema in :mod:`granular_fem.calibration`):
 
 1. **fit** φ(r_g), η(r_g) of the thesis's 3-D law (2.29, ν = 0) with the core's
    :func:`~granular_fem.calibration.fit_by_shape` (cost 2.34, α = 3, β = κ = 1,
-   steady Nadler fabric of simple shear, μ evaluated at each state's I). μ(I) is
+   steady Nadler fabric of simple shear, μ evaluated at each state's I),
+   constrained by default to the exact dissipation bound η ≥ -3/4
+   (:func:`~granular_fem.stress.dissipation_region`; docs/calibration.md), with
+   the unconstrained fit reported beside it. μ(I) is
    ``config.friction`` or, by default, μ_s + μ_1 I^α fitted (linear least squares
    in μ_s, μ_1 at fixed α) to the spheres' T12: with φ(0) = 1 the spheres define
    μ(I), as in the thesis, where φ, η only describe what shape adds;
@@ -14,8 +17,17 @@ normalised by |T22|; schema in :mod:`granular_fem.calibration`):
    bottom at rest, top moving with the confining stress e2·T e2 = -P_wall,
    periodic x-faces, free-slip z-faces) with the fitted law, the shear rate chosen
    so that the FE inertial number is the DEM state's I, from a perturbed shear
-   profile that is not the answer;
-3. **compare** the FE volume-averaged stress T/P_wall with the calibration's 0-D
+   profile that is not the answer and the 0-D steady fabric, every momentum solve
+   taking at least one Newton step (``snes_force_iteration``), so that a fabric
+   update is never absorbed by the SNES absolute tolerance;
+4. **probe** the steady fabric fixed point (local equilibrium A = A_ss(L), no
+   advection) at the converged state: perturb the fabric by ε = 1e-6 and iterate
+   the fixed point (momentum solve, A ← A_ss(L)); the ratio of successive fabric
+   deviations is its gain. Gain < 1: the fixed point converges back (reported
+   with its iterations); gain > 1: the homogeneous state is an unstable fixed
+   point of the iteration, reported as such (the state itself is still the
+   solution the box found);
+5. **compare** the FE volume-averaged stress T/P_wall with the calibration's 0-D
    stress (:func:`~granular_fem.calibration.model_stress`) and the FE fabric with
    the 0-D steady fabric: the flow is homogeneous, so they must agree to solver
    tolerance.
@@ -43,6 +55,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -58,7 +71,7 @@ from ..calibration import (
 from ..fabric import steady_fabric
 from ..friction import FrictionLaw, PowerLawFriction
 from ..shape import GrainShape
-from ..stress import StressLaw
+from ..stress import ETA_MIN, StressLaw, eta_min_at_fabric, is_dissipative
 
 __all__ = [
     "REAL_DEM",
@@ -73,6 +86,8 @@ __all__ = [
     "fit_friction",
     "calibrate",
     "solve_box",
+    "FixedPointProbe",
+    "probe_fabric_fixed_point",
     "run_calibration_box",
     "plot_calibration",
 ]
@@ -127,6 +142,11 @@ class CalibrationBox:
         fe_states: ``"all"`` (an FE solve per DEM state) or ``"one"`` (per r_g,
             the state of the median I).
         linear_solver: "direct" or "iterative" (the latter needs periodic=False).
+        constraint: ``"admissible"`` (default): the law the FE box runs is fitted
+            inside the exact dissipation region (η ≥ -3/4); ``"none"``: the
+            unconstrained fit. Both fits are reported either way.
+        probe_fixed_point: run the fixed-point stability probe after each box.
+        probe_iterations: the probe's iteration limit.
     """
 
     data: str | Path | None = None
@@ -141,8 +161,13 @@ class CalibrationBox:
     d_g: float = 0.01
     fe_states: str = "all"
     linear_solver: str = "direct"
+    constraint: Literal["admissible", "none"] = "admissible"
+    probe_fixed_point: bool = True
+    probe_iterations: int = 8
 
     def __post_init__(self) -> None:
+        if self.constraint not in ("admissible", "none"):
+            raise ValueError(f"CalibrationBox: constraint = {self.constraint!r}; use 'admissible' or 'none'")
         if self.fe_states not in ("all", "one"):
             raise ValueError(f"CalibrationBox: fe_states = {self.fe_states!r}; use 'all' or 'one'")
         if self.linear_solver not in ("direct", "iterative"):
@@ -176,6 +201,8 @@ class ShapeFit:
         states: the DEM states of this r_g.
         model: (n, 3, 3) the law's 0-D stresses T/|T22| at those states.
         identifiable: False for spheres (only φ(1 + 2η/3) is).
+        unconstrained: the fit without the dissipation constraint (the same as
+            ``fit`` when ``constraint="none"``).
     """
 
     r_g: float
@@ -184,6 +211,12 @@ class ShapeFit:
     states: list[DemState]
     model: np.ndarray
     identifiable: bool = True
+    unconstrained: FitResult | None = None
+
+    @property
+    def dissipative(self) -> bool:
+        """φ ≥ 0 and (η, ν) in the exact dissipation region of the 3-D law (η ≥ -3/4 for ν = 0)."""
+        return bool(self.law.phi >= 0.0 and is_dissipative(self.law.eta, self.law.nu, 3, self.law.nu_weight))
 
     @property
     def stderr(self) -> tuple[float, float]:
@@ -219,8 +252,15 @@ class BoxCase:
         fabric_iterations: fixed-point iterations.
         dofs: unknowns of the mixed (v, p) space.
         wall_time: seconds for build and solve.
-        failure: None, or why the solve failed (recorded, not raised, only for a
-            non-dissipative fitted law, η < -1/2: see :func:`run_calibration_box`).
+        failure: None, or why the solve failed (recorded and reported, see
+            :func:`run_calibration_box`).
+        fixed_point_gain: the probe's gain of the steady fabric fixed point at the
+            converged state (NaN if not probed or no fabric).
+        fixed_point_multiplier: the probe's signed multiplier (:class:`FixedPointProbe`).
+        fixed_point_stable: gain < 1 and the probe came back within its tolerance;
+            None if not probed.
+        probe_iterations: fixed-point iterations of the probe.
+        probe_deviations: max |A - A_converged| after each probe iteration.
     """
 
     r_g: float
@@ -236,6 +276,11 @@ class BoxCase:
     dofs: int
     wall_time: float
     failure: str | None = None
+    fixed_point_gain: float = float("nan")
+    fixed_point_multiplier: float = float("nan")
+    fixed_point_stable: bool | None = None
+    probe_iterations: int = 0
+    probe_deviations: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -304,6 +349,12 @@ class CalibrationBoxResult:
                     "dofs": c.dofs,
                     "wall_time_s": c.wall_time,
                     "failure": c.failure,
+                    "converged": c.failure is None,
+                    "fixed_point_gain": c.fixed_point_gain,
+                    "fixed_point_multiplier": c.fixed_point_multiplier,
+                    "fixed_point_stable": c.fixed_point_stable,
+                    "probe_iterations": c.probe_iterations,
+                    "probe_deviations": c.probe_deviations,
                 }
                 for c in self.cases
                 if c.r_g == r_g
@@ -319,13 +370,38 @@ class CalibrationBoxResult:
                 "eta_se": s.stderr[1],
                 "se_weighted": s.fit.se_weighted,
                 "cost": s.fit.cost,
+                "objective": s.fit.objective,
+                "reduced_chi2": s.fit.reduced_chi2,
                 "fit_success": s.fit.success,
-                "dissipative": bool(s.law.phi >= 0 and s.law.eta >= -0.5),
+                "constrained": s.fit.constrained,
+                "at_bound": s.fit.at_bound,
+                "dissipative": s.dissipative,
+                "eta_min_at_fabric": float(eta_min_at_fabric(s.fit.fabric[0])),
+                "unconstrained": _fit_summary(s.unconstrained, s.identifiable),
                 "states": rows,
                 "fe": fe,
             }
         out["worst_relative_error"] = worst
         return out
+
+
+def _fit_summary(fit: FitResult | None, identifiable: bool) -> dict | None:
+    if fit is None:
+        return None
+    phi, eta = fit.phi, fit.eta
+    if not identifiable:
+        phi, eta = fit.phi * (1.0 + 2.0 * fit.eta / 3.0), 0.0
+    se = fit.stderr
+    return {
+        "phi": phi,
+        "eta": eta,
+        "phi_se": float(se[0]) if identifiable else float("nan"),
+        "eta_se": float(se[1]) if identifiable else 0.0,
+        "cost": fit.cost,
+        "objective": fit.objective,
+        "reduced_chi2": fit.reduced_chi2,
+        "dissipative": bool(phi >= 0.0 and is_dissipative(eta, fit.nu, 3, fit.nu_weight)),
+    }
 
 
 def load_states(config: CalibrationBox) -> list[DemState]:
@@ -371,7 +447,12 @@ def calibrate(
     if friction is None:
         friction, fitted = fit_friction(states, config.alpha), True
     template = StressLaw.thesis_3d(friction, 1.0, 0.0, d_g=config.d_g)
-    fits = fit_by_shape(states, template, weights=config.weights)
+    free = fit_by_shape(states, template, weights=config.weights)
+    fits = (
+        fit_by_shape(states, template, weights=config.weights, admissible=True)
+        if config.constraint == "admissible"
+        else free
+    )
     shapes = {}
     for r_g, fit in fits.items():
         rows = [s for s in states if float(s.r_g) == r_g]
@@ -380,7 +461,7 @@ def calibrate(
             phi = fit.phi * (1.0 + 2.0 * fit.eta / 3.0)
             law = replace(law, phi=phi, eta=0.0, allow_non_dissipative=False)
         model = np.array([model_stress(law, s) for s in rows])
-        shapes[r_g] = ShapeFit(r_g, law, fit, rows, model, identifiable)
+        shapes[r_g] = ShapeFit(r_g, law, fit, rows, model, identifiable, unconstrained=free[r_g])
     return friction, fitted, shapes
 
 
@@ -419,17 +500,18 @@ def solve_box(
     T_0d = model_stress(law, state, gamma_dot=abs(gamma_w))
     shape = GrainShape(state.r_g)
     box = ShearedLayer(dim=3, gamma_dot=gamma_w, P_wall=config.P_wall, n=config.n, periodic=config.periodic)
-    problem = build_sheared_layer(
-        box, law, shape if law.needs_fabric else None, SolverOptions(linear_solver=config.linear_solver), comm
-    )
+    options = SolverOptions(linear_solver=config.linear_solver, petsc_options=BOX_PETSC_OPTIONS)
+    problem = build_sheared_layer(box, law, shape if law.needs_fabric else None, options, comm)
     problem.set_initial(velocity=lambda x: _perturbed_shear(x, gamma_w, box.height, box.length))
+    L = np.zeros((3, 3))
+    L[0, 1] = gamma_w
+    A0 = steady_fabric(L, shape.lam, shape.psi)
+    if problem.fabric is not None:  # start from the 0-D fabric, not the isotropic one
+        problem.fabric.set(np.broadcast_to(A0, (problem.fabric.num_nodes, 3, 3)))
     result = problem.solve()
     T_fe = mean_stress(problem) / config.P_wall
     fabric_diff = None
     if problem.fabric is not None:
-        L = np.zeros((3, 3))
-        L[0, 1] = gamma_w
-        A0 = steady_fabric(L, shape.lam, shape.psi)
         A = problem.fabric.values()[: problem.fabric.num_owned]
         fabric_diff = comm.allreduce(float(np.abs(A - A0).max(initial=0.0)), op=MPI.MAX)
     if xdmf_path is not None:
@@ -447,10 +529,123 @@ def solve_box(
         newton_iterations=list(result.newton_iterations),
         fabric_iterations=result.fabric_iterations,
         dofs=int(dofs),
-        wall_time=comm.allreduce(time.perf_counter() - t0, op=MPI.MAX),
+        wall_time=0.0,
     )
+    if problem.fabric is not None and config.probe_fixed_point:
+        probe = probe_fabric_fixed_point(problem, shape, config.probe_iterations)
+        case.fixed_point_gain, case.fixed_point_stable = probe.gain, probe.stable
+        case.fixed_point_multiplier = probe.multiplier
+        case.probe_iterations, case.probe_deviations = probe.iterations, probe.deviations
+    case.wall_time = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     problem.solver.destroy()
     return case
+
+
+BOX_PETSC_OPTIONS = {"snes_force_iteration": True, "snes_atol": 1e-12}
+"""SNES options of the box: at least one Newton step per momentum solve (a fabric update
+changes the residual by less than the default absolute tolerance 1e-10 near the solution,
+which would otherwise end the solve at once and stop the fixed point without iterating it)."""
+
+PROBE_EPSILON = 1e-6
+"""Size of the fabric perturbation of the fixed-point probe (max |δA|)."""
+
+
+@dataclass(frozen=True)
+class FixedPointProbe:
+    """The steady fabric fixed point perturbed at its converged state (:func:`probe_fabric_fixed_point`).
+
+    Attributes:
+        gain: geometric mean of the ratios of the last three successive deviations
+            (the first iterations carry the perturbation's non-dominant modes).
+        multiplier: the signed ratio ⟨δA_{k+1}, δA_k⟩/⟨δA_k, δA_k⟩ of the last
+            iteration: the dominant eigenvalue of the fixed-point map if it is real.
+            Below -1 the iteration overshoots and under-relaxation would converge;
+            above 1 the local-equilibrium homogeneous state itself is unstable
+            (A relaxing towards A_ss(L) at any finite rate moves away from it).
+        stable: the deviation fell below 1e-4 ε (the fixed point converges back).
+        iterations: fixed-point iterations run.
+        deviations: max |A - A_converged| before the first and after each iteration.
+        failure: why the probe stopped early (a momentum solve failed), or None.
+    """
+
+    gain: float
+    stable: bool
+    iterations: int
+    deviations: list[float]
+    multiplier: float = float("nan")
+    failure: str | None = None
+
+
+def _hash_field(X: np.ndarray) -> np.ndarray:
+    """A deterministic pseudo-random number in [-1, 1) per point (the same on any number of ranks)."""
+    h = np.sin(X @ np.array([12.9898, 78.233, 37.719]) + 0.5) * 43758.5453
+    return 2.0 * (h - np.floor(h)) - 1.0
+
+
+def probe_fabric_fixed_point(problem, shape: GrainShape, max_it: int = 8) -> FixedPointProbe:
+    """Perturb the converged fabric by ε and iterate the steady fixed point: does it come back?
+
+    The steady solver's fabric is the local equilibrium A = A_ss(L) reached by the
+    fixed point A_{k+1} = A_ss(L(v(A_k))) (:mod:`granular_fem.fem.steady`). Near its
+    converged state the deviation δA_k obeys δA_{k+1} ≈ G δA_k; the ratio of
+    successive max |δA_k| tends to the spectral radius of G (power iteration).
+    The perturbation is traceless, symmetric, ε = :data:`PROBE_EPSILON` in size,
+    pseudo-random per DG node (from its coordinates). Each momentum solve takes at
+    least one Newton step (:data:`BOX_PETSC_OPTIONS`). The problem's velocity and
+    fabric are restored afterwards.
+
+    Returns:
+        A :class:`FixedPointProbe`.
+    """
+    from mpi4py import MPI
+
+    from ..fem.solver import SolveError
+
+    comm = problem.domain.comm
+    field = problem.fabric
+    n_own = field.num_owned
+    A_h = field.values()
+    w_backup = problem.w.x.array.copy()
+    X = field.space.tabulate_dof_coordinates()[: field.num_nodes]
+    dA = np.zeros_like(A_h)
+    for k, (i, j) in enumerate(((0, 0), (1, 1), (0, 1), (0, 2), (1, 2))):
+        r = _hash_field(X + 0.37 * k)
+        dA[:, i, j] += r
+        if i != j:
+            dA[:, j, i] += r
+    dA[:, 2, 2] -= dA[:, 0, 0] + dA[:, 1, 1]
+    dA *= PROBE_EPSILON / comm.allreduce(float(np.abs(dA[:n_own]).max(initial=0.0)), op=MPI.MAX)
+    field.set(A_h + dA)
+    deviations, failure, multiplier = [PROBE_EPSILON], None, float("nan")
+    prev = dA[:n_own]
+    for _ in range(max_it):
+        try:
+            problem.solver.solve()
+        except SolveError as exc:
+            failure = f"momentum solve failed in the probe: {exc}"
+            break
+        A_new = steady_fabric(field.velocity_gradient(), shape.lam, shape.psi)
+        delta = (A_new - A_h)[:n_own]
+        dev = comm.allreduce(float(np.abs(delta).max(initial=0.0)), op=MPI.MAX)
+        num = comm.allreduce(float(np.sum(delta * prev)), op=MPI.SUM)
+        den = comm.allreduce(float(np.sum(prev * prev)), op=MPI.SUM)
+        multiplier, prev = num / den if den > 0 else float("nan"), delta
+        field.set(A_new)
+        deviations.append(dev)
+        if dev < 1e-4 * PROBE_EPSILON or dev > 1e4 * PROBE_EPSILON:
+            break
+    field.set(A_h)
+    problem.w.x.array[:] = w_backup
+    problem.w.x.scatter_forward()
+    n = len(deviations) - 1
+    if n >= 4:
+        gain = (deviations[-1] / deviations[-4]) ** (1.0 / 3.0)
+    elif n >= 1:
+        gain = deviations[-1] / deviations[0]
+    else:
+        gain = float("nan")
+    stable = failure is None and deviations[-1] < 1e-4 * PROBE_EPSILON
+    return FixedPointProbe(float(gain), bool(stable), n, deviations, float(multiplier), failure)
 
 
 def _failed_case(state, message: str) -> BoxCase:
@@ -515,35 +710,48 @@ def run_calibration_box(
         say(
             f"r_g = {r_g:<5g} φ = {s.law.phi:.4f} ± {s.stderr[0]:.4f} "
             f" η = {s.law.eta:+.4f} ± {s.stderr[1]:.4f}"
-            f"  cost = {s.fit.cost:.2e}" + ("" if s.identifiable else "  (spheres: φ(1 + 2η/3), η = 0)")
+            f"  cost = {s.fit.cost:.2e}"
+            + ("" if s.identifiable else "  (spheres: φ(1 + 2η/3), η = 0)")
+            + (
+                f"  [unconstrained: η = {s.unconstrained.eta:+.4f}, cost = {s.unconstrained.cost:.2e}]"
+                if s.identifiable and s.unconstrained is not s.fit
+                else ""
+            )
         )
     xdmf_r_g = max(shapes) if xdmf_r_g is None else xdmf_r_g
     t1 = time.perf_counter()
     for r_g, s in shapes.items():
         todo = s.states if config.fe_states == "all" else [_median_state(s.states)]
-        dissipative = s.law.phi >= 0 and s.law.eta >= -0.5
         for state in todo:
             out = xdmf_path if (r_g == xdmf_r_g and state is _median_state(s.states)) else None
             try:
                 case = solve_box(s.law, state, config, comm, out)
             except SolveError as exc:
-                if dissipative:
-                    raise
-                # the fitted law is outside the dissipation bound η ≥ -1/2 (thesis 2.21): at
-                # fixed fabric it is not monotone, and the steady box need not have a unique
-                # (homogeneous) solution; the failure is a property of the fit, recorded and
-                # reported, and the other states of this shape are not tried
                 result.cases.append(_failed_case(state, str(exc)))
+                if s.dissipative:
+                    say(f"FE r_g = {r_g:<5g} I = {state.I:<6g} FAILED (dissipative law): {exc}")
+                    continue
+                # outside the dissipation region the law is not monotone at fixed fabric and
+                # the steady box need not have a unique (homogeneous) solution: the failure is a
+                # property of the fit, recorded and reported; this shape's other states are skipped
                 say(
                     f"FE r_g = {r_g:<5g} I = {state.I:<6g} FAILED for the non-dissipative fit "
-                    f"(η = {s.law.eta:.3g} < -1/2): {exc}; the remaining states of r_g = {r_g:g} are skipped"
+                    f"(η = {s.law.eta:.3g} < {ETA_MIN[3]:g}): {exc}; the remaining states of "
+                    f"r_g = {r_g:g} are skipped"
                 )
                 break
             result.cases.append(case)
             fab = "" if case.fabric_difference is None else f", fabric {case.fabric_difference:.1e}"
+            fp = ""
+            if case.fixed_point_stable is not None:
+                fp = (
+                    f"; fabric fixed point {'stable' if case.fixed_point_stable else 'UNSTABLE'} "
+                    f"(gain {case.fixed_point_gain:.3g}, multiplier {case.fixed_point_multiplier:+.3g}, "
+                    f"{case.probe_iterations} probe iterations)"
+                )
             say(
                 f"FE r_g = {r_g:<5g} I = {state.I:<6g} max|T_fe - T_0d| = {case.stress_difference:.1e}{fab} "
-                f"(Newton {case.newton_iterations}, {case.dofs} dofs, {case.wall_time:.1f} s)"
+                f"(Newton {case.newton_iterations}, {case.dofs} dofs, {case.wall_time:.1f} s){fp}"
             )
     result.fe_time = time.perf_counter() - t1
     return result
@@ -588,7 +796,16 @@ def plot_calibration(result: CalibrationBoxResult, out_dir: str | Path) -> list[
     fig, ax = plt.subplots(figsize=(6.2, 4.4))
     ax.plot(r, [result.shapes[x].law.phi for x in r], "o-", label="φ (library, = φ_thesis/√2)")
     ax.plot(r, [result.shapes[x].law.eta for x in r], "s-", label="η")
-    ax.axhline(-0.5, color="k", lw=0.8, ls="--", label="η = -1/2 (dissipation bound)")
+    free = [x for x in r if result.shapes[x].identifiable and result.shapes[x].unconstrained is not None]
+    if free and any(result.shapes[x].unconstrained is not result.shapes[x].fit for x in free):
+        ax.plot(
+            free,
+            [result.shapes[x].unconstrained.eta for x in free],
+            "s--",
+            mfc="none",
+            label="η unconstrained",
+        )
+    ax.axhline(ETA_MIN[3], color="k", lw=0.8, ls="--", label="η = -3/4 (exact dissipation bound)")
     ax.set(xlabel="r_g", ylabel="parameter", title=f"fitted φ and η (thesis Fig. 2.4)\n{tag}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
