@@ -247,15 +247,15 @@ def _fake_calibrate(eta):
         friction, fitted, shapes = real(config, states)
         for s in shapes.values():
             if s.identifiable:
-                s.law = replace(s.law, eta=eta, allow_non_dissipative=eta < -0.5)
+                s.law = replace(s.law, eta=eta, allow_non_dissipative=eta < -0.75)
         return friction, fitted, shapes
 
     return fake
 
 
 @pytest.mark.parametrize("eta", [-0.9, -0.3])
-def test_a_failed_fe_box_is_recorded_only_for_a_non_dissipative_fit(monkeypatch, eta):
-    """η < -1/2: a failed box is reported and the shape's other states skipped; else it raises."""
+def test_a_failed_fe_box_is_recorded_and_non_dissipative_fits_skip_their_shape(monkeypatch, eta):
+    """Every failed box is reported; for η < -3/4 its other states are skipped."""
     pytest.importorskip("dolfinx")
     import warnings
 
@@ -278,18 +278,63 @@ def test_a_failed_fe_box_is_recorded_only_for_a_non_dissipative_fit(monkeypatch,
     config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=2, fe_states="all")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if eta >= -0.5:
-            with pytest.raises(SolveError, match="test"):
-                cb.run_calibration_box(config, MPI.COMM_WORLD, progress=lines.append)
-            return
         result = cb.run_calibration_box(config, MPI.COMM_WORLD, progress=lines.append)
     failed = [c for c in result.cases if c.failure is not None]
     elongated = sorted(r for r, s in result.shapes.items() if s.identifiable)
-    assert sorted(c.r_g for c in failed) == elongated  # one failure per elongated shape
-    assert sorted(r for r in calls if r in elongated) == elongated  # its other states skipped
+    n_states = {r: len(s.states) for r, s in result.shapes.items()}
     assert all("test" in c.failure for c in failed)
-    assert any("FAILED for the non-dissipative fit" in line for line in lines)
+    if eta < -0.75:
+        assert sorted(c.r_g for c in failed) == elongated  # one failure per elongated shape
+        assert sorted(r for r in calls if r in elongated) == elongated  # its other states skipped
+        assert any("FAILED for the non-dissipative fit" in line for line in lines)
+    else:
+        assert len(failed) == sum(n_states[r] for r in elongated)  # every state tried and reported
+        assert any("FAILED (dissipative law)" in line for line in lines)
+        assert all(
+            fe["converged"] is False for r in elongated for fe in result.summary()["shapes"][f"{r:g}"]["fe"]
+        )
     ok = [c for c in result.cases if c.failure is None]
     assert ok and result.max_stress_difference == max(c.stress_difference for c in ok) < 1e-9
     summary = result.summary()
     assert any(fe["failure"] for s in summary["shapes"].values() for fe in s["fe"])
+
+
+def test_the_scene_fits_inside_the_exact_bound_and_reports_the_free_fit():
+    """On the Yade data the free fits of the long grains have η < -3/4; the scene's default law does not."""
+    config = cb.CalibrationBox(data=cb.REAL_DEM)
+    _, _, shapes = cb.calibrate(config)
+    below = [r for r, s in shapes.items() if s.identifiable and s.unconstrained.eta < -0.75]
+    assert below  # the data want η below the bound for some shapes (regression on the data)
+    for r, s in shapes.items():
+        assert s.dissipative and s.fit.constrained
+        if s.identifiable:
+            assert s.law.eta >= -0.75 - 1e-12
+            assert s.fit.cost >= s.unconstrained.cost - 1e-12  # a constraint cannot lower the cost
+            assert s.fit.at_bound == (r in below)
+    free = cb.calibrate(replace(config, constraint="none"))[2]
+    assert all(free[r].law.eta == shapes[r].unconstrained.eta for r in below)
+
+
+@pytest.mark.fem
+def test_box_starts_from_the_0d_fabric_and_the_probe_tells_stable_from_unstable():
+    """The box converges from the 0-D fabric, a Newton step after each fabric update; the probe's verdict.
+
+    A weakly anisotropic law (η = -0.05) is a contracting fixed point: the 1e-6 perturbation
+    dies out. The constrained fit of r_g = 0.6 (η = -3/4) is not: the deviation grows each
+    iteration with a positive multiplier > 1, i.e. the local-equilibrium homogeneous state
+    is unstable, which the core's default loop (isotropic start, absolute SNES tolerance)
+    never sees.
+    """
+    config = cb.CalibrationBox(data=cb.REAL_DEM, n=2, probe_iterations=8)
+    _, _, shapes = cb.calibrate(config)
+    s = shapes[max(r for r in shapes if r < 0.61)]
+    state = sorted(s.states, key=lambda t: t.I)[len(s.states) // 2]
+    weak = cb.solve_box(replace(s.law, eta=-0.05), state, config)
+    assert weak.stress_difference < 1e-10 and weak.fabric_difference < 1e-10  # FE = 0-D
+
+    assert min(weak.newton_iterations) >= 1  # no fabric update absorbed by the SNES tolerance
+    assert weak.fixed_point_stable and weak.fixed_point_gain < 1.0
+    assert weak.probe_deviations[-1] < 1e-3 * weak.probe_deviations[0]  # it came back
+    fit = cb.solve_box(s.law, state, config)
+    assert s.law.eta == pytest.approx(-0.75) and fit.stress_difference < 1e-10
+    assert fit.fixed_point_stable is False and fit.fixed_point_gain > 1.5 and fit.fixed_point_multiplier > 1.0

@@ -23,7 +23,7 @@ normalised by |T22|; schema in :mod:`granular_fem.calibration`):
 4. **probe** the steady fabric fixed point (local equilibrium A = A_ss(L), no
    advection) at the converged state: perturb the fabric by ε = 1e-6 and iterate
    the fixed point (momentum solve, A ← A_ss(L)); the ratio of successive fabric
-   deviations is its gain. Gain < 1: the fixed point converges back (reported
+   changes is its gain. Gain < 1: the fixed point converges back (reported
    with its iterations); gain > 1: the homogeneous state is an unstable fixed
    point of the iteration, reported as such (the state itself is still the
    solution the box found);
@@ -257,10 +257,10 @@ class BoxCase:
         fixed_point_gain: the probe's gain of the steady fabric fixed point at the
             converged state (NaN if not probed or no fabric).
         fixed_point_multiplier: the probe's signed multiplier (:class:`FixedPointProbe`).
-        fixed_point_stable: gain < 1 and the probe came back within its tolerance;
+        fixed_point_stable: the probe's verdict (:class:`FixedPointProbe`);
             None if not probed.
         probe_iterations: fixed-point iterations of the probe.
-        probe_deviations: max |A - A_converged| after each probe iteration.
+        probe_deviations: ε, then the fabric change of each probe iteration.
     """
 
     r_g: float
@@ -500,7 +500,9 @@ def solve_box(
     T_0d = model_stress(law, state, gamma_dot=abs(gamma_w))
     shape = GrainShape(state.r_g)
     box = ShearedLayer(dim=3, gamma_dot=gamma_w, P_wall=config.P_wall, n=config.n, periodic=config.periodic)
-    options = SolverOptions(linear_solver=config.linear_solver, petsc_options=BOX_PETSC_OPTIONS)
+    options = SolverOptions(
+        linear_solver=config.linear_solver, petsc_options=BOX_PETSC_OPTIONS, fabric_tol=BOX_FABRIC_TOL
+    )
     problem = build_sheared_layer(box, law, shape if law.needs_fabric else None, options, comm)
     problem.set_initial(velocity=lambda x: _perturbed_shear(x, gamma_w, box.height, box.length))
     L = np.zeros((3, 3))
@@ -549,22 +551,30 @@ which would otherwise end the solve at once and stop the fixed point without ite
 PROBE_EPSILON = 1e-6
 """Size of the fabric perturbation of the fixed-point probe (max |δA|)."""
 
+PROBE_RTOL = 1e-4
+"""The probe stops once the fabric change is below PROBE_RTOL · PROBE_EPSILON (it came back)."""
+
+BOX_FABRIC_TOL = 1e-11
+"""The box's fixed-point tolerance on max |ΔA| (A is O(1): a relative test; the core's default is 1e-9)."""
+
 
 @dataclass(frozen=True)
 class FixedPointProbe:
     """The steady fabric fixed point perturbed at its converged state (:func:`probe_fabric_fixed_point`).
 
     Attributes:
-        gain: geometric mean of the ratios of the last three successive deviations
-            (the first iterations carry the perturbation's non-dominant modes).
-        multiplier: the signed ratio ⟨δA_{k+1}, δA_k⟩/⟨δA_k, δA_k⟩ of the last
+        gain: geometric mean of the ratios of the last three successive fabric
+            changes max |A_{k+1} - A_k| (the first iterations carry the
+            perturbation's non-dominant modes).
+        multiplier: the signed ratio ⟨ΔA_{k+1}, ΔA_k⟩/⟨ΔA_k, ΔA_k⟩ of the last
             iteration: the dominant eigenvalue of the fixed-point map if it is real.
             Below -1 the iteration overshoots and under-relaxation would converge;
             above 1 the local-equilibrium homogeneous state itself is unstable
             (A relaxing towards A_ss(L) at any finite rate moves away from it).
-        stable: the deviation fell below 1e-4 ε (the fixed point converges back).
+        stable: gain < 1 (the fixed point contracts), or the change fell below
+            :data:`PROBE_RTOL` ε; False also if a momentum solve failed.
         iterations: fixed-point iterations run.
-        deviations: max |A - A_converged| before the first and after each iteration.
+        deviations: ε, then the fabric change max |A_{k+1} - A_k| of each iteration.
         failure: why the probe stopped early (a momentum solve failed), or None.
     """
 
@@ -616,7 +626,7 @@ def probe_fabric_fixed_point(problem, shape: GrainShape, max_it: int = 8) -> Fix
     dA[:, 2, 2] -= dA[:, 0, 0] + dA[:, 1, 1]
     dA *= PROBE_EPSILON / comm.allreduce(float(np.abs(dA[:n_own]).max(initial=0.0)), op=MPI.MAX)
     field.set(A_h + dA)
-    deviations, failure, multiplier = [PROBE_EPSILON], None, float("nan")
+    changes, failure, multiplier = [PROBE_EPSILON], None, float("nan")
     prev = dA[:n_own]
     for _ in range(max_it):
         try:
@@ -624,27 +634,29 @@ def probe_fabric_fixed_point(problem, shape: GrainShape, max_it: int = 8) -> Fix
         except SolveError as exc:
             failure = f"momentum solve failed in the probe: {exc}"
             break
+        A_old = field.values()
         A_new = steady_fabric(field.velocity_gradient(), shape.lam, shape.psi)
-        delta = (A_new - A_h)[:n_own]
-        dev = comm.allreduce(float(np.abs(delta).max(initial=0.0)), op=MPI.MAX)
+        delta = (A_new - A_old)[:n_own]
+        change = comm.allreduce(float(np.abs(delta).max(initial=0.0)), op=MPI.MAX)
         num = comm.allreduce(float(np.sum(delta * prev)), op=MPI.SUM)
         den = comm.allreduce(float(np.sum(prev * prev)), op=MPI.SUM)
         multiplier, prev = num / den if den > 0 else float("nan"), delta
         field.set(A_new)
-        deviations.append(dev)
-        if dev < 1e-4 * PROBE_EPSILON or dev > 1e4 * PROBE_EPSILON:
+        changes.append(change)
+        if change < PROBE_RTOL * PROBE_EPSILON or change > 1e4 * PROBE_EPSILON:
             break
     field.set(A_h)
     problem.w.x.array[:] = w_backup
     problem.w.x.scatter_forward()
-    n = len(deviations) - 1
+    n = len(changes) - 1
     if n >= 4:
-        gain = (deviations[-1] / deviations[-4]) ** (1.0 / 3.0)
+        gain = (changes[-1] / changes[-4]) ** (1.0 / 3.0)
     elif n >= 1:
-        gain = deviations[-1] / deviations[0]
+        gain = (changes[-1] / changes[0]) ** (1.0 / n)
     else:
         gain = float("nan")
-    stable = failure is None and deviations[-1] < 1e-4 * PROBE_EPSILON
+    stable = failure is None and (gain < 1.0 or changes[-1] < PROBE_RTOL * PROBE_EPSILON)
+    deviations = changes
     return FixedPointProbe(float(gain), bool(stable), n, deviations, float(multiplier), failure)
 
 
