@@ -54,6 +54,7 @@ from granular_fem.fabric import fabric_rhs, steady_fabric  # noqa: E402
 from granular_fem.plots import save_figure  # noqa: E402
 from granular_fem.scenes import calibration_box as cb  # noqa: E402
 from granular_fem.shape import GrainShape  # noqa: E402
+from granular_fem.stress import ETA_MIN, eta_min_at_fabric  # noqa: E402
 
 MAIN = DATA_DIR / "dem_yade_clumps3d.csv"
 STATS = DATA_DIR / "dem_yade_clumps3d_stats.csv"
@@ -61,6 +62,7 @@ TRANSIENTS = DATA_DIR / "dem_yade_clumps3d_transients.csv"
 REVERSALS = DATA_DIR / "dem_yade_clumps3d_reversal.csv"
 RELAX_START = 1.0  # the exponential fits of the transients start at this strain (as analysis.relaxation)
 DOC = REPO / "docs" / "calibration.md"
+TEMPLATES = HERE / "templates"
 FIG_DIR = REPO / "docs" / "figures"
 ALPHA = 0.4  # Nagy et al. 2017
 ALPHAS_SYSTEMATIC = (0.25, 1.0)
@@ -322,6 +324,15 @@ def charts(groups, mufits, fabfits, cal, fig_dir: Path) -> list[Path]:
         bse = [boot[x].std(0, ddof=1) if x in boot else (math.nan, math.nan) for x in r]
         axes[0, 0].errorbar(r, phi, [b[0] for b in bse], fmt=mk + "-", color=col, label=f"φ, μ_p = {mu_p:g}")
         axes[0, 1].errorbar(r, eta, [b[1] for b in bse], fmt=mk + "-", color=col, label=f"η, μ_p = {mu_p:g}")
+        free = [x for x in r if shapes[x].identifiable]
+        axes[0, 1].plot(
+            free,
+            [shapes[x].unconstrained.eta for x in free],
+            mk + ":",
+            color=col,
+            mfc="none",
+            label=f"η unconstrained, μ_p = {mu_p:g}",
+        )
         for ax, comp, (i, j) in ((axes[1, 0], "T12", (0, 1)), (axes[1, 1], "T11", (0, 0))):
             for k, x in enumerate(r):
                 sf = shapes[x]
@@ -344,7 +355,8 @@ def charts(groups, mufits, fabfits, cal, fig_dir: Path) -> list[Path]:
                     mew=2,
                     label=f"law, μ_p = {mu_p:g}" if k == 0 else None,
                 )
-    axes[0, 1].axhline(-0.5, color="k", ls="--", lw=0.8, label="η = -1/2 (dissipation bound)")
+    axes[0, 1].axhline(ETA_MIN[3], color="k", ls="--", lw=0.8, label="η = -3/4 (exact dissipation bound)")
+    axes[0, 1].axhline(-0.5, color="0.5", ls=":", lw=0.8, label="η = -1/2 (the thesis's, not exact)")
     axes[0, 0].set(xlabel="r_g", ylabel="φ (library, = φ_thesis/√2)", title="fitted φ (± bootstrap SE)")
     axes[0, 1].set(xlabel="r_g", ylabel="η", title="fitted η (± bootstrap SE)")
     axes[1, 0].set(xlabel="r_g", ylabel="T12/|T22|", title="T12: DEM (o, ± SE) and law (—), every I")
@@ -481,11 +493,14 @@ def markdown(res: dict, figs: list[Path]) -> str:
         "τ = c p μ(I) φ [N + η (N A + A N − (2/3)(N:A) 1)], "
         "ν = 0, c = √2 (library φ = φ_thesis/√2), cost C = 3 ΔT12² + ΔT11² + ΔT33² over the inertial numbers "
         "of a shape, each term divided by the datum's variance (the DEM standard errors; the reported "
-        "cost is the unweighted (2.34)). μ(I) = μ_s + μ_1 I^0.4 is fitted to the spheres (r_g = 0), so φ, η "
+        "cost is the unweighted (2.34)), **constrained to the exact dissipation bound η ≥ −3/4** (section "
+        "'The exact dissipation bound' below; the free fit is in the last columns and in that section). "
+        "μ(I) = μ_s + μ_1 I^0.4 is fitted to the spheres (r_g = 0), so φ, η "
         "describe what shape adds. The fabric is Nadler's steady fabric (the thesis's procedure, and what "
         "the FE box computes). SE (lin.) propagates the DEM errors of that shape through the fit's Jacobian; "
         f"SE (boot.) is the spread of a parametric bootstrap ({N_BOOT} redraws of every state within its "
-        "standard error, μ(I) refitted each time, so it includes the spheres' error). For spheres only "
+        "standard error, μ(I) refitted each time, so it includes the spheres' error); where η sits on the "
+        "bound both describe the constrained fit, not a confidence interval of η. For spheres only "
         "φ(1 + 2η/3) is identifiable (isotropic fabric); it is reported as φ with η = 0; since μ(I) is "
         "fitted to the spheres, their φ is 1 up to the misfit of μ(I) (exactly 1 with two inertial numbers).",
         "",
@@ -503,8 +518,9 @@ def markdown(res: dict, figs: list[Path]) -> str:
             "",
             "| r_g | Q | φ | SE lin. | SE boot. | η | SE lin. | "
             "SE boot. | corr(φ, η) | cost (2.34) | of it T11 | "
-            "max rel. err. T12 | max rel. err. T33 | φ, η with the DEM fabric |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "max rel. err. T12 | max rel. err. T33 | φ, η with the DEM fabric | "
+            "free φ | free η | free cost |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         meas = res["cal"].get((mu_p, True))
         deficit = n1_deficit(shapes)
@@ -530,20 +546,27 @@ def markdown(res: dict, figs: list[Path]) -> str:
                 f"{sf.law.eta:+.3f} | {lin[1]:.3f} | {bse[1]:.3f} | "
                 f"{'–' if math.isnan(corr) else f'{corr:+.2f}'} | "
                 f"{sf.fit.cost:.4f} | {100 * dm['share']:.0f} % | "
-                f"{100 * np.nanmax(rel[:, 1]):.1f} % | {100 * np.nanmax(rel[:, 2]):.1f} % | {mf} |"
+                f"{100 * np.nanmax(rel[:, 1]):.1f} % | {100 * np.nanmax(rel[:, 2]):.1f} % | {mf} | "
+                + (
+                    f"{sf.unconstrained.phi:.3f} | {sf.unconstrained.eta:+.3f} | "
+                    f"{sf.unconstrained.cost:.4f} |"
+                    if sf.identifiable
+                    else "– | – | – |"
+                )
             )
-        below = [r for r, sf in shapes.items() if sf.identifiable and sf.law.eta < -0.5]
+        below = [r for r, sf in shapes.items() if sf.identifiable and sf.unconstrained.eta < ETA_MIN[3]]
         out += [
             "",
             (
-                "η < −1/2 (outside the thesis's dissipation bound η ≥ −1/2) for r_g = "
+                "The free fit has η < −3/4 (outside the exact bound) for r_g = "
                 + ", ".join(f"{r:.3f}" for r in below)
-                + "."
+                + "; there the constrained η is −3/4."
                 if below
-                else "η ≥ −1/2 for every shape."
+                else "The free fit has η ≥ −3/4 for every shape: the constraint is inactive."
             ),
             "",
         ]
+    out += [bound_markdown(cal), ""]
     # ---- N1
     out += [
         "## 4. Where the thesis's 3-D law cannot fit: N1",
@@ -594,6 +617,49 @@ def markdown(res: dict, figs: list[Path]) -> str:
         "",
     ]
     return "\n".join(out) + "\n"
+
+
+# ----------------------------------------------------------------------------- the exact bound
+
+
+def bound_markdown(cal: dict) -> str:
+    """The section on the exact dissipation bound: its derivation (template) and the fits against it."""
+    rows = [
+        "| μ_p | r_g | S_e (steady fabric) | η_min at that fabric | free η | "
+        "constrained η | free cost (2.34) | constrained cost | cost increase | free C_σ | constrained C_σ |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    worst, below_fabric = 0.0, []
+    for mu_p in sorted({k[0] for k in cal}):
+        _, shapes, _, _ = cal[(mu_p, False)]
+        for r_g, sf in shapes.items():
+            if not sf.identifiable:
+                continue
+            A = sf.fit.fabric[0]
+            dev = A - np.eye(3) / 3
+            S_e = math.sqrt(1.5) * float(np.linalg.norm(dev))
+            e_fab = float(eta_min_at_fabric(A))
+            free, con = sf.unconstrained, sf.fit
+            inc = con.cost / free.cost - 1.0
+            worst = max(worst, inc)
+            if free.eta < e_fab:
+                below_fabric.append((mu_p, r_g, free.eta, e_fab))
+            rows.append(
+                f"| {mu_p:g} | {r_g:.3f} | {S_e:.3f} | {e_fab:+.3f} | {free.eta:+.3f} | {con.eta:+.3f} | "
+                f"{free.cost:.4f} | {con.cost:.4f} | {100 * inc:.1f} % | {free.objective:.0f} | "
+                f"{con.objective:.0f} |"
+            )
+    verdict = f"Constraining η to the exact bound raises the cost (2.34) by at most {100 * worst:.1f} %. " + (
+        "The free η is below the bound even at the shape's own steady fabric (the law then "
+        "dissipates negatively for some flows at the very fabric the box computes) for "
+        + ", ".join(f"μ_p = {m:g}, r_g = {r:.3f} (η = {e:+.3f} < {b:+.3f})" for m, r, e, b in below_fabric)
+        + "."
+        if below_fabric
+        else "Every free η is above the bound at the shape's own steady fabric."
+    )
+    text = (TEMPLATES / "calibration_bound.md").read_text()
+    text = text.replace("{bound_table}", "\n".join(rows)).replace("{bound_verdict}", verdict)
+    return text.rstrip("\n")
 
 
 # ----------------------------------------------------------------------------- transient

@@ -554,8 +554,10 @@ PROBE_EPSILON = 1e-6
 PROBE_RTOL = 1e-4
 """The probe stops once the fabric change is below PROBE_RTOL · PROBE_EPSILON (it came back)."""
 
-BOX_FABRIC_TOL = 1e-11
-"""The box's fixed-point tolerance on max |ΔA| (A is O(1): a relative test; the core's default is 1e-9)."""
+BOX_FABRIC_TOL = 1e-9
+"""The box's fixed-point tolerance on max |ΔA| (A is O(1), so it is a relative test). Tighter is not
+reachable: with the momentum solved to the SNES tolerances the fabric change stagnates at 1e-10 to
+2e-10 where the fixed point contracts slowly (gain 0.93 at r_g = 0.2, I = 0.1)."""
 
 
 @dataclass(frozen=True)
