@@ -55,6 +55,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Literal
 
 import numpy as np
@@ -88,6 +89,8 @@ __all__ = [
     "solve_box",
     "FixedPointProbe",
     "probe_fabric_fixed_point",
+    "BoxFixedPoint",
+    "box_fixed_point",
     "run_calibration_box",
     "plot_calibration",
 ]
@@ -256,6 +259,10 @@ class BoxCase:
             :func:`run_calibration_box`).
         fixed_point_gain: the probe's gain of the steady fabric fixed point at the
             converged state (NaN if not probed or no fabric).
+        fixed_point_converged: the box's fabric fixed point from the 0-D fabric met
+            its tolerance (:func:`box_fixed_point`); None without fabric. If not, the
+            stresses are those of the first momentum solve, at the 0-D fabric.
+        fabric_changes: max |ΔA| of each fixed-point iteration.
         fixed_point_multiplier: the probe's signed multiplier (:class:`FixedPointProbe`).
         fixed_point_stable: the probe's verdict (:class:`FixedPointProbe`);
             None if not probed.
@@ -276,6 +283,8 @@ class BoxCase:
     dofs: int
     wall_time: float
     failure: str | None = None
+    fixed_point_converged: bool | None = None
+    fabric_changes: list[float] = field(default_factory=list)
     fixed_point_gain: float = float("nan")
     fixed_point_multiplier: float = float("nan")
     fixed_point_stable: bool | None = None
@@ -349,7 +358,9 @@ class CalibrationBoxResult:
                     "dofs": c.dofs,
                     "wall_time_s": c.wall_time,
                     "failure": c.failure,
-                    "converged": c.failure is None,
+                    "converged": c.failure is None and c.fixed_point_converged is not False,
+                    "fixed_point_converged": c.fixed_point_converged,
+                    "fabric_changes": c.fabric_changes,
                     "fixed_point_gain": c.fixed_point_gain,
                     "fixed_point_multiplier": c.fixed_point_multiplier,
                     "fixed_point_stable": c.fixed_point_stable,
@@ -510,7 +521,13 @@ def solve_box(
     A0 = steady_fabric(L, shape.lam, shape.psi)
     if problem.fabric is not None:  # start from the 0-D fabric, not the isotropic one
         problem.fabric.set(np.broadcast_to(A0, (problem.fabric.num_nodes, 3, 3)))
-    result = problem.solve()
+    if problem.fabric is None:
+        result = problem.solve()
+        newton, fabric_its, fixed = list(result.newton_iterations), 0, None
+    else:
+        fixed = box_fixed_point(problem, shape)
+        result = SimpleNamespace(fabric=problem.fabric.A)
+        newton, fabric_its = fixed.newton_iterations, fixed.iterations
     T_fe = mean_stress(problem) / config.P_wall
     fabric_diff = None
     if problem.fabric is not None:
@@ -528,11 +545,13 @@ def solve_box(
         T_0d=T_0d,
         stress_difference=float(np.abs(T_fe - T_0d).max()),
         fabric_difference=fabric_diff,
-        newton_iterations=list(result.newton_iterations),
-        fabric_iterations=result.fabric_iterations,
+        newton_iterations=newton,
+        fabric_iterations=fabric_its,
         dofs=int(dofs),
         wall_time=0.0,
     )
+    if fixed is not None:
+        case.fixed_point_converged, case.fabric_changes = fixed.converged, fixed.changes
     if problem.fabric is not None and config.probe_fixed_point:
         probe = probe_fabric_fixed_point(problem, shape, config.probe_iterations)
         case.fixed_point_gain, case.fixed_point_stable = probe.gain, probe.stable
@@ -586,6 +605,64 @@ class FixedPointProbe:
     deviations: list[float]
     multiplier: float = float("nan")
     failure: str | None = None
+
+
+@dataclass(frozen=True)
+class BoxFixedPoint:
+    """The box's steady fabric fixed point (:func:`box_fixed_point`).
+
+    Attributes:
+        converged: max |ΔA| ≤ :data:`BOX_FABRIC_TOL` was reached.
+        iterations: fabric updates made.
+        changes: max |ΔA| of each update.
+        newton_iterations: Newton iterations of each momentum solve.
+    """
+
+    converged: bool
+    iterations: int
+    changes: list[float]
+    newton_iterations: list[int]
+
+
+def box_fixed_point(problem, shape: GrainShape, max_it: int = 25) -> BoxFixedPoint:
+    """The steady fabric fixed point of the box, from the fabric already set (the 0-D one).
+
+    Momentum solve (at least one Newton step, :data:`BOX_PETSC_OPTIONS`), then
+    A ← A_ss(L) and another momentum solve, until max |ΔA| ≤ :data:`BOX_FABRIC_TOL`.
+    It stops early when the change has grown three times in a row to 100 times the
+    tolerance (the fixed point is unstable there, :func:`probe_fabric_fixed_point`),
+    and then restores the state of the first momentum solve (the homogeneous flow at
+    the 0-D fabric), so that the stresses reported are those, flagged as unconverged.
+    This is the loop of ``SteadyFlow.solve`` with the start, the Newton step after
+    every fabric update and the stop on divergence that the box needs.
+    """
+    from mpi4py import MPI
+
+    comm = problem.domain.comm
+    field = problem.fabric
+    n_own = field.num_owned
+    newton = [problem.solver.solve()]
+    first_w, first_A = problem.w.x.array.copy(), field.values()
+    changes: list[float] = []
+    converged = False
+    for _ in range(max_it):
+        A_old = field.values()
+        A_new = steady_fabric(field.velocity_gradient(), shape.lam, shape.psi)
+        change = comm.allreduce(float(np.abs(A_new - A_old)[:n_own].max(initial=0.0)), op=MPI.MAX)
+        field.set(A_new)
+        newton.append(problem.solver.solve())
+        changes.append(change)
+        if change <= BOX_FABRIC_TOL:
+            converged = True
+            break
+        growing = len(changes) >= 4 and all(b > a for a, b in zip(changes[-4:-1], changes[-3:], strict=True))
+        if growing and change > 100.0 * BOX_FABRIC_TOL:
+            break
+    if not converged:
+        field.set(first_A)
+        problem.w.x.array[:] = first_w
+        problem.w.x.scatter_forward()
+    return BoxFixedPoint(converged, len(changes), changes, newton)
 
 
 def _hash_field(X: np.ndarray) -> np.ndarray:
@@ -757,9 +834,12 @@ def run_calibration_box(
             result.cases.append(case)
             fab = "" if case.fabric_difference is None else f", fabric {case.fabric_difference:.1e}"
             fp = ""
+            if case.fixed_point_converged is False:
+                fp = f"; fabric fixed point NOT CONVERGED (changes {case.fabric_changes[0]:.1e} -> "
+                fp += f"{case.fabric_changes[-1]:.1e}; stresses at the 0-D fabric)"
             if case.fixed_point_stable is not None:
                 fp = (
-                    f"; fabric fixed point {'stable' if case.fixed_point_stable else 'UNSTABLE'} "
+                    f"; fixed point {'stable' if case.fixed_point_stable else 'UNSTABLE'} "
                     f"(gain {case.fixed_point_gain:.3g}, multiplier {case.fixed_point_multiplier:+.3g}, "
                     f"{case.probe_iterations} probe iterations)"
                 )
