@@ -72,7 +72,10 @@ if comm.rank == 0:
         + "".join(
             f"; FE FAILED at r_g = {c.r_g:g}, I = {c.I:.3g}" for c in result.cases if c.failure is not None
         )
-        + f"; fabric fixed point unstable at {sum(c.fixed_point_stable is False for c in result.cases)} of "
+        + "; fabric fixed point not converged at "
+        f"{sum(c.fixed_point_converged is False for c in result.cases)} states (their stresses are at "
+        "the 0-D fabric), unstable (probe gain > 1) at "
+        f"{sum(c.fixed_point_stable is False for c in result.cases)} of "
         f"{sum(c.fixed_point_stable is not None for c in result.cases)} probed states"
         + f"; largest T11 deficit (N1/P the law cannot give) {deficit:.3f}; "
         f"fit {result.fit_time:.2f} s, FE {result.fe_time:.1f} s, total {wall:.1f} s"

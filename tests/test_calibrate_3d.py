@@ -330,8 +330,9 @@ def test_box_starts_from_the_0d_fabric_and_the_probe_tells_stable_from_unstable(
     s = shapes[max(r for r in shapes if r < 0.61)]
     state = sorted(s.states, key=lambda t: t.I)[len(s.states) // 2]
     weak = cb.solve_box(replace(s.law, eta=-0.05), state, config)
-    assert weak.stress_difference < 1e-10 and weak.fabric_difference < 1e-10  # FE = 0-D
-
+    # FE = 0-D: the stress to round-off, the fabric to the fixed point's tolerance (change/(1 - gain))
+    assert weak.stress_difference < 1e-10 and weak.fabric_difference < 10 * cb.BOX_FABRIC_TOL
+    assert weak.fixed_point_converged and weak.fabric_changes[-1] <= cb.BOX_FABRIC_TOL
     assert min(weak.newton_iterations) >= 1  # no fabric update absorbed by the SNES tolerance
     assert weak.fixed_point_stable and weak.fixed_point_gain < 1.0
     assert weak.probe_deviations[-1] < 1e-3 * weak.probe_deviations[0]  # it came back

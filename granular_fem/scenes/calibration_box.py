@@ -838,7 +838,7 @@ def run_calibration_box(
                 fp = f"; fabric fixed point NOT CONVERGED (changes {case.fabric_changes[0]:.1e} -> "
                 fp += f"{case.fabric_changes[-1]:.1e}; stresses at the 0-D fabric)"
             if case.fixed_point_stable is not None:
-                fp = (
+                fp += (
                     f"; fixed point {'stable' if case.fixed_point_stable else 'UNSTABLE'} "
                     f"(gain {case.fixed_point_gain:.3g}, multiplier {case.fixed_point_multiplier:+.3g}, "
                     f"{case.probe_iterations} probe iterations)"
