@@ -590,8 +590,10 @@ class FixedPointProbe:
         multiplier: the signed ratio ⟨ΔA_{k+1}, ΔA_k⟩/⟨ΔA_k, ΔA_k⟩ of the last
             iteration: the dominant eigenvalue of the fixed-point map if it is real.
             Below -1 the iteration overshoots and under-relaxation would converge;
-            above 1 the local-equilibrium homogeneous state itself is unstable
-            (A relaxing towards A_ss(L) at any finite rate moves away from it).
+            above 1 no under-relaxation helps (1 + ω(μ - 1) > 1), and a fabric
+            relaxing towards A_ss(L) at one scalar rate would move away from the
+            homogeneous state (whether Nadler's equation itself does depends on its
+            Jacobian in A, which the probe does not measure).
         stable: gain < 1 (the fixed point contracts), or the change fell below
             :data:`PROBE_RTOL` ε; False also if a momentum solve failed.
         iterations: fixed-point iterations run.
