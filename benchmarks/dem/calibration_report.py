@@ -393,7 +393,15 @@ def build(n_boot: int = N_BOOT) -> dict:
             boot, mus = bootstrap(states, mu_p, measured, n_boot) if not measured else ({}, np.zeros((0, 2)))
             cal[(mu_p, measured)] = (fr, shapes, boot, mus)
     cal_ok = {k: v for k, v in cal.items() if not isinstance(v, Exception)}
-    return {"states": states, "groups": groups, "mu": mufits, "fabric": fabfits, "cal": cal, "cal_ok": cal_ok}
+    return {
+        "states": states,
+        "groups": groups,
+        "mu": mufits,
+        "fabric": fabfits,
+        "cal": cal,
+        "cal_ok": cal_ok,
+        "n_boot": n_boot,
+    }
 
 
 def markdown(res: dict, figs: list[Path]) -> str:
@@ -498,11 +506,12 @@ def markdown(res: dict, figs: list[Path]) -> str:
         "μ(I) = μ_s + μ_1 I^0.4 is fitted to the spheres (r_g = 0), so φ, η "
         "describe what shape adds. The fabric is Nadler's steady fabric (the thesis's procedure, and what "
         "the FE box computes). SE (lin.) propagates the DEM errors of that shape through the fit's Jacobian; "
-        f"SE (boot.) is the spread of a parametric bootstrap ({N_BOOT} redraws of every state within its "
-        "standard error, μ(I) refitted each time, so it includes the spheres' error); where η sits on the "
-        "bound both describe the constrained fit, not a confidence interval of η. For spheres only "
-        "φ(1 + 2η/3) is identifiable (isotropic fabric); it is reported as φ with η = 0; since μ(I) is "
-        "fitted to the spheres, their φ is 1 up to the misfit of μ(I) (exactly 1 with two inertial numbers).",
+        f"SE (boot.) is the spread of a parametric bootstrap ({res['n_boot']} redraws of every state "
+        "within its standard error, μ(I) refitted each time, so it includes the spheres' error); "
+        "where η sits on the bound both describe the constrained fit, not a confidence interval of η. "
+        "For spheres only φ(1 + 2η/3) is identifiable (isotropic fabric); it is reported as φ with η = 0; "
+        "since μ(I) is fitted to the spheres, their φ is 1 up to the misfit of μ(I) (exactly 1 with two "
+        "inertial numbers).",
         "",
     ]
     for mu_p in sorted({k[0] for k in res["cal"]}):
