@@ -638,7 +638,8 @@ def bound_markdown(cal: dict) -> str:
         "constrained η | free cost (2.34) | constrained cost | cost increase | free C_σ | constrained C_σ |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    worst, below_fabric = 0.0, []
+    worst: dict[float, tuple] = {}
+    below_fabric = []
     for mu_p in sorted({k[0] for k in cal}):
         _, shapes, _, _ = cal[(mu_p, False)]
         for r_g, sf in shapes.items():
@@ -650,7 +651,8 @@ def bound_markdown(cal: dict) -> str:
             e_fab = float(eta_min_at_fabric(A))
             free, con = sf.unconstrained, sf.fit
             inc = con.cost / free.cost - 1.0
-            worst = max(worst, inc)
+            if inc > worst.get(mu_p, (-1.0,))[0]:
+                worst[mu_p] = (inc, r_g, free.cost, con.cost)
             if free.eta < e_fab:
                 below_fabric.append((mu_p, r_g, free.eta, e_fab))
             rows.append(
@@ -658,7 +660,14 @@ def bound_markdown(cal: dict) -> str:
                 f"{free.cost:.4f} | {con.cost:.4f} | {100 * inc:.1f} % | {free.objective:.0f} | "
                 f"{con.objective:.0f} |"
             )
-    verdict = f"Constraining η to the exact bound raises the cost (2.34) by at most {100 * worst:.1f} %. " + (
+    verdict = (
+        "Constraining η to the exact bound raises the cost (2.34) by at most "
+        + "; ".join(
+            f"{100 * w[0]:.1f} % for μ_p = {m:g} (r_g = {w[1]:.3f}: {w[2]:.4f} → {w[3]:.4f})"
+            for m, w in worst.items()
+        )
+        + ". "
+    ) + (
         "The free η is below the bound even at the shape's own steady fabric (the law then "
         "dissipates negatively for some flows at the very fabric the box computes) for "
         + ", ".join(f"μ_p = {m:g}, r_g = {r:.3f} (η = {e:+.3f} < {b:+.3f})" for m, r, e, b in below_fabric)
