@@ -401,7 +401,7 @@ def _state_fabric(state: DemState, L: np.ndarray, shape: GrainShape | None) -> n
     if state.A is not None:
         return np.array(state.A)
     s = shape if shape is not None else GrainShape(state.r_g)
-    return steady_fabric(L, s.lam, s.psi)
+    return s.fabric_model().steady(L)
 
 
 def model_stress(

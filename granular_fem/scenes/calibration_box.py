@@ -69,7 +69,6 @@ from ..calibration import (
     load_dem_csv,
     model_stress,
 )
-from ..fabric import steady_fabric
 from ..friction import FrictionLaw, PowerLawFriction
 from ..shape import GrainShape
 from ..stress import ETA_MIN, StressLaw, eta_min_at_fabric, is_dissipative
@@ -518,7 +517,7 @@ def solve_box(
     problem.set_initial(velocity=lambda x: _perturbed_shear(x, gamma_w, box.height, box.length))
     L = np.zeros((3, 3))
     L[0, 1] = gamma_w
-    A0 = steady_fabric(L, shape.lam, shape.psi)
+    A0 = shape.fabric_model().steady(L)
     if problem.fabric is not None:  # start from the 0-D fabric, not the isotropic one
         problem.fabric.set(np.broadcast_to(A0, (problem.fabric.num_nodes, 3, 3)))
     if problem.fabric is None:
@@ -649,7 +648,7 @@ def box_fixed_point(problem, shape: GrainShape, max_it: int = 25) -> BoxFixedPoi
     converged = False
     for _ in range(max_it):
         A_old = field.values()
-        A_new = steady_fabric(field.velocity_gradient(), shape.lam, shape.psi)
+        A_new = shape.fabric_model().steady(field.velocity_gradient())
         change = comm.allreduce(float(np.abs(A_new - A_old)[:n_own].max(initial=0.0)), op=MPI.MAX)
         field.set(A_new)
         newton.append(problem.solver.solve())
@@ -716,7 +715,7 @@ def probe_fabric_fixed_point(problem, shape: GrainShape, max_it: int = 8) -> Fix
             failure = f"momentum solve failed in the probe: {exc}"
             break
         A_old = field.values()
-        A_new = steady_fabric(field.velocity_gradient(), shape.lam, shape.psi)
+        A_new = shape.fabric_model().steady(field.velocity_gradient())
         delta = (A_new - A_old)[:n_own]
         change = comm.allreduce(float(np.abs(delta).max(initial=0.0)), op=MPI.MAX)
         num = comm.allreduce(float(np.sum(delta * prev)), op=MPI.SUM)
