@@ -97,7 +97,7 @@ __all__ = [
     "geometry_index_map",
 ]
 
-DOLFINX_VERSION: tuple[int, int] = tuple(
+DOLFINX_VERSION: tuple[int, ...] = tuple(
     int("".join(c for c in x if c.isdigit()) or 0) for x in dolfinx.__version__.split(".")[:2]
 )
 _V = DOLFINX_VERSION

@@ -31,7 +31,9 @@ import dataclasses
 import math
 import numbers
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 
@@ -84,7 +86,7 @@ def _check_real(owner: str, name: str, value) -> float:
     return value
 
 
-def _validate(law, rules: dict[str, tuple[str, object]]) -> None:
+def _validate(law: FrictionLaw, rules: dict[str, tuple[str, Callable[[float], bool]]]) -> None:
     """Check each field against (range description, predicate) and store it as a float."""
     owner = type(law).__name__
     for name, (valid, ok) in rules.items():
@@ -388,7 +390,7 @@ def friction_law(name: str, **params: float) -> FrictionLaw:
     if key not in FRICTION_LAWS:
         raise ValueError(f"unknown friction law {name!r}; valid names: {', '.join(FRICTION_LAWS)}")
     cls = FRICTION_LAWS[key]
-    accepted = [f.name for f in dataclasses.fields(cls) if f.init]
+    accepted = [f.name for f in dataclasses.fields(cast("Any", cls)) if f.init]
     unknown = sorted(set(params) - set(accepted))
     missing = [p for p in accepted if p not in params]
     if unknown or missing:

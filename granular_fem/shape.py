@@ -66,6 +66,7 @@ class GrainShape:
             v = getattr(self, name)
             if not math.isfinite(v):
                 raise ValueError(f"GrainShape: {name} = {v!r} is not finite")
+        assert self.lam is not None and self.psi is not None  # set just above
         if not -1.0 <= self.lam <= 1.0:
             raise ValueError(f"GrainShape: lam = {self.lam!r} is outside [-1, 1]")
         if self.psi < 0.0:

@@ -82,7 +82,9 @@ class _Stepper:
         self.uniform = L3.shape[0] == 1
         if method == "exp":
             self.block = _EXP_CHUNK[d] if not self.uniform else _CHUNK[d]
-            self.E = _uniform_propagator(L3[0].tobytes(), d, h, lam, psi) if self.uniform else None
+            self.E: tuple[np.ndarray, int] | None = (
+                _uniform_propagator(L3[0].tobytes(), d, h, lam, psi) if self.uniform else None
+            )
             return
         self.block = max(1, min(_CHUNK[d], n))
         self.ker = _Explicit(d, self.block)
@@ -98,6 +100,7 @@ class _Stepper:
         Lblk = self.L3 if self.uniform else self.L3[lo : lo + nb]
         if self.method == "exp":
             if self.uniform:
+                assert self.E is not None  # made in __init__ for a uniform gradient
                 E, r = self.E
                 _apply_exp(E, blk, d, self.substeps * r)
             else:

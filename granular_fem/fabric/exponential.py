@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -63,6 +64,7 @@ def _expm_blocks(X: np.ndarray) -> np.ndarray:
     p, k, theta = next((row for row in _EXP_DEGREES if top <= row[2]), _EXP_DEGREES[-1])
     s = 0 if top <= theta else math.ceil(math.log2(top / theta))
     stacked = m >= 6
+    mm: Callable[[np.ndarray, np.ndarray], np.ndarray]
     if stacked:
         Y, mm, eye, axes = np.ascontiguousarray(X.transpose(2, 0, 1)), np.matmul, np.eye(m), (1, 2)
     else:

@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -143,6 +143,7 @@ class NadlerFabric(FabricModel):
         """
         if not isinstance(shape, GrainShape):
             raise ValueError(f"{cls.__name__}.from_shape: shape = {shape!r} must be a GrainShape")
+        assert shape.lam is not None and shape.psi is not None  # GrainShape fills them
         return cls(lam=shape.lam, psi=shape.psi)
 
     @property
@@ -204,7 +205,7 @@ def fabric_model(name: str, **params: float) -> FabricModel:
     if key not in FABRIC_MODELS:
         raise ValueError(f"unknown fabric model {name!r}; valid names: {', '.join(FABRIC_MODELS)}")
     cls = FABRIC_MODELS[key]
-    fields = [f for f in dataclasses.fields(cls) if f.init]
+    fields = [f for f in dataclasses.fields(cast("Any", cls)) if f.init]
     accepted = [f.name for f in fields]
     required = [
         f.name

@@ -95,6 +95,7 @@ import itertools
 import math
 import time as _time
 from collections.abc import Mapping
+from typing import Literal
 
 import numpy as np
 import ufl
@@ -105,7 +106,9 @@ from ufl.algorithms import estimate_total_polynomial_degree
 
 from .. import _compat as C
 from ..fabric import PSD_TOL, FabricError, FabricMethod, FabricModel, project_psd
+from ..options import check_choice
 from .fabric_field import FabricField
+from .stepping import AdvectionScheme
 
 __all__ = [
     "ADVECTION_SCHEMES",
@@ -120,6 +123,9 @@ __all__ = [
 ]
 
 #: Time schemes of :class:`FabricAdvection`: name -> (order, solves per component per step).
+PsdPolicy = Literal["project", "report", "raise"]
+"""What :meth:`FabricAdvection.apply` does with a node that leaves the PSD cone."""
+
 ADVECTION_SCHEMES: dict[str, tuple[int, int]] = {"bdf1": (1, 1), "cn": (2, 1), "sdirk2": (2, 2)}
 
 _GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
@@ -256,21 +262,17 @@ class FabricAdvection:
         fabric: FabricField,
         velocity,
         dt: float | fem.Constant,
-        scheme: str = "sdirk2",
+        scheme: AdvectionScheme = "sdirk2",
         inflow=None,
         time: fem.Constant | None = None,
-        psd: str = "project",
+        psd: PsdPolicy = "project",
         trace_tol: float = 1e-8,
         quadrature_degree: int | None = None,
         prefix: str | None = None,
         petsc_options: Mapping[str, object] | None = None,
     ):
-        if scheme not in ADVECTION_SCHEMES:
-            raise ValueError(
-                f"FabricAdvection: scheme = {scheme!r}; choose one of {tuple(ADVECTION_SCHEMES)}"
-            )
-        if psd not in ("project", "report", "raise"):
-            raise ValueError(f"FabricAdvection: psd = {psd!r}; use 'project', 'report' or 'raise'")
+        check_choice("FabricAdvection", "scheme", scheme, AdvectionScheme)
+        check_choice("FabricAdvection", "psd", psd, PsdPolicy)
         if not (np.isfinite(trace_tol) and trace_tol > 0):
             raise ValueError(f"FabricAdvection: trace_tol = {trace_tol!r} must be positive")
         self.fabric, self.scheme, self.psd, self.trace_tol = fabric, scheme, psd, float(trace_tol)
@@ -331,7 +333,7 @@ class FabricAdvection:
             D.setUp()
         self._factor = None
         self._f_static: np.ndarray | None = None
-        self._f_cache: tuple[float, np.ndarray] | None = None
+        self._f_cache: tuple[float | None, np.ndarray] | None = None
         self._system_key: tuple | None = None
         self._velocity_version = 0
 
@@ -398,6 +400,7 @@ class FabricAdvection:
 
     def _load_at(self, t: float | None) -> np.ndarray:
         if self.time is None:
+            assert self._f_static is not None  # assembled when the load is static
             return self._f_static
         if self._f_cache is not None and self._f_cache[0] == t:
             return self._f_cache[1]
@@ -529,7 +532,7 @@ class FabricAdvection:
         if self.time is not None:
             t = float(self.time.value) if t is None else float(t)
         t_fact = self.stats["time_factorise"]
-        diag = {"solves": 0, "ksp_iterations": 0}
+        diag: dict[str, float] = {"solves": 0, "ksp_iterations": 0}
         if dt == 0.0:
             diag.update(trace_defect=0.0, min_eigenvalue=np.nan, psd_points=0)
             diag.update(time_factorise=0.0, time_solve=0.0, time_project=0.0)
@@ -556,6 +559,7 @@ class FabricAdvection:
         A[nodes] = An
         self.fabric.A.x.scatter_forward()
         if self.time is not None:
+            assert t is not None  # set from the time constant above
             self.time.value = t + dt
         t_project = _time.perf_counter() - t0
         diag.update(

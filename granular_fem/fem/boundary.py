@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import ufl
@@ -89,11 +90,11 @@ class BoundaryData:
         loads: boundary name -> Constant of a traction or normal stress (set ``.value``).
     """
 
-    dirichlet: list
-    traction: object
-    velocity_values: dict
-    velocity_components: dict
-    loads: dict
+    dirichlet: list[Any]
+    traction: Any
+    velocity_values: dict[str, Any]
+    velocity_components: dict[str, tuple[int, ...] | None]
+    loads: dict[str, Any]
     _dim: int
 
     def set_velocity(self, boundary: str, value: Sequence[float]) -> None:
@@ -104,16 +105,14 @@ class BoundaryData:
         holder = self.velocity_values.get(boundary)
         if holder is None:
             raise KeyError(f"no velocity condition on {boundary!r}; there are {sorted(self.velocity_values)}")
-        value = np.atleast_1d(np.asarray(value, dtype=float))
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
         bs = holder.function_space.dofmap.index_map_bs
-        if value.size not in (bs, self._dim):
-            raise ValueError(
-                f"set_velocity({boundary!r}): {value.size} values for {bs} constrained components"
-            )
+        if arr.size not in (bs, self._dim):
+            raise ValueError(f"set_velocity({boundary!r}): {arr.size} values for {bs} constrained components")
         comps = self.velocity_components.get(boundary)
-        if value.size != bs:
-            value = value[list(comps)] if comps is not None else value
-        holder.x.array.reshape(-1, bs)[:] = value[:bs]
+        if arr.size != bs:
+            arr = arr[list(comps)] if comps is not None else arr
+        holder.x.array.reshape(-1, bs)[:] = arr[:bs]
         holder.x.scatter_forward()
 
 
@@ -143,7 +142,10 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
     fdim = msh.topology.dim - 1
     msh.topology.create_connectivity(fdim, msh.topology.dim)
     domain.require(sorted({c.boundary for c in conditions}))
-    dirichlet, values, components, loads = [], {}, {}, {}
+    dirichlet: list[Any] = []
+    values: dict[str, Any] = {}
+    components: dict[str, tuple[int, ...] | None] = {}
+    loads: dict[str, Any] = {}
     traction = 0
     n = ufl.FacetNormal(msh)
     for bc in conditions:
@@ -165,6 +167,7 @@ def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
             if callable(bc.value) and comps is None:
                 holder.interpolate(bc.value)
             elif callable(bc.value):
+                assert comps is not None  # the branch above took comps None
                 holder.interpolate(lambda x, f=bc.value, k=comps[0]: np.atleast_2d(f(x))[k])
             else:
                 val = np.atleast_1d(np.asarray(bc.value, dtype=float))

@@ -448,7 +448,9 @@ def load_checkpoint(flow, path) -> Manifest:
     path = pathlib.Path(path)
     functions = _functions(flow)
     fingerprint = mesh_fingerprint(msh)
-    manifest, values, error = None, None, None
+    manifest: Manifest | None = None
+    values: dict[str, np.ndarray] | None = None
+    error: Exception | None = None
     try:
         manifest = _read_manifest(path)
         if manifest.mesh != fingerprint:
@@ -471,6 +473,7 @@ def load_checkpoint(flow, path) -> Manifest:
     except Exception as exc:  # noqa: BLE001  (reported on every rank, with its type)
         error = exc
     _agree(comm, error)
+    assert manifest is not None and values is not None  # _agree raised otherwise
 
     # Place the rows into copies first: a dof shared by several cells must get the same value from
     # each (else the dof order within a cell is not the writer's), checked before the flow changes.

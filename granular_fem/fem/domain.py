@@ -10,6 +10,7 @@ from __future__ import annotations
 import pathlib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 import ufl
@@ -17,9 +18,24 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from .. import _compat as C
+from ..options import check_choice
 from ..validate import positive, positive_int
 
-__all__ = ["Domain", "rectangle", "box", "from_gmsh_model", "load_gmsh"]
+__all__ = [
+    "Domain",
+    "rectangle",
+    "box",
+    "from_gmsh_model",
+    "load_gmsh",
+    "RectangleCell",
+    "BoxCell",
+    "Diagonal",
+]
+
+RectangleCell = Literal["triangle", "quadrilateral"]
+BoxCell = Literal["tetrahedron", "hexahedron"]
+Diagonal = Literal["crossed", "right", "left", "left_right", "right_left"]
+"""dolfinx's DiagonalType names: the triangles' diagonal in a rectangle."""
 
 
 @dataclass(frozen=True)
@@ -32,8 +48,8 @@ class Domain:
         boundaries: boundary name -> tag value in ``facet_tags``.
     """
 
-    mesh: object
-    facet_tags: object
+    mesh: Any
+    facet_tags: Any
     boundaries: Mapping[str, int]
 
     @property
@@ -85,11 +101,11 @@ def _tag_planes(msh, planes: dict[str, tuple[int, float]]) -> Domain:
         names[name] = tag
         indices.append(facets)
         values.append(np.full(len(facets), tag, dtype=np.int32))
-    indices = np.concatenate(indices).astype(np.int32)
-    values = np.concatenate(values)
+    flat = np.concatenate(indices).astype(np.int32)
+    flat_values = np.concatenate(values)
     # a facet on two planes (none for boxes: facets are not edges) keeps its first tag
-    indices, first = np.unique(indices, return_index=True)
-    tags = dmesh.meshtags(msh, fdim, indices, values[first])
+    unique, first = np.unique(flat, return_index=True)
+    tags = dmesh.meshtags(msh, fdim, unique, flat_values[first])
     return Domain(msh, tags, names)
 
 
@@ -99,9 +115,9 @@ def rectangle(
     height: float,
     nx: int,
     ny: int,
-    cell: str = "triangle",
+    cell: RectangleCell = "triangle",
     origin: tuple[float, float] = (0.0, 0.0),
-    diagonal: str = "crossed",
+    diagonal: Diagonal = "crossed",
 ) -> Domain:
     """The rectangle [x0, x0 + length] x [y0, y0 + height], boundaries named.
 
@@ -121,6 +137,8 @@ def rectangle(
         positive("rectangle", name, value)
     for name, value in (("nx", nx), ("ny", ny)):
         positive_int("rectangle", name, value)
+    check_choice("rectangle", "cell", cell, RectangleCell)
+    check_choice("rectangle", "diagonal", diagonal, Diagonal)
     x0, y0 = origin
     cell_type = {"triangle": dmesh.CellType.triangle, "quadrilateral": dmesh.CellType.quadrilateral}[cell]
     kwargs = {}
@@ -144,7 +162,7 @@ def box(
     comm: MPI.Comm,
     extent: tuple[float, float, float],
     n: tuple[int, int, int],
-    cell: str = "tetrahedron",
+    cell: BoxCell = "tetrahedron",
 ) -> Domain:
     """The box [0, Lx] x [0, Ly] x [0, Lz], boundaries named.
 
@@ -153,6 +171,7 @@ def box(
     """
     if any((not np.isfinite(v)) or v <= 0 for v in extent):
         raise ValueError(f"box: extent = {extent!r} must be three positive lengths")
+    check_choice("box", "cell", cell, BoxCell)
     cell_type = {"tetrahedron": dmesh.CellType.tetrahedron, "hexahedron": dmesh.CellType.hexahedron}[cell]
     msh = dmesh.create_box(comm, [np.zeros(3), np.array(extent, dtype=float)], list(n), cell_type)
     Lx, Ly, Lz = extent

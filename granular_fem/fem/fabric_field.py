@@ -12,6 +12,8 @@ piecewise linear); DG0 holds its cell-midpoint values.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import ufl
 from dolfinx import fem
@@ -41,7 +43,7 @@ class FabricField:
         self.A.name = "fabric"
         self.L = fem.Function(self.space)
         self.L.name = "velocity_gradient"
-        self._L_expr = None
+        self._L_expr: Any = None
         self.set_isotropic()
 
     @property

@@ -216,7 +216,7 @@ class _Reaction:
         W = flow.W
         self.n_owned = W.dofmap.index_map.size_local * W.dofmap.index_map_bs
         self._own_loads: dict[str, object] = {}
-        self._wall_dofs: dict[str, list] = {}
+        self._wall_dofs: dict[str | tuple[str, str], list] = {}
 
     @property
     def flow(self):

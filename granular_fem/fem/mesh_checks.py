@@ -37,14 +37,15 @@ The checks, in order (each error names the cells or nodes, at most ten):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 __all__ = ["MeshFaultError", "MeshArrays", "check_mesh", "gmsh_mesh_arrays"]
 
 #: gmsh element type -> (cell kind, geometry order) of the cells granular_fem reads
-CELL_TYPES = {
+CellKind = Literal["triangle", "quadrilateral", "tetrahedron", "hexahedron"]
+CELL_TYPES: dict[int, tuple[CellKind, int]] = {
     2: ("triangle", 1),
     9: ("triangle", 2),
     3: ("quadrilateral", 1),
@@ -100,7 +101,7 @@ class MeshArrays:
     node_ids: np.ndarray
     cells: np.ndarray
     cell_ids: np.ndarray
-    kind: Literal["triangle", "quadrilateral", "tetrahedron", "hexahedron"]
+    kind: CellKind
     grads: np.ndarray
     facets: np.ndarray
     facet_ids: np.ndarray
@@ -299,7 +300,7 @@ def gmsh_mesh_arrays(
             f"and the boundaries take their names from them. Add one for the cells (dimension {tdim}) and a "
             f"named one per boundary (dimension {tdim - 1}: gmsh's Physical Curve/Surface) and save again"
         )
-    blocks = {d: [] for d in (tdim, tdim - 1)}
+    blocks: dict[int, list[Any]] = {d: [] for d in (tdim, tdim - 1)}
     for dim, tag in groups:
         if dim not in blocks:
             continue

@@ -290,14 +290,19 @@ class XDMFSeries:
         )
         topology = re.search(r'<Topology[^>]*>\s*<DataItem Dimensions="(\d+)', self._mesh_xml)
         geometry = re.search(r'<Geometry[^>]*>\s*<DataItem Dimensions="(\d+)', self._mesh_xml)
+        if topology is None or geometry is None:
+            raise ValueError("its mesh block has no Topology or Geometry data item")
         sizes = (int(geometry.group(1)), int(topology.group(1)))
         if sizes != self._n_global:
             raise ValueError(f"its mesh has {sizes} (nodes, cells), this one {self._n_global}")
         tol = 1e-12 * max(1.0, abs(t_from))
         dropped = []
         for grid in text.split('      <Grid Name="step ')[1:]:
-            t = float(_STEP_TIME.search(grid).group(1))
-            k = int(_STEP_FILE.search(grid).group(2))
+            time_match, file_match = _STEP_TIME.search(grid), _STEP_FILE.search(grid)
+            if time_match is None or file_match is None:
+                raise ValueError("a step of its collection has no time or no HDF5 file")
+            t = float(time_match.group(1))
+            k = int(file_match.group(2))
             names = re.findall(r"<Attribute Name=(\"[^\"]*\"|'[^']*')", grid)
             names = [unescape(n[1:-1], {"&quot;": '"', "&apos;": "'"}) for n in names]
             if names != [f.name for f in self._fields]:
@@ -485,7 +490,7 @@ class ProgressLine:
         self.stream = stream
         self.max_silence, self.window = max_silence, max(1, int(window))
         self._t0 = time.perf_counter()
-        self._last_call = None  # wall time of the previous step's end
+        self._last_call: float | None = None  # wall time of the previous step's end
         self._last_line = self._t0
         self._rates: list[float] = []  # simulated seconds per wall second, recent steps
 

@@ -112,6 +112,7 @@ class BoundaryMean(Probe):
 
     def evaluate(self, flow) -> float:
         """∫_Γ expr ds / ∫_Γ ds."""
+        assert self.expression is not None, f"BoundaryMean {self.name!r} needs an expression"
         return fields.boundary_average(flow, self.boundary, self.expression(flow), key=("probe", self.name))
 
 
@@ -127,6 +128,7 @@ class VolumeMean(Probe):
 
     def evaluate(self, flow) -> float:
         """∫ expr dx / ∫ dx."""
+        assert self.expression is not None, f"VolumeMean {self.name!r} needs an expression"
         return fields.average(flow, self.expression(flow), key=("probe", self.name))
 
 

@@ -301,6 +301,7 @@ class FlowProblem:
             errors = [e for e in self.domain.comm.allgather(error) if e]
             if errors:
                 raise ValueError(errors[0])
+            assert A is not None and self.fabric is not None  # valid on every rank; has_fabric
             if A.ndim == 2:
                 A = np.broadcast_to(A, (self.fabric.num_nodes, *A.shape))
             self.fabric.set(A)
@@ -377,6 +378,7 @@ class FlowProblem:
         d = self.domain.dim
         if not self.has_fabric:
             return np.eye(d) / d
+        assert self.fabric is not None  # has_fabric
         A = self.fabric.A
         dx = ufl.dx(domain=self.domain.mesh)
         return self._mean(("fabric",), lambda: (dx, *(A[i, j] for i in range(d) for j in range(d)))).reshape(

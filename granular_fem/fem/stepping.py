@@ -13,7 +13,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..fabric import FABRIC_METHODS
+from ..fabric.advance import FabricMethod
+from ..options import check_choice
 from ..validate import is_real
 
 __all__ = [
@@ -69,7 +70,7 @@ class TimeStepping:
     t_end: float
     scheme: Scheme = "bdf2"
     convection: bool = False
-    fabric_method: str = "exp"
+    fabric_method: FabricMethod = "exp"
     fabric_substeps: int = 1
     coupling: Coupling = "implicit"
     coupling_tol: float = 1e-10
@@ -84,20 +85,11 @@ class TimeStepping:
             v = getattr(self, name)
             if not is_real(v) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"TimeStepping: {name} = {v!r} must be a positive number")
-        if self.scheme not in ("bdf1", "bdf2"):
-            raise ValueError(f"TimeStepping: scheme = {self.scheme!r}; use 'bdf1' or 'bdf2'")
-        if self.fabric_method not in FABRIC_METHODS:
-            raise ValueError(
-                f"TimeStepping: fabric_method = {self.fabric_method!r}; use one of {FABRIC_METHODS}"
-            )
-        if self.coupling not in ("implicit", "lagged"):
-            raise ValueError(f"TimeStepping: coupling = {self.coupling!r}; use 'implicit' or 'lagged'")
-        if self.advection_scheme not in ("sdirk2", "cn", "bdf1"):
-            raise ValueError(
-                f"TimeStepping: advection_scheme = {self.advection_scheme!r}; use 'sdirk2', 'cn' or 'bdf1'"
-            )
-        if self.on_ill_posed not in ("stop", "warn"):
-            raise ValueError(f"TimeStepping: on_ill_posed = {self.on_ill_posed!r}; use 'stop' or 'warn'")
+        check_choice("TimeStepping", "scheme", self.scheme, Scheme)
+        check_choice("TimeStepping", "fabric_method", self.fabric_method, FabricMethod)
+        check_choice("TimeStepping", "coupling", self.coupling, Coupling)
+        check_choice("TimeStepping", "advection_scheme", self.advection_scheme, AdvectionScheme)
+        check_choice("TimeStepping", "on_ill_posed", self.on_ill_posed, OnIllPosed)
         for name in ("fabric_substeps", "coupling_max_it"):
             v = getattr(self, name)
             if int(v) != v or v < 1:

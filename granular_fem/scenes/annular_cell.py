@@ -17,6 +17,7 @@ from ..fem import (
     BoundaryMean,
     Domain,
     NormalStress,
+    Probe,
     SolverOptions,
     SteadyFlow,
     TimeStepping,
@@ -74,7 +75,7 @@ def build_annular_cell(
     return flow
 
 
-def annular_cell_probes(material: Material) -> list:
+def annular_cell_probes(material: Material) -> list[Probe]:
     """The inner wall's angular velocity v_θ/r, and the mean anisotropy λ1 - λ2 of A if there is a fabric."""
 
     def omega(flow):
@@ -85,7 +86,7 @@ def annular_cell_probes(material: Material) -> list:
         A = flow.fabric.A
         return 2 * ufl.sqrt(((A[0, 0] - A[1, 1]) / 2) ** 2 + A[0, 1] ** 2)
 
-    probes = [BoundaryMean("inner wall ω [rad/s]", boundary="inner", expression=omega)]
+    probes: list[Probe] = [BoundaryMean("inner wall ω [rad/s]", boundary="inner", expression=omega)]
     if material.needs_fabric:
         probes.append(VolumeMean("mean λ1 - λ2 of A [1]", expression=anisotropy))
     return probes

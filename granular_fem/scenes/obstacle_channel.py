@@ -93,6 +93,7 @@ from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity, fields
 from ..fem.domain import Domain
 from ..fem.transient import TimeStepping, TransientError, TransientFlow
 from ..friction import FrictionLaw, PowerLawFriction
+from ..options import NuWeight
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import is_real
@@ -154,7 +155,7 @@ class ObstacleChannel:
     r_g: float = 0.5
     eta: float = -0.26
     phi: float | None = None
-    nu_weight: str = "unit"
+    nu_weight: NuWeight = "unit"
     friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
     d_g: float = 0.01
     delta: float = 0.05

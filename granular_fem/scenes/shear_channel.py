@@ -21,6 +21,7 @@ a rectangle. The strain unit is |ΔV|/H, the shear rate of the linear profile.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from mpi4py import MPI
@@ -32,9 +33,15 @@ from ..fem.probes import MeanFabric, WallTraction
 from ..fem.transient import TimeStepping, TransientFlow
 from ..friction import ConstantFriction
 from ..material import Material
+from ..options import NuWeight, check_choice
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields
+
+ChannelStart = Literal["linear", "rest"]
+"""Initial state of :class:`ShearChannel`: the linear shear profile, or rest."""
+ChannelReversal = Literal["field", "walls"]
+"""How :class:`ShearChannel` reverses the shear: the whole field at once, or the walls only."""
 
 __all__ = [
     "ShearChannel",
@@ -95,8 +102,8 @@ class ShearChannel:
     r_g: float = 0.5
     phi: float | None = None
     eta: float | None = None
-    nu_weight: str = "unit"
-    start: str = "linear"
+    nu_weight: NuWeight = "unit"
+    start: ChannelStart = "linear"
     V_wall: float = 1.0
     P_wall: float = 0.1
     mu_s: float = 0.4
@@ -105,16 +112,14 @@ class ShearChannel:
     ny: int = 16
     nx: int = 2
     density: float = 1.0
-    reversal: str = "field"
+    reversal: ChannelReversal = "field"
     reversal_strain: float | None = None
     delta: float = 1e-3
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
-        if self.reversal not in ("field", "walls"):
-            raise ValueError(f"ShearChannel: reversal = {self.reversal!r}; use 'field' or 'walls'")
-        if self.start not in ("linear", "rest"):
-            raise ValueError(f"ShearChannel: start = {self.start!r}; use 'linear' or 'rest'")
+        check_choice("ShearChannel", "reversal", self.reversal, ChannelReversal)
+        check_choice("ShearChannel", "start", self.start, ChannelStart)
         positive_fields(self, ("V_wall", "P_wall", "height", "length", "density", "delta"))
         if not 0.0 <= self.r_g <= 0.5 and (self.phi is None or self.eta is None):
             raise ValueError(

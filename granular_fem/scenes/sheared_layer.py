@@ -13,6 +13,7 @@ calibration scene and the plane-Couette verification case.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import ufl
@@ -21,11 +22,15 @@ from mpi4py import MPI
 
 from .. import _compat as C
 from ..fem import FreeSlip, NormalStress, SolverOptions, SteadyFlow, Velocity, box, rectangle
+from ..options import check_choice
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields, positive_int
 
-__all__ = ["ShearedLayer", "build_sheared_layer", "mean_stress"]
+__all__ = ["ShearedLayer", "build_sheared_layer", "mean_stress", "LayerCell"]
+
+LayerCell = Literal["simplex", "tensor"]
+"""Cells of :class:`ShearedLayer`: triangles/tetrahedra, or quadrilaterals/hexahedra."""
 
 
 @dataclass(frozen=True)
@@ -49,7 +54,7 @@ class ShearedLayer:
     height: float = 1.0
     length: float = 1.0
     n: int = 4
-    cell: str = "simplex"
+    cell: LayerCell = "simplex"
     periodic: bool = False
 
     def __post_init__(self) -> None:
@@ -59,8 +64,7 @@ class ShearedLayer:
             raise ValueError(f"ShearedLayer: gamma_dot = {self.gamma_dot!r} must be a nonzero rate")
         positive_fields(self, ("P_wall", "height", "length"))
         positive_int("ShearedLayer", "n", self.n)
-        if self.cell not in ("simplex", "tensor"):
-            raise ValueError(f"ShearedLayer: cell = {self.cell!r}; use 'simplex' or 'tensor'")
+        check_choice("ShearedLayer", "cell", self.cell, LayerCell)
 
 
 def build_sheared_layer(
