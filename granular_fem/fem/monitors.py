@@ -26,6 +26,7 @@ from .stepping import TransientError
 
 __all__ = [
     "GRID_SCALE_ROUGHNESS",
+    "EventKind",
     "NodalDiagnostics",
     "StateEvent",
     "rate_independent",
@@ -39,6 +40,10 @@ __all__ = [
 GRID_SCALE_ROUGHNESS = 1e-3
 
 
+EventKind = Literal["negative_dissipation", "grid_scale_growth", "ill_posed"]
+"""The criteria a transient run records in its events (:class:`StateEvent`)."""
+
+
 @dataclass(frozen=True)
 class StateEvent:
     """The first time a run's state left what the law and the mesh can be trusted with.
@@ -50,7 +55,7 @@ class StateEvent:
     """
 
     t: float
-    kind: Literal["negative_dissipation", "grid_scale_growth", "ill_posed"]
+    kind: EventKind
     message: str
 
 

@@ -43,7 +43,7 @@ from mpi4py import MPI
 from .. import _compat as C
 from ..fabric import FabricError
 from . import checkpoint, forms, monitors
-from .monitors import GRID_SCALE_ROUGHNESS, NodalDiagnostics, StateEvent, rate_independent
+from .monitors import GRID_SCALE_ROUGHNESS, EventKind, NodalDiagnostics, StateEvent, rate_independent
 from .problem import FlowProblem
 from .solver import SolveError
 from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError, bdf_coefficients
@@ -84,6 +84,8 @@ class TransientFlow(FlowProblem):
         if self.has_fabric and stepping.advect_fabric:
             from .advection import FabricAdvection
 
+            assert self.fabric is not None  # has_fabric
+
             self.advection = FabricAdvection(
                 self.fabric,
                 self._fabric_rate_velocity(v),
@@ -91,7 +93,7 @@ class TransientFlow(FlowProblem):
                 scheme=stepping.advection_scheme,
                 inflow=inflow_fabric,
             )
-        self._diag = NodalDiagnostics(self, v, p, self.fabric.A if self.has_fabric else None)
+        self._diag = NodalDiagnostics(self, v, p, self.fabric.A if self.fabric is not None else None)
         self.t = 0.0
         self.step_count = 0
         self._dt_prev: float | None = None
@@ -179,6 +181,7 @@ class TransientFlow(FlowProblem):
         newton = 0
         if not self.has_fabric:
             return self.solver.solve(), 1
+        assert self.fabric is not None and self.fabric_model is not None and A_n is not None  # has_fabric
         passes = 1 if st.coupling == "lagged" else st.coupling_max_it
         comm = self.domain.comm
         n_own = self.fabric.num_owned
@@ -220,7 +223,7 @@ class TransientFlow(FlowProblem):
         t0 = _time.perf_counter()
         dt = self.stepping.dt if dt is None else dt
         w_saved = self.w.x.array.copy()
-        A_n = self.fabric.values() if self.has_fabric else None
+        A_n = self.fabric.values() if self.fabric is not None else None
         halvings, last_error = 0, None
         while True:
             try:
@@ -231,6 +234,7 @@ class TransientFlow(FlowProblem):
                 self.w.x.array[:] = w_saved
                 self.w.x.scatter_forward()
                 if A_n is not None:
+                    assert self.fabric is not None  # A_n is its saved state
                     self.fabric.set(A_n)
                 if halvings >= self.stepping.max_halvings:
                     message = (
@@ -276,10 +280,12 @@ class TransientFlow(FlowProblem):
         self._diag.min_roughness = rough if r_min is None else min(r_min, rough)
         growing = r_min is not None and rough > GRID_SCALE_ROUGHNESS and rough > 100 * r_min
         if growing and frac > 0:
+            assert r_min is not None  # growing
             message = monitors.ill_posed_growth(self.t, r_min, rough, frac)
             self._event("grid_scale_growth", message, warn=False)
             raise IllPosedError(message)
         if growing:
+            assert r_min is not None
             self._event("grid_scale_growth", monitors.grid_scale_growth(self.t, r_min, rough))
         if frac > 0:
             self._ill_posed_message = monitors.ill_posed(self.t, frac)
@@ -289,7 +295,7 @@ class TransientFlow(FlowProblem):
             self._event("ill_posed", self._ill_posed_message)
         return rough
 
-    def _event(self, kind: str, message: str, warn: bool = True) -> None:
+    def _event(self, kind: EventKind, message: str, warn: bool = True) -> None:
         """Record the first time a criterion fires (and warn once about it)."""
         if any(e.kind == kind for e in self.events):
             return
@@ -325,7 +331,7 @@ class TransientFlow(FlowProblem):
         if not (np.isfinite(step) and step > 0):
             raise ValueError(f"run: dt = {dt!r} must be a positive number")
         eps = 1e-12 * max(1.0, abs(t_end))
-        if hasattr(progress, "halved"):  # a ProgressLine also reports step halvings
+        if progress is not None and hasattr(progress, "halved"):  # a ProgressLine also reports step halvings
             self.on_halving = progress.halved
         while self.t < t_end - eps:
             info = self.step(min(step, t_end - self.t))

@@ -361,6 +361,7 @@ class ChannelProbes:
         ds = flow.domain.ds("obstacle")
         traction = ufl.dot(flow.stress, n)
         self._traction_drag = [C.form(-traction[i] * ds) for i in range(2)]
+        assert flow.fabric is not None  # the scene's grains are non-spherical
         A = flow.fabric.A
         x = ufl.SpatialCoordinate(msh)
         S = 2.0 * ufl.sqrt(0.25 * (A[0, 0] - A[1, 1]) ** 2 + A[0, 1] ** 2 + 1e-300)
@@ -481,6 +482,7 @@ def _output_fields(flow: TransientFlow) -> dict:
     v, p = ufl.split(flow.w)
     fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["pressure"]: p, FIELD_NAMES["stress"]: flow.stress}
     fields[FIELD_NAMES["dissipation"]] = flow.dissipation_field
+    assert flow.fabric is not None  # the scene's grains are non-spherical
     fields[FIELD_NAMES["fabric"]] = flow.fabric.A
     fields.update(fabric_fields(flow.fabric.A))
     return fields
@@ -527,6 +529,7 @@ def run_obstacle_channel(
         run.coupling.append(info.coupling_iterations)
         run.min_dissipation.append(info.min_dissipation)
         run.psd_points.append(f.advection.stats["psd_points"] if f.advection is not None else 0)
+        assert f.fabric is not None  # the scene's grains are non-spherical
         A = f.fabric.values()
         change = float(np.max(np.abs(A - state["A"])[:n_own], initial=0.0))
         run.fabric_rate = comm.allreduce(change, op=MPI.MAX) / info.dt
@@ -562,6 +565,7 @@ def fabric_samples(flow: TransientFlow) -> tuple[np.ndarray, np.ndarray] | None:
     msh = flow.domain.mesh
     S = C.functionspace(msh, C.element("DG", msh, 0, (2, 2)))
     A0 = fem.Function(S)
+    assert flow.fabric is not None  # the scene's grains are non-spherical
     A0.interpolate(C.expression(flow.fabric.A, C.interpolation_points(S), msh))
     n = S.dofmap.index_map.size_local
     X = S.tabulate_dof_coordinates()[:n, :2]

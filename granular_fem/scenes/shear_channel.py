@@ -146,6 +146,8 @@ def channel_law(cfg: ShearChannel) -> tuple[StressLaw, GrainShape]:
     if cfg.phi is None:
         phi, eta = channel_parameters(cfg.r_g)
     else:
+        if cfg.eta is None:
+            raise ValueError("ShearChannel: phi is given without eta; pass both (e.g. from the calibration)")
         phi, eta = cfg.phi, cfg.eta
     return StressLaw.thesis_2d(friction, phi, eta, nu_weight=cfg.nu_weight, delta=cfg.delta), shape
 
@@ -314,6 +316,7 @@ def run_channel(
         fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["pressure"]: p, FIELD_NAMES["stress"]: flow.stress}
         fields[FIELD_NAMES["dissipation"]] = flow.dissipation_field
         if flow.has_fabric:
+            assert flow.fabric is not None  # has_fabric
             fields[FIELD_NAMES["fabric"]] = flow.fabric.A
             fields.update(fabric_fields(flow.fabric.A))
         writer = XDMFSeries(writer_path, flow.domain.mesh, fields)
@@ -322,7 +325,7 @@ def run_channel(
     wall, fabric = WallTraction("top wall mean T n [Pa]", boundary="top"), MeanFabric("mean fabric")
 
     def record(f: TransientFlow, info) -> None:
-        tr = wall.record(f)
+        tr = np.asarray(wall.record(f))
         run.t.append(f.t)
         run.strain.append(rate * f.t)
         run.wall_T12.append(tr[0])
@@ -433,7 +436,9 @@ def summarise(run: ChannelRun) -> dict:
     eig = np.linalg.eigvalsh(A[-1])[::-1]
     dA11 = A_fwd[:, 0, 0] - A_fwd[0, 0, 0]
     target = 0.95 * dA11[-1]
-    reach = np.flatnonzero(np.abs(dA11) >= abs(target) - 1e-15) if abs(dA11[-1]) > 1e-12 else []
+    reach: np.ndarray | list[int] = (
+        np.flatnonzero(np.abs(dA11) >= abs(target) - 1e-15) if abs(dA11[-1]) > 1e-12 else []
+    )
     i_min = int(np.argmin(np.abs(T12)))
     out = {
         "status": run.status,

@@ -22,6 +22,7 @@ from mpi4py import MPI
 
 from .. import _compat as C
 from ..fem import FreeSlip, NormalStress, SolverOptions, SteadyFlow, Velocity, box, rectangle
+from ..fem.domain import BoxCell, RectangleCell
 from ..options import check_choice
 from ..shape import GrainShape
 from ..stress import StressLaw
@@ -78,11 +79,11 @@ def build_sheared_layer(
     H, Lx, g, n = config.height, config.length, config.gamma_dot, config.n
     nx = max(1, round(n * Lx / H))
     if config.dim == 2:
-        cell = "triangle" if config.cell == "simplex" else "quadrilateral"
-        domain = rectangle(comm, Lx, H, nx, n, cell=cell)
+        cell2: RectangleCell = "triangle" if config.cell == "simplex" else "quadrilateral"
+        domain = rectangle(comm, Lx, H, nx, n, cell=cell2)
     else:
-        cell = "tetrahedron" if config.cell == "simplex" else "hexahedron"
-        domain = box(comm, (Lx, H, Lx), (nx, n, nx), cell=cell)
+        cell3: BoxCell = "tetrahedron" if config.cell == "simplex" else "hexahedron"
+        domain = box(comm, (Lx, H, Lx), (nx, n, nx), cell=cell3)
     d = config.dim
     wall_components = (0,) if d == 2 else (0, 2)
     top = (g * H, 0.0) if d == 2 else (g * H, 0.0, 0.0)
