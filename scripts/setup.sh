@@ -21,7 +21,7 @@ python3-matplotlib python3-meshio python3-gmsh python3-h5py openmpi-bin libopenm
 xvfb libegl1 libegl-mesa0"
 # off-screen PNGs (granular_fem.fem.quicklook): the PyPI vtk wheel (Debian 12) renders through
 # EGL (libegl1, libegl-mesa0); Debian 13's VTK needs an X server, a private Xvfb (xvfb)
-PIP_PKGS="ruff"
+PIP_PKGS="ruff mypy==2.4.1"  # the linter/formatter and the type checker that .ci/run runs
 if [ "$DEB" = 13 ]; then APT_PKGS="$APT_PKGS python3-pyvista"; else PIP_PKGS="$PIP_PKGS pyvista"; fi
 
 STAMP=.venv/.granular_fem-setup
