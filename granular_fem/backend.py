@@ -17,10 +17,20 @@ UFL is imported lazily so that the mesh-free modules load without FEniCS.
 from __future__ import annotations
 
 from types import SimpleNamespace
+from typing import Any, TypeAlias
 
 import numpy as np
 
-__all__ = ["NUMPY", "UFL", "Namespace", "get_namespace"]
+__all__ = ["NUMPY", "UFL", "Namespace", "ArrayNamespace", "Tensor", "Scalar", "get_namespace"]
+
+Tensor: TypeAlias = Any
+"""A tensor of either namespace: a NumPy array (..., d, d) (a batch of points) or a
+UFL expression of shape (d, d). UFL is untyped, so this is ``Any`` to a type
+checker (a union with NumPy's array would be no narrower); it names the
+NumPy-or-UFL contract in signatures."""
+
+Scalar: TypeAlias = Any
+"""A scalar field of either namespace: a float, a NumPy array (...) or a UFL scalar."""
 
 
 def _np_identity(d: int, like=None):
@@ -103,6 +113,8 @@ class _LazyUFL(SimpleNamespace):
 UFL = _LazyUFL()
 
 Namespace = SimpleNamespace
+ArrayNamespace: TypeAlias = SimpleNamespace
+"""The type of :data:`NUMPY` and :data:`UFL`, the ``xp`` argument of every law."""
 
 
 def get_namespace(name: str) -> SimpleNamespace:

@@ -37,7 +37,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from .backend import NUMPY
+from .backend import NUMPY, ArrayNamespace, Scalar
 
 __all__ = [
     "FrictionLaw",
@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 
-def illposedness_coefficient(mu, nu_hat):
+def illposedness_coefficient(mu: Scalar, nu_hat: Scalar) -> Scalar:
     """C = 4ν̂² - 4ν̂ + μ²(1 - ν̂/2)², the ill-posedness coefficient of incompressible μ(I).
 
     Barker, Schaeffer, Bohorquez & Gray (2015, J. Fluid Mech. 779) show that the
@@ -106,18 +106,18 @@ class FrictionLaw(ABC):
     mu_s: float
 
     @abstractmethod
-    def mu(self, I, xp=NUMPY):
+    def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ(I), dimensionless, for I ≥ 0 (NumPy array/float or UFL scalar)."""
 
     @abstractmethod
-    def dmu_dI(self, I, xp=NUMPY):
+    def dmu_dI(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """The analytic derivative μ'(I)."""
 
-    def __call__(self, I, xp=NUMPY):
+    def __call__(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ(I) (same as :meth:`mu`)."""
         return self.mu(I, xp)
 
-    def nu_hat(self, I, xp=NUMPY):
+    def nu_hat(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """ν̂ = I μ'(I)/μ(I), the rate sensitivity of Barker et al. (2015)."""
         return I * self.dmu_dI(I, xp) / self.mu(I, xp)
 
@@ -138,11 +138,11 @@ class ConstantFriction(FrictionLaw):
     def __post_init__(self) -> None:
         _validate(self, {"mu_s": _NONNEG})
 
-    def mu(self, I, xp=NUMPY):
+    def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ(I) = μ_s (broadcast to the shape of I)."""
         return self.mu_s + 0.0 * I
 
-    def dmu_dI(self, I, xp=NUMPY):
+    def dmu_dI(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ'(I) = 0."""
         return 0.0 * I
 
@@ -168,11 +168,11 @@ class JopFriction(FrictionLaw):
         _validate(self, {"mu_s": _NONNEG, "I_0": ("I_0 > 0", _POSITIVE[1])})
         _validate(self, {"mu_2": (f"mu_2 >= mu_s = {self.mu_s}", lambda v: v >= self.mu_s)})
 
-    def mu(self, I, xp=NUMPY):
+    def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ_s + (μ_2 - μ_s) I/(I_0 + I)."""
         return self.mu_s + (self.mu_2 - self.mu_s) * I / (self.I_0 + I)
 
-    def dmu_dI(self, I, xp=NUMPY):
+    def dmu_dI(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ'(I) = (μ_2 - μ_s) I_0/(I_0 + I)²."""
         return (self.mu_2 - self.mu_s) * self.I_0 / (self.I_0 + I) ** 2
 
@@ -203,11 +203,11 @@ class PowerLawFriction(FrictionLaw):
             },
         )
 
-    def mu(self, I, xp=NUMPY):
+    def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ_s + μ_1 I^α."""
         return self.mu_s + self.mu_1 * xp.power(I, self.alpha)
 
-    def dmu_dI(self, I, xp=NUMPY):
+    def dmu_dI(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ'(I) = α μ_1 I^(α-1)."""
         with _quiet(xp):
             return self.alpha * self.mu_1 * xp.power(I, self.alpha - 1.0)
@@ -242,12 +242,12 @@ class TrulssonFriction(FrictionLaw):
             },
         )
 
-    def mu(self, I, xp=NUMPY):
+    def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ_s + c_μ I^β/(I^β + I_0^β)."""
         Ib = xp.power(I, self.beta)
         return self.mu_s + self.c_mu * Ib / (Ib + self.I_0**self.beta)
 
-    def dmu_dI(self, I, xp=NUMPY):
+    def dmu_dI(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ'(I) = c_μ β I^(β-1) I_0^β/(I^β + I_0^β)²."""
         I0b = self.I_0**self.beta
         with _quiet(xp):
@@ -347,14 +347,14 @@ class BarkerGrayFriction(FrictionLaw):
                 break
         return math.exp(0.5 * (a + b))
 
-    def mu(self, I, xp=NUMPY):
+    def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ(I), piecewise: sqrt(α/ln(A_-/I)) below I_1^N, the rational law above."""
         with _quiet(xp):
             I_low = xp.min(I, self.I_1N)  # keeps ln(A_-/I) > 0 in the branch not taken
             lower = xp.sqrt(self.alpha / xp.log(self.A_minus / I_low))
             return xp.where(xp.lt(I, self.I_1N), lower, self._mu_upper(I, xp))
 
-    def dmu_dI(self, I, xp=NUMPY):
+    def dmu_dI(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ'(I): μ/(2 I ln(A_-/I)) below I_1^N, the rational law's derivative above."""
         with _quiet(xp):
             I_low = xp.min(I, self.I_1N)

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import math
 
-from .backend import NUMPY
+import numpy as np
+
+from .backend import NUMPY, ArrayNamespace, Scalar, Tensor
 
 __all__ = [
     "strain_rate",
@@ -32,40 +34,40 @@ __all__ = [
 SQRT2 = math.sqrt(2.0)
 
 
-def strain_rate(L, xp=NUMPY):
+def strain_rate(L: Tensor, xp: ArrayNamespace = NUMPY) -> Tensor:
     """D = sym L = (L + Lᵀ)/2."""
     return 0.5 * (L + xp.transpose(L))
 
 
-def spin(L, xp=NUMPY):
+def spin(L: Tensor, xp: ArrayNamespace = NUMPY) -> Tensor:
     """W = skew L = (L - Lᵀ)/2."""
     return 0.5 * (L - xp.transpose(L))
 
 
-def norm(D, xp=NUMPY):
+def norm(D: Tensor, xp: ArrayNamespace = NUMPY) -> Scalar:
     """|D| = sqrt(D:D)."""
     return xp.sqrt(xp.inner(D, D))
 
 
-def regularised_norm(D, delta, xp=NUMPY):
+def regularised_norm(D: Tensor, delta: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
     """|D|_δ = sqrt(D:D + δ²) (δ > 0 a small rate, 1/s)."""
     return xp.sqrt(xp.inner(D, D) + delta * delta)
 
 
-def shear_rate(D, delta, xp=NUMPY):
+def shear_rate(D: Tensor, delta: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
     """γ̇ = sqrt(2) |D|_δ (1/s); |∂v1/∂x2| in simple shear."""
     return SQRT2 * regularised_norm(D, delta, xp)
 
 
-def inertial_number(gamma_dot, p, d_g, rho_s, xp=NUMPY):
+def inertial_number(
+    gamma_dot: Scalar, p: Scalar, d_g: Scalar, rho_s: Scalar, xp: ArrayNamespace = NUMPY
+) -> Scalar:
     """I = γ̇ d_g / sqrt(p/ρ_s) (Jop et al. 2006), for p > 0."""
     return gamma_dot * d_g * xp.sqrt(rho_s / p)
 
 
-def simple_shear_gradient(gamma_dot: float, d: int):
+def simple_shear_gradient(gamma_dot: float, d: int) -> np.ndarray:
     """L of the simple shear v = γ̇ x2 e1 (L[0, 1] = γ̇), as a (d, d) NumPy array."""
-    import numpy as np
-
     if d not in (2, 3):
         raise ValueError(f"simple_shear_gradient: d = {d!r}; the dimension must be 2 or 3")
     L = np.zeros((d, d))

@@ -21,11 +21,21 @@ not a copy.
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
+from typing import Any, TypeAlias
 
 import ufl
 
 from ..backend import UFL
-from ..stress import deviatoric_stress
+from ..stress import StressLaw, deviatoric_stress
+
+# UFL is untyped: these name what a signature takes, and are Any to a type checker.
+Expr: TypeAlias = Any
+"""A UFL expression (scalar, vector or tensor)."""
+Form: TypeAlias = Any
+"""A UFL form (an integral, or a sum of integrals)."""
+Measure: TypeAlias = Any
+"""A UFL measure (dx, ds, dS), possibly with metadata."""
 
 __all__ = [
     "positive_pressure",
@@ -41,7 +51,7 @@ __all__ = [
 ]
 
 
-def positive_pressure(p, p_min):
+def positive_pressure(p: Expr, p_min: Expr | float) -> Expr:
     """p₊ = max(p, p_min): the pressure the law sees.
 
     μ(I) needs p > 0 (I = γ̇ d_g sqrt(ρ_s/p)); a Newton iterate may pass
@@ -51,7 +61,7 @@ def positive_pressure(p, p_min):
     return ufl.max_value(p, p_min)
 
 
-def law_with_constant_delta(law, delta):
+def law_with_constant_delta(law: StressLaw, delta: Expr | float) -> StressLaw:
     """The law with δ held by a ``fem.Constant``, so continuation in δ needs no recompilation.
 
     A shallow copy (the frozen dataclass's validation has run on the original;
@@ -62,7 +72,9 @@ def law_with_constant_delta(law, delta):
     return ufl_law
 
 
-def cauchy_stress(law, v, p, A, delta, p_min):
+def cauchy_stress(
+    law: StressLaw, v: Expr, p: Expr, A: Expr | None, delta: Expr | float, p_min: Expr | float
+) -> Expr:
     """T = -p 1 + τ(law; grad v, A, p₊) (MODEL.md section 3; thesis 2.29 / 3.12).
 
     τ is :func:`granular_fem.stress.deviatoric_stress` with the UFL namespace.
@@ -74,27 +86,35 @@ def cauchy_stress(law, v, p, A, delta, p_min):
     return -p * ufl.Identity(d) + tau
 
 
-def stress_work(T, w, dx):
+def stress_work(T: Expr, w: Expr, dx: Measure) -> Form:
     """∫ T : grad w dx: the stress term of the momentum balance, integrated by parts."""
     return ufl.inner(T, ufl.grad(w)) * dx
 
 
-def body_force_work(rho, g, w, dx):
+def body_force_work(rho: Expr | float, g: Expr, w: Expr, dx: Measure) -> Form:
     """∫ ρ g · w dx (ρ the bulk density, g the body force per unit mass)."""
     return rho * ufl.dot(g, w) * dx
 
 
-def traction_work(t, w, ds):
+def traction_work(t: Expr, w: Expr, ds: Measure) -> Form:
     """∫ t · w ds on the boundary part where the traction t = T n is prescribed."""
     return ufl.dot(t, w) * ds
 
 
-def incompressibility(v, q, dx):
+def incompressibility(v: Expr, q: Expr, dx: Measure) -> Form:
     """-∫ q div v dx (div v = 0, tested with the pressure test function)."""
     return -q * ufl.div(v) * dx
 
 
-def inertia_bdf(rho, v, history, coefficients, dt, w, dx):
+def inertia_bdf(
+    rho: Expr | float,
+    v: Expr,
+    history: Sequence[Expr],
+    coefficients: Sequence[Expr | float],
+    dt: Expr | float,
+    w: Expr,
+    dx: Measure,
+) -> Form:
     """∫ ρ (a₀ v + Σ aₖ vₖ)/Δt · w dx: the BDF approximation of ρ ∂v/∂t.
 
     BDF1: a = (1, -1); BDF2: a = (3/2, -2, 1/2) with ``history`` = (v_n, v_{n-1}).
@@ -105,12 +125,12 @@ def inertia_bdf(rho, v, history, coefficients, dt, w, dx):
     return rho * ufl.dot(dvdt / dt, w) * dx
 
 
-def convection(rho, v, w, dx):
+def convection(rho: Expr | float, v: Expr, w: Expr, dx: Measure) -> Form:
     """∫ ρ (grad v) v · w dx: the convective part of ρ Dv/dt (off in plane shear)."""
     return rho * ufl.dot(ufl.grad(v) * v, w) * dx
 
 
-def schur_preconditioner(J_uu, p, q, eta_eff, dx):
+def schur_preconditioner(J_uu: Form, p: Expr, q: Expr, eta_eff: Expr | float, dx: Measure) -> Form:
     """The block preconditioner [[J_uu, 0], [0, M_p/η]].
 
     The velocity block of the Jacobian and the pressure mass matrix scaled by
