@@ -25,6 +25,7 @@ import math
 from typing import Literal, get_args
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FabricError, FabricStepError
 from .explicit import _check_block, _Explicit
@@ -152,7 +153,7 @@ def _prepare(L, d_expected: int | None, n: int, dt, lam, psi, method, substeps):
 
 def advance_fabric_components(
     a: np.ndarray,
-    L,
+    L: ArrayLike,
     dt: float,
     lam: float,
     psi: float,
@@ -199,8 +200,8 @@ def advance_fabric_components(
 
 
 def advance_fabric(
-    A,
-    L,
+    A: ArrayLike,
+    L: ArrayLike,
     dt: float,
     lam: float,
     psi: float,

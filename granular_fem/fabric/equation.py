@@ -36,8 +36,9 @@ All functions are mesh-free (NumPy only; :func:`fabric_rhs` also accepts UFL).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from ..backend import NUMPY
+from ..backend import NUMPY, ArrayNamespace, Tensor
 from ..kinematics import spin, strain_rate
 from .errors import FabricError
 from .layout import _DIAG, _IDX, SYM_COMPONENTS, _check_square
@@ -66,7 +67,9 @@ def _dim(A, xp) -> int:
     return int(A.ufl_shape[0])
 
 
-def fabric_rhs(A, L, lam: float, psi: float, xp=NUMPY, delta: float = 0.0):
+def fabric_rhs(
+    A: Tensor, L: Tensor, lam: float, psi: float, xp: ArrayNamespace = NUMPY, delta: float = 0.0
+) -> Tensor:
     """Right-hand side of Nadler's fabric equation (thesis eq. 2.9 / 3.32).
 
     ``RHS = W A - A W + λ (D A + A D - 2 (A:D) A) - ψ |D| (A - 1/d)``,
@@ -114,7 +117,7 @@ def isotropic_fabric(d: int, n: int | None = None) -> np.ndarray:
     return one if n is None else np.broadcast_to(one, (n, d, d)).copy()
 
 
-def check_fabric(A, tol: float = 1e-10) -> None:
+def check_fabric(A: ArrayLike, tol: float = 1e-10) -> None:
     """Check that every tensor of a batch is a fabric: finite, symmetric, tr = 1, PSD.
 
     Args:
@@ -167,7 +170,7 @@ def _project_eigen(w: np.ndarray, V: np.ndarray) -> np.ndarray:
     return np.einsum("nik,nk,njk->nij", V, w, V)
 
 
-def project_psd(A) -> np.ndarray:
+def project_psd(A: ArrayLike) -> np.ndarray:
     """Nearest fabric in the PSD cone: negative eigenvalues clipped to 0, the trace renormalised to 1.
 
     Used where round-off (or a transport scheme) has pushed an eigenvalue of A
@@ -248,7 +251,7 @@ def _operator_entries(G: np.ndarray, q, d: int, diffusion_identity: bool = True)
     return K.reshape(m, m, n)
 
 
-def fabric_linear_operator(L, lam: float, psi: float) -> np.ndarray:
+def fabric_linear_operator(L: ArrayLike, lam: float, psi: float) -> np.ndarray:
     """Matrix of the linear operator 𝓛 whose normalised flow is Nadler's equation.
 
     ``𝓛 B = G B + B Gᵀ + ψ|D| (tr(B)/d · 1 - B)``, ``G = W + λ D``, acting on the

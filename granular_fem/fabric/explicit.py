@@ -28,6 +28,7 @@ and in-place ufuncs.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .equation import PSD_TOL, _grad_components, _project_eigen
 from .errors import FabricError, FabricStepError
@@ -39,7 +40,7 @@ EXP_ROUNDOFF_TOL = 1e-8
 """Negative eigenvalues down to this are round-off of "exp" and are projected away."""
 
 
-def psd_safe_timestep(L, lam: float, psi: float) -> np.ndarray:
+def psd_safe_timestep(L: ArrayLike, lam: float, psi: float) -> np.ndarray:
     """Largest dt for which an explicit Euler or SSPRK3 step provably keeps A PSD.
 
     The a-priori bound of the module docstring, ``h ‖G‖² ≤ c q/d`` with

@@ -10,6 +10,7 @@ A22, A33, A23, A13, A12), block by block so that the temporaries stay in cache;
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FabricError
 
@@ -35,7 +36,7 @@ _CHUNK = {2: 16384, 3: 8192}  # points per block: temporaries stay in L2
 _EXP_CHUNK = {2: 4096, 3: 1024}
 
 
-def pack_fabric(A) -> np.ndarray:
+def pack_fabric(A: ArrayLike) -> np.ndarray:
     """Independent components of a batch of symmetric tensors as contiguous rows.
 
     Args:

@@ -31,8 +31,9 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from ..backend import NUMPY, Namespace
+from ..backend import NUMPY, ArrayNamespace, Tensor
 from ..shape import GrainShape
 from ..validate import finite
 from .advance import FabricMethod, advance_fabric, advance_fabric_components
@@ -73,7 +74,7 @@ class FabricModel(ABC):
         """False when 1/d is a steady state of every flow: an isotropic start then stays 1/d."""
 
     @abstractmethod
-    def rhs(self, A, L, xp: Namespace = NUMPY, delta: float = 0.0):
+    def rhs(self, A: Tensor, L: Tensor, xp: ArrayNamespace = NUMPY, delta: float = 0.0) -> Tensor:
         """dA/dt (1/s) without advection, same shape and kind (NumPy or UFL) as A.
 
         ``delta`` > 0 (a rate, 1/s) asks for a form smooth at D = 0, where the
@@ -81,7 +82,9 @@ class FabricModel(ABC):
         """
 
     @abstractmethod
-    def advance(self, A, L, dt: float, method: FabricMethod = "exp", substeps: int = 1) -> np.ndarray:
+    def advance(
+        self, A: ArrayLike, L: ArrayLike, dt: float, method: FabricMethod = "exp", substeps: int = 1
+    ) -> np.ndarray:
         """A after a step of dt (s) with L frozen over it: (n, d, d), or (d, d) if A and L are.
 
         Raises:
@@ -92,8 +95,8 @@ class FabricModel(ABC):
     @abstractmethod
     def steady(
         self,
-        L,
-        A0=None,
+        L: ArrayLike,
+        A0: ArrayLike | None = None,
         *,
         tol: float = 1e-13,
         max_iter: int = 30,
@@ -151,24 +154,26 @@ class NadlerFabric(FabricModel):
         """λ ≠ 0: with λ = 0 (spheres) RHS(1/d) = 0 for every L, so an isotropic fabric stays 1/d."""
         return self.lam != 0.0
 
-    def rhs(self, A, L, xp: Namespace = NUMPY, delta: float = 0.0):
+    def rhs(self, A: Tensor, L: Tensor, xp: ArrayNamespace = NUMPY, delta: float = 0.0) -> Tensor:
         """Nadler's right-hand side, :func:`~granular_fem.fabric.fabric_rhs`."""
         return fabric_rhs(A, L, self.lam, self.psi, xp=xp, delta=delta)
 
-    def advance(self, A, L, dt: float, method: FabricMethod = "exp", substeps: int = 1) -> np.ndarray:
+    def advance(
+        self, A: ArrayLike, L: ArrayLike, dt: float, method: FabricMethod = "exp", substeps: int = 1
+    ) -> np.ndarray:
         """One step with L frozen, :func:`~granular_fem.fabric.advance_fabric`."""
         return advance_fabric(A, L, dt, self.lam, self.psi, method=method, substeps=substeps)
 
     def advance_components(
-        self, a: np.ndarray, L, dt: float, method: FabricMethod = "exp", substeps: int = 1
+        self, a: np.ndarray, L: ArrayLike, dt: float, method: FabricMethod = "exp", substeps: int = 1
     ) -> np.ndarray:
         """In-place step on the component layout, :func:`~granular_fem.fabric.advance_fabric_components`."""
         return advance_fabric_components(a, L, dt, self.lam, self.psi, method=method, substeps=substeps)
 
     def steady(
         self,
-        L,
-        A0=None,
+        L: ArrayLike,
+        A0: ArrayLike | None = None,
         *,
         tol: float = 1e-13,
         max_iter: int = 30,

@@ -22,8 +22,9 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from ..backend import NUMPY, Namespace
+from ..backend import NUMPY, ArrayNamespace, Tensor
 from ..shape import GrainShape
 from ..validate import positive
 from .advance import FabricMethod, advance_fabric
@@ -70,18 +71,20 @@ class RateFactorFabric(FabricModel):
         """λ ≠ 0, as for Nadler's equation (k does not move the steady states)."""
         return self.lam != 0.0
 
-    def rhs(self, A, L, xp: Namespace = NUMPY, delta: float = 0.0):
+    def rhs(self, A: Tensor, L: Tensor, xp: ArrayNamespace = NUMPY, delta: float = 0.0) -> Tensor:
         """``k RHS_Nadler(A, L)``."""
         return self.k * fabric_rhs(A, L, self.lam, self.psi, xp=xp, delta=delta)
 
-    def advance(self, A, L, dt: float, method: FabricMethod = "exp", substeps: int = 1) -> np.ndarray:
+    def advance(
+        self, A: ArrayLike, L: ArrayLike, dt: float, method: FabricMethod = "exp", substeps: int = 1
+    ) -> np.ndarray:
         """Nadler's step of length k dt (the time rescaling; exact for "exp")."""
         return advance_fabric(A, L, self.k * float(dt), self.lam, self.psi, method=method, substeps=substeps)
 
     def steady(
         self,
-        L,
-        A0=None,
+        L: ArrayLike,
+        A0: ArrayLike | None = None,
         *,
         tol: float = 1e-13,
         max_iter: int = 30,
@@ -101,6 +104,7 @@ class RateFactorFabric(FabricModel):
         )
         if not full_output:
             return out
+        assert isinstance(out, SteadyFabric)  # full_output
         return dataclasses.replace(
             out, jacobian_eigenvalues=self.k * out.jacobian_eigenvalues, residual=self.k * out.residual
         )

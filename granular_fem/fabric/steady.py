@@ -9,8 +9,10 @@ and reports its stability.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .equation import PSD_TOL, fabric_linear_operator
 from .errors import FabricError, FabricSteadyStateError
@@ -50,17 +52,59 @@ def _solve_batched(J: np.ndarray, F: np.ndarray) -> np.ndarray:
         return np.einsum("nij,nj->ni", np.linalg.pinv(J), F)
 
 
+@overload
 def steady_fabric(
-    L,
+    L: ArrayLike,
     lam: float,
     psi: float,
-    A0=None,
+    A0: ArrayLike | None = ...,
+    *,
+    tol: float = ...,
+    max_iter: int = ...,
+    check_stability: bool = ...,
+    full_output: Literal[False] = ...,
+) -> np.ndarray: ...
+
+
+@overload
+def steady_fabric(
+    L: ArrayLike,
+    lam: float,
+    psi: float,
+    A0: ArrayLike | None = ...,
+    *,
+    tol: float = ...,
+    max_iter: int = ...,
+    check_stability: bool = ...,
+    full_output: Literal[True],
+) -> SteadyFabric: ...
+
+
+@overload
+def steady_fabric(
+    L: ArrayLike,
+    lam: float,
+    psi: float,
+    A0: ArrayLike | None = ...,
+    *,
+    tol: float = ...,
+    max_iter: int = ...,
+    check_stability: bool = ...,
+    full_output: bool = ...,
+) -> np.ndarray | SteadyFabric: ...
+
+
+def steady_fabric(
+    L: ArrayLike,
+    lam: float,
+    psi: float,
+    A0: ArrayLike | None = None,
     *,
     tol: float = 1e-13,
     max_iter: int = 30,
     check_stability: bool = True,
     full_output: bool = False,
-):
+) -> np.ndarray | SteadyFabric:
     """Steady fabric of a steady velocity gradient, solved directly (thesis eq. 2.30).
 
     Solves ``0 = W A - A W + λ(D A + A D - 2(A:D)A) - ψ|D|(A - 1/d)`` with
