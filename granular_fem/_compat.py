@@ -54,6 +54,7 @@ from __future__ import annotations
 import logging
 import pathlib
 import warnings
+from typing import Any, TypeAlias
 
 import basix
 import dolfinx
@@ -63,6 +64,9 @@ import numpy as np
 import ufl
 from dolfinx import fem
 from petsc4py import PETSc
+
+Mesh: TypeAlias = Any
+"""A dolfinx mesh (``dolfinx.mesh.Mesh``; its class differs between versions)."""
 
 __all__ = [
     "DOLFINX_VERSION",
@@ -122,7 +126,7 @@ def versions() -> dict[str, str]:
     }
 
 
-def basix_cell(mesh) -> basix.CellType:
+def basix_cell(mesh: Mesh) -> basix.CellType:
     """The basix cell type of a mesh's cells."""
     name = dolfinx.mesh.to_string(mesh.topology.cell_type)
     return getattr(basix.CellType, name)  # basix.cell.string_to_type is gone in 0.11
@@ -132,7 +136,7 @@ def _cellname(mesh) -> str:
     return dolfinx.mesh.to_string(mesh.topology.cell_type)
 
 
-def element(family: str, mesh, degree: int, shape: tuple[int, ...] = ()):
+def element(family: str, mesh: Mesh, degree: int, shape: tuple[int, ...] = ()) -> Any:
     """A finite element of ``family`` ("Lagrange", "DG") on the mesh's cell.
 
     Args:
@@ -155,7 +159,7 @@ def element(family: str, mesh, degree: int, shape: tuple[int, ...] = ()):
     return basix.ufl.element("Lagrange", _cellname(mesh), degree, shape=shape, discontinuous=discontinuous)
 
 
-def mixed_element(elements: list):
+def mixed_element(elements: list) -> Any:
     """A mixed element (e.g. Taylor-Hood [P2 vector, P1])."""
     if _OLD:
         return ufl.MixedElement(elements)
@@ -164,14 +168,14 @@ def mixed_element(elements: list):
     return basix.ufl.mixed_element(elements)
 
 
-def functionspace(mesh, el) -> fem.FunctionSpace:
+def functionspace(mesh: Mesh, el: Any) -> fem.FunctionSpace:
     """The function space of element ``el`` (from :func:`element`) on ``mesh``."""
     if _OLD:
         return fem.FunctionSpace(mesh, el)
     return fem.functionspace(mesh, el)
 
 
-def collapse(sub) -> tuple[fem.FunctionSpace, np.ndarray]:
+def collapse(sub: fem.FunctionSpace) -> tuple[fem.FunctionSpace, np.ndarray]:
     """The collapsed space of a sub-space and its dof map into the parent (an int32 array).
 
     0.11 returns the map as a list holding one array; earlier versions a list of ints.
@@ -199,7 +203,7 @@ def cell_dofs(V: fem.FunctionSpace) -> np.ndarray:
     return _as_table(V.dofmap.list)
 
 
-def geometry_dofs(mesh) -> np.ndarray:
+def geometry_dofs(mesh: Mesh) -> np.ndarray:
     """The (num_local_cells, nodes_per_cell) table of geometry nodes (rows of ``mesh.geometry.x``)."""
     geometry = mesh.geometry
     dofmaps = getattr(geometry, "dofmaps", None)  # 0.11 (which deprecates dofmap)
@@ -208,7 +212,7 @@ def geometry_dofs(mesh) -> np.ndarray:
     return _as_table(geometry.dofmap)
 
 
-def original_cell_index(mesh) -> np.ndarray:
+def original_cell_index(mesh: Mesh) -> np.ndarray:
     """Each local cell's index in the mesh as it was input (owned cells, then ghosts), as int64.
 
     This numbering does not depend on the partition, so data keyed by it can be
@@ -230,7 +234,7 @@ def interpolation_points(V: fem.FunctionSpace) -> np.ndarray:
     return X() if callable(X) else X
 
 
-def quadrature_points(mesh, degree: int) -> tuple[np.ndarray, np.ndarray]:
+def quadrature_points(mesh: Mesh, degree: int) -> tuple[np.ndarray, np.ndarray]:
     """Reference points and weights of basix's default quadrature of ``degree``.
 
     On 0.5.2 a quadrature element has no interpolation points, so pointwise
@@ -240,14 +244,14 @@ def quadrature_points(mesh, degree: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(pts), np.asarray(wts)
 
 
-def expression(expr, X: np.ndarray, mesh=None) -> fem.Expression:
+def expression(expr: Any, X: np.ndarray, mesh: Mesh | None = None) -> fem.Expression:
     """A compiled ``fem.Expression`` of ``expr`` at reference points ``X``."""
     if mesh is not None and _V >= (0, 8):
         return fem.Expression(expr, X, comm=mesh.comm)
     return fem.Expression(expr, X)
 
 
-def eval_expression(e: fem.Expression, mesh, cells: np.ndarray) -> np.ndarray:
+def eval_expression(e: fem.Expression, mesh: Mesh, cells: np.ndarray) -> np.ndarray:
     """Values of a compiled expression on ``cells``: shape (ncells, npoints * value_size)."""
     cells = np.asarray(cells, dtype=np.int32)
     if _V < (0, 8):
@@ -257,7 +261,7 @@ def eval_expression(e: fem.Expression, mesh, cells: np.ndarray) -> np.ndarray:
     return np.asarray(values).reshape(len(cells), -1)
 
 
-def cell_sizes(mesh) -> np.ndarray:
+def cell_sizes(mesh: Mesh) -> np.ndarray:
     """The size h (largest vertex distance) of every local cell (owned and ghost).
 
     ``dolfinx.cpp.mesh.h(mesh, dim, cells)`` on 0.5, the method ``mesh.h`` after;
@@ -273,7 +277,7 @@ def cell_sizes(mesh) -> np.ndarray:
     return np.asarray(mesh.h(tdim, cells))
 
 
-def geometry_degree(mesh) -> int:
+def geometry_degree(mesh: Mesh) -> int:
     """The polynomial degree of the mesh geometry (1 straight cells, 2 curved)."""
     geometry = mesh.geometry
     cmaps = getattr(geometry, "cmaps", None)  # 0.10+ (cmap is deprecated there)
@@ -281,7 +285,7 @@ def geometry_degree(mesh) -> int:
     return int(cmap.degree)
 
 
-def cell_nodes(mesh, V: fem.FunctionSpace | None = None) -> np.ndarray:
+def cell_nodes(mesh: Mesh, V: fem.FunctionSpace | None = None) -> np.ndarray:
     """Per local cell, its geometry nodes (V None) or its dofs in V: an int32 array (cells, nodes).
 
     With a Lagrange V of the geometry's degree both lists follow the same
@@ -291,13 +295,13 @@ def cell_nodes(mesh, V: fem.FunctionSpace | None = None) -> np.ndarray:
     return table.astype(np.int32, copy=False)
 
 
-def geometry_index_map(mesh):
+def geometry_index_map(mesh: Mesh) -> Any:
     """The index map of the geometry nodes (owned first, then ghosts), a method or a property by version."""
     im = mesh.geometry.index_map
     return im() if callable(im) else im
 
 
-def vtk_mesh(mesh_or_space):
+def vtk_mesh(mesh_or_space: Mesh | fem.FunctionSpace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """VTK topology, cell types and points of a mesh or a Lagrange space (for pyvista).
 
     ``dolfinx.plot.create_vtk_mesh`` on 0.5-0.6, ``dolfinx.plot.vtk_mesh`` after;
@@ -309,13 +313,13 @@ def vtk_mesh(mesh_or_space):
     return make(mesh_or_space)
 
 
-def atan2(y, x):
+def atan2(y: Any, x: Any) -> Any:
     """UFL's two-argument arctangent (``atan_2`` up to UFL 2023, ``atan2`` after)."""
     f = getattr(ufl, "atan2", None) or ufl.atan_2
     return f(y, x)
 
 
-def form(a, jit_options: dict | None = None):
+def form(a: Any, jit_options: dict | None = None) -> Any:
     """Compile a UFL form (``jit_params`` on 0.5, ``jit_options`` after)."""
     if jit_options is None:
         return fem.form(a)
@@ -338,26 +342,26 @@ def set_bc(b: PETSc.Vec, bcs: list, x0: PETSc.Vec | None = None, alpha: float = 
     dolfinx.fem.petsc.set_bc(b, bcs, x0, alpha)  # positional: 'scale' on 0.5, 'alpha' after
 
 
-def create_matrix(a) -> PETSc.Mat:
+def create_matrix(a: Any) -> PETSc.Mat:
     """A PETSc matrix with the sparsity of compiled bilinear form ``a``."""
     return dolfinx.fem.petsc.create_matrix(a)
 
 
-def assemble_matrix(A: PETSc.Mat, a, bcs: list) -> None:
+def assemble_matrix(A: PETSc.Mat, a: Any, bcs: list) -> None:
     """Assemble ``a`` into ``A`` (zeroed first), with ones on constrained diagonals."""
     A.zeroEntries()
     dolfinx.fem.petsc.assemble_matrix(A, a, bcs)
     A.assemble()
 
 
-def assemble_vector(b: PETSc.Vec, L) -> None:
+def assemble_vector(b: PETSc.Vec, L: Any) -> None:
     """Assemble ``L`` into ``b`` after zeroing it (owned and ghost entries)."""
     with b.localForm() as bl:
         bl.set(0.0)
     dolfinx.fem.petsc.assemble_vector(b, L)
 
 
-def gmsh_model_to_mesh(model, comm, rank: int, gdim: int):
+def gmsh_model_to_mesh(model: Any, comm: Any, rank: int, gdim: int) -> tuple[Mesh, Any, Any]:
     """Mesh, cell tags and facet tags from a gmsh model (built on ``rank``)."""
     # 0.6+ create gmsh meshes without ghost cells unless told; interior-facet (DG
     # upwind) integrals need ghosts, so ask for the built-in meshes' shared_facet
