@@ -55,8 +55,8 @@ from __future__ import annotations
 
 import dataclasses
 import weakref
-from collections.abc import Sequence
-from typing import Literal, NamedTuple
+from collections.abc import Hashable, Sequence
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 import ufl
@@ -66,6 +66,10 @@ from petsc4py import PETSc
 
 from .. import _compat as C
 from .output import dissipation_field, inertial_number_field
+
+if TYPE_CHECKING:
+    from .problem import FlowProblem
+    from .stepping import StepInfo
 
 __all__ = [
     "NodalValues",
@@ -97,7 +101,7 @@ class NodalValues(NamedTuple):
     values: np.ndarray
 
 
-def sample(expr, mesh, degree: int = 0, name: str | None = None) -> fem.Function:
+def sample(expr: Any, mesh: Any, degree: int = 0, name: str | None = None) -> fem.Function:
     """A UFL expression interpolated into a DG space of ``degree`` (0: cell values).
 
     Args:
@@ -153,7 +157,7 @@ def nodal_values(f: fem.Function, gather: bool = False) -> NodalValues:
     return NodalValues(x[:0], values[:0])
 
 
-def velocity_pressure(flow) -> tuple[fem.Function, fem.Function]:
+def velocity_pressure(flow: FlowProblem) -> tuple[fem.Function, fem.Function]:
     """The current velocity and pressure of a steady or transient problem, as collapsed Functions."""
     out = []
     for i, name in ((0, "velocity"), (1, "pressure")):
@@ -178,7 +182,7 @@ def _integral(flow, key, make) -> float:
     return comm.allreduce(float(fem.assemble_scalar(form)), op=MPI.SUM)
 
 
-def periodic_sides(flow) -> tuple[str, ...]:
+def periodic_sides(flow: FlowProblem) -> tuple[str, ...]:
     """The names of a problem's periodic sides (slave, master), or () without periodicity."""
     constraint = getattr(flow, "constraint", None)
     return tuple(getattr(constraint, "sides", ())) if constraint is not None else ()
@@ -370,7 +374,7 @@ def _reaction(flow) -> _Reaction:
     return _cached(flow, "reaction", lambda: _Reaction(flow))
 
 
-def boundary_force(flow, name: str, method: WallMethod = "reaction") -> np.ndarray:
+def boundary_force(flow: FlowProblem, name: str, method: WallMethod = "reaction") -> np.ndarray:
     """F = ∫_Γ T n ds over boundary ``name``: the force of the wall on the grains (N/m in 2-D, N in 3-D).
 
     n is the outward normal of the grains' domain, so F is what the wall
@@ -395,7 +399,7 @@ def boundary_force(flow, name: str, method: WallMethod = "reaction") -> np.ndarr
 
 
 def boundary_torque(
-    flow, name: str, centre: Sequence[float] | None = None, method: WallMethod = "reaction"
+    flow: FlowProblem, name: str, centre: Sequence[float] | None = None, method: WallMethod = "reaction"
 ) -> float | np.ndarray:
     """M = ∫_Γ (x - c) × (T n) ds over boundary ``name``, about the point ``centre`` (default origin).
 
@@ -419,7 +423,7 @@ def boundary_torque(
     return np.array([_integral(flow, (*key, i), lambda i=i: moment[i] * ds) for i in range(3)])
 
 
-def boundary_average(flow, name: str, expr, key=None) -> float:
+def boundary_average(flow: FlowProblem, name: str, expr: Any, key: Hashable | None = None) -> float:
     """The mean of the scalar UFL expression ``expr`` over boundary ``name``: ∫_Γ expr ds / ∫_Γ ds.
 
     The compiled form is cached under ``key`` (default: the expression's
@@ -433,7 +437,7 @@ def boundary_average(flow, name: str, expr, key=None) -> float:
     return _integral(flow, ("average", name, key or str(expr)), lambda: expr * ds) / area
 
 
-def average(flow, expr, key=None) -> float:
+def average(flow: FlowProblem, expr: Any, key: Hashable | None = None) -> float:
     """The volume mean of the scalar UFL expression ``expr``: ∫ expr dx / ∫ dx (cached by ``key``)."""
     dx = ufl.dx(domain=flow.domain.mesh)
     one = fem.Constant(flow.domain.mesh, C.ScalarType(1.0))
@@ -463,7 +467,7 @@ def _sampler(expr, msh, degree):
 
 
 def diagnostics(
-    flow,
+    flow: FlowProblem,
     boundaries: Sequence[str] | None = None,
     centre: Sequence[float] | None = None,
     method: WallMethod = "reaction",
@@ -516,8 +520,8 @@ def diagnostics(
             [_integral(flow, ("A", i, j), lambda i=i, j=j: A[i, j] * dx) / volume for j in range(d)]
             for i in range(d)
         ]
-    if hasattr(flow, "step_count"):
-        out["t"] = float(flow.t)
+    if hasattr(flow, "step_count"):  # a transient problem: its time t
+        out["t"] = float(getattr(flow, "t", 0.0))
     sides = periodic_sides(flow)
     names = (
         [n for n in sorted(domain.boundaries) if n not in sides] if boundaries is None else list(boundaries)
@@ -541,7 +545,7 @@ def diagnostics(
     return out
 
 
-def history_arrays(history) -> dict[str, np.ndarray]:
+def history_arrays(history: Sequence[StepInfo]) -> dict[str, np.ndarray]:
     """A transient run's history (``flow.history``, a list of StepInfo) as arrays, one per field.
 
     ``min_dissipation_at`` becomes an (n, d) array; the other fields 1-D arrays.

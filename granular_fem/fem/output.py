@@ -42,6 +42,7 @@ import statistics
 import sys
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, TextIO
 from xml.sax.saxutils import quoteattr, unescape
 
 import numpy as np
@@ -50,8 +51,13 @@ from dolfinx import fem, io
 
 from .. import _compat as C
 from ..backend import UFL
-from ..stress import dissipation_density, inertial_number_of
+from ..stress import StressLaw, dissipation_density, inertial_number_of
 from . import forms
+
+if TYPE_CHECKING:
+    from .problem import FlowProblem
+    from .stepping import StepInfo
+    from .transient import TransientFlow
 
 __all__ = [
     "XDMFSeries",
@@ -128,7 +134,7 @@ class XDMFSeries:
             started if there is none).
     """
 
-    def __init__(self, path: str | pathlib.Path, mesh, fields: dict, append_from: float | None = None):
+    def __init__(self, path: str | pathlib.Path, mesh: Any, fields: dict, append_from: float | None = None):
         self.path = pathlib.Path(path)
         self.mesh = mesh
         self.data_dir = self.path.with_name(self.path.stem + "_data")
@@ -362,7 +368,7 @@ class XDMFSeries:
             self._write_index_h5()
 
 
-def fabric_fields(A) -> dict:
+def fabric_fields(A: Any) -> dict:
     """The fabric's eigen-decomposition for output: largest eigenvalue's direction and both extremes.
 
     2-D closed forms: λ± = tr/2 ± sqrt(((A11 - A22)/2)² + A12²) and the principal
@@ -380,7 +386,9 @@ def fabric_fields(A) -> dict:
     }
 
 
-def inertial_number_field(law, v, p, delta=None, p_min=1e-12):
+def inertial_number_field(
+    law: StressLaw, v: Any, p: Any, delta: Any | None = None, p_min: Any = 1e-12
+) -> Any:
     """The inertial number I = γ̇ d_g/sqrt(p/ρ_s), γ̇ = sqrt(2)|D|_δ, as a UFL expression for output.
 
     It is the law's own inertial number (:func:`granular_fem.stress.inertial_number_of`
@@ -404,14 +412,16 @@ def inertial_number_field(law, v, p, delta=None, p_min=1e-12):
     return ufl.conditional(ufl.gt(p, p_min), I, 0.0)
 
 
-def dissipation_field(law, v, p, A, delta=None, p_min=1e-12):
+def dissipation_field(
+    law: StressLaw, v: Any, p: Any, A: Any | None, delta: Any | None = None, p_min: Any = 1e-12
+) -> Any:
     """The dissipation density T:D (W/m³), the law's :func:`~granular_fem.stress.dissipation_density`, UFL."""
     if delta is not None:
         law = forms.law_with_constant_delta(law, delta)
     return dissipation_density(law, ufl.grad(v), A, forms.positive_pressure(p, p_min), xp=UFL)
 
 
-def output_fields(flow, include: tuple[str, ...] | None = None) -> dict:
+def output_fields(flow: FlowProblem, include: tuple[str, ...] | None = None) -> dict:
     """The standard output fields of a SteadyFlow or TransientFlow: file name -> source.
 
     Velocity and pressure, the Cauchy stress T, the fabric A with its
@@ -481,7 +491,7 @@ class ProgressLine:
         every: int = 1,
         quiet: bool = False,
         verbose: bool = False,
-        stream=None,
+        stream: TextIO | None = None,
         max_silence: float = 15.0,
         window: int = 10,
     ):
@@ -506,7 +516,7 @@ class ProgressLine:
             return float("nan")
         return max(self.t_end - t, 0.0) / statistics.median(self._rates[-self.window :])
 
-    def phase(self, text: str, comm=None) -> None:
+    def phase(self, text: str, comm: Any = None) -> None:
         """Print the start of a long phase that takes no steps (a steady start, the plots), rank 0 only."""
         if self.quiet or (comm is not None and comm.rank != 0):
             return
@@ -514,7 +524,7 @@ class ProgressLine:
         print(line, file=self.stream or sys.stdout, flush=True)
         self._last_line = time.perf_counter()
 
-    def halved(self, flow, dt: float, error: Exception) -> None:
+    def halved(self, flow: TransientFlow, dt: float, error: Exception) -> None:
         """Print that the step from flow.t is retried with the halved step dt, and why."""
         cause = str(error).splitlines()[0] if str(error) else type(error).__name__
         cause = cause if len(cause) <= 100 else cause[:97] + "..."
@@ -525,7 +535,7 @@ class ProgressLine:
             f"({cause})  elapsed {elapsed:7.1f} s",
         )
 
-    def __call__(self, flow, info) -> None:
+    def __call__(self, flow: TransientFlow, info: StepInfo) -> None:
         """Record the step just taken; print its line when due (the ``progress`` hook of run)."""
         now = time.perf_counter()
         wall = info.elapsed if self._last_call is None else now - self._last_call

@@ -16,11 +16,16 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import ufl
 
 from . import fields
+
+if TYPE_CHECKING:
+    from .output import XDMFSeries
+    from .problem import FlowProblem
 
 __all__ = [
     "Probe",
@@ -48,10 +53,10 @@ class Probe(ABC):
     data: list = field(default_factory=list, init=False)
 
     @abstractmethod
-    def evaluate(self, flow) -> float | np.ndarray:
+    def evaluate(self, flow: FlowProblem) -> float | np.ndarray:
         """The quantity for the current state of ``flow`` (collective: call on every rank)."""
 
-    def record(self, flow, t: float | None = None) -> float | np.ndarray:
+    def record(self, flow: FlowProblem, t: float | None = None) -> float | np.ndarray:
         """Evaluate and append to the series at time ``t`` (default ``flow.t``, 0 for steady)."""
         value = self.evaluate(flow)
         self.t.append(float(getattr(flow, "t", 0.0) if t is None else t))
@@ -78,7 +83,7 @@ class WallTraction(Probe):
 
     boundary: str = ""
 
-    def evaluate(self, flow) -> np.ndarray:
+    def evaluate(self, flow: FlowProblem) -> np.ndarray:
         """Mean T n over the boundary (d,)."""
         return flow.boundary_traction(self.boundary)
 
@@ -93,7 +98,7 @@ class WallForce(Probe):
 
     boundary: str = ""
 
-    def evaluate(self, flow) -> np.ndarray:
+    def evaluate(self, flow: FlowProblem) -> np.ndarray:
         """The force (d,)."""
         return fields.boundary_force(flow, self.boundary)
 
@@ -110,7 +115,7 @@ class BoundaryMean(Probe):
     boundary: str = ""
     expression: Callable | None = None
 
-    def evaluate(self, flow) -> float:
+    def evaluate(self, flow: FlowProblem) -> float:
         """∫_Γ expr ds / ∫_Γ ds."""
         assert self.expression is not None, f"BoundaryMean {self.name!r} needs an expression"
         return fields.boundary_average(flow, self.boundary, self.expression(flow), key=("probe", self.name))
@@ -126,7 +131,7 @@ class VolumeMean(Probe):
 
     expression: Callable | None = None
 
-    def evaluate(self, flow) -> float:
+    def evaluate(self, flow: FlowProblem) -> float:
         """∫ expr dx / ∫ dx."""
         assert self.expression is not None, f"VolumeMean {self.name!r} needs an expression"
         return fields.average(flow, self.expression(flow), key=("probe", self.name))
@@ -136,17 +141,19 @@ class VolumeMean(Probe):
 class MeanFabric(Probe):
     """Volume average of the fabric A, (d, d); 1/d for a problem without fabric."""
 
-    def evaluate(self, flow) -> np.ndarray:
+    def evaluate(self, flow: FlowProblem) -> np.ndarray:
         """The mean fabric."""
         return flow.mean_fabric()
 
 
-def velocity_of(flow):
+def velocity_of(flow: FlowProblem) -> Any:
     """The velocity of the flow's current state, as a UFL expression (for probe expressions)."""
     return ufl.split(flow.w)[0]
 
 
-def recorder(probes: Sequence[Probe], writer=None, write_every: int = 1) -> Callable[[object, object], None]:
+def recorder(
+    probes: Sequence[Probe], writer: XDMFSeries | None = None, write_every: int = 1
+) -> Callable[[Any, Any], None]:
     """The callback of ``TransientFlow.run`` that records every probe (and writes output every n steps).
 
     Args:
