@@ -17,13 +17,15 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 __all__ = ["render_job", "main"]
 
 
-def render_job(job) -> str:
+def render_job(job: Mapping[str, Any]) -> str:
     """Render one job (a mapping of arrays and the JSON ``meta``) to its PNG; return the path."""
     import pyvista as pv
 

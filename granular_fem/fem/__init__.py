@@ -67,7 +67,7 @@ __all__ = [
 ]
 
 
-def abort_on_error(comm=None) -> None:
+def abort_on_error(comm: MPI.Comm | None = None) -> None:
     """Make an uncaught exception on any rank abort every rank (call once, at the top of a script).
 
     Without it an exception on one rank leaves the others waiting in a

@@ -95,7 +95,7 @@ import itertools
 import math
 import time as _time
 from collections.abc import Mapping
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import ufl
@@ -172,7 +172,7 @@ def _normal_parts(un):
     return 0.5 * (un + abs(un)), 0.5 * (un - abs(un))
 
 
-def transport_form(a, w, v, n, dx, dS, ds):
+def transport_form(a: Any, w: Any, v: Any, n: Any, dx: Any, dS: Any, ds: Any) -> Any:
     """Upwind DG form of the advective transport v·∇a, for scalar trial a and test w.
 
     ::
@@ -201,7 +201,7 @@ def transport_form(a, w, v, n, dx, dS, ds):
     return ufl.dot(v, ufl.grad(a)) * w * dx - (um * w("+") + up * w("-")) * jump_a * dS - ubm * a * w * ds
 
 
-def inflow_form(g, W, v, n, ds):
+def inflow_form(g: Any, W: Any, v: Any, n: Any, ds: Any) -> Any:
     """Inflow load of the transport, for all components at once (tensor test function W).
 
     ::
@@ -260,10 +260,10 @@ class FabricAdvection:
     def __init__(
         self,
         fabric: FabricField,
-        velocity,
+        velocity: Any,
         dt: float | fem.Constant,
         scheme: AdvectionScheme = "sdirk2",
-        inflow=None,
+        inflow: Any = None,
         time: fem.Constant | None = None,
         psd: PsdPolicy = "project",
         trace_tol: float = 1e-8,
@@ -674,7 +674,7 @@ def _source(
 def strang_step(
     advection: FabricAdvection,
     fabric: FabricField,
-    L,
+    L: np.ndarray,
     dt: float,
     model: FabricModel,
     method: FabricMethod = "exp",
@@ -721,7 +721,7 @@ def strang_step(
 def lie_step(
     advection: FabricAdvection,
     fabric: FabricField,
-    L,
+    L: np.ndarray,
     dt: float,
     model: FabricModel,
     method: FabricMethod = "exp",

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 import ufl
@@ -26,6 +26,9 @@ from mpi4py import MPI
 
 from .. import _compat as C
 from ..validate import is_real
+
+if TYPE_CHECKING:
+    from .domain import Domain
 
 __all__ = ["Velocity", "Traction", "NormalStress", "FreeSlip", "BoundaryData", "build_boundary_data"]
 
@@ -78,6 +81,10 @@ class FreeSlip:
     axis: int
 
 
+Condition: TypeAlias = "Velocity | Traction | NormalStress | FreeSlip"
+"""One boundary condition of a flow problem."""
+
+
 @dataclass
 class BoundaryData:
     """The dolfinx objects built from the boundary conditions of a problem.
@@ -128,7 +135,7 @@ def _component_space(W, comps):
     return sub, C.collapse(sub)[0]
 
 
-def build_boundary_data(domain, W, conditions, w_test) -> BoundaryData:
+def build_boundary_data(domain: Domain, W: Any, conditions: Sequence[Condition], w_test: Any) -> BoundaryData:
     """Dirichlet conditions and the traction form for ``conditions`` on mixed space W.
 
     Args:

@@ -50,11 +50,15 @@ import pathlib
 import re
 import uuid
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from dolfinx import fem
 
 from .. import _compat as C
+
+if TYPE_CHECKING:
+    from .transient import TransientFlow
 
 __all__ = [
     "CheckpointError",
@@ -195,7 +199,7 @@ def _input_cells(msh) -> np.ndarray:
     return index
 
 
-def mesh_fingerprint(msh) -> MeshFingerprint:
+def mesh_fingerprint(msh: Any) -> MeshFingerprint:
     """The partition-independent fingerprint of a mesh (collective)."""
     comm = msh.comm
     n_own, _ = _num_cells(msh)
@@ -282,7 +286,7 @@ def _write_atomic(target: pathlib.Path, data: bytes, fault: bool = False) -> Non
 _save_count = 0
 
 
-def save_checkpoint(flow, path) -> Manifest:
+def save_checkpoint(flow: TransientFlow, path: str | os.PathLike[str]) -> Manifest:
     """Write the flow's full state to the checkpoint directory ``path`` as one consistent step (collective).
 
     The state: the mixed field w with its BDF history (w_n, w_nm1), the fabric,
@@ -327,7 +331,8 @@ def save_checkpoint(flow, path) -> Manifest:
     except OSError as exc:
         error = exc
     _agree(comm, error)
-    pieces = comm.gather([name, len(data), hashlib.sha256(data).hexdigest()], root=0)
+    gathered = comm.gather([name, len(data), hashlib.sha256(data).hexdigest()], root=0)
+    pieces: list = gathered if gathered is not None else []  # the list on rank 0, None elsewhere
 
     manifest = Manifest(
         format=FORMAT,
@@ -425,7 +430,7 @@ def _read_pieces(path: pathlib.Path, manifest: Manifest) -> dict[str, np.ndarray
     return out
 
 
-def read_checkpoint(path) -> tuple[Manifest, dict[str, np.ndarray]]:
+def read_checkpoint(path: str | os.PathLike[str]) -> tuple[Manifest, dict[str, np.ndarray]]:
     """Read a checkpoint without a flow: the manifest and each field's values per input cell (local, serial).
 
     Row i of a field holds the dofs of input cell i, so two checkpoints of the
@@ -436,7 +441,7 @@ def read_checkpoint(path) -> tuple[Manifest, dict[str, np.ndarray]]:
     return manifest, _read_pieces(path, manifest)
 
 
-def load_checkpoint(flow, path) -> Manifest:
+def load_checkpoint(flow: TransientFlow, path: str | os.PathLike[str]) -> Manifest:
     """Restore a state written by :func:`save_checkpoint`, on any number of ranks (collective).
 
     Every check (manifest, pieces, mesh, fields) passes on every rank before

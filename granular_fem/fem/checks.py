@@ -23,6 +23,7 @@ solve started (where it would fail late, or worse, "converge"):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from dolfinx import mesh as dmesh
@@ -31,6 +32,10 @@ from mpi4py import MPI
 from ..validate import finite_vector, index
 from .boundary import FreeSlip, NormalStress, Traction, Velocity
 
+if TYPE_CHECKING:
+    from ..stress import StressLaw
+    from .domain import Domain
+
 __all__ = ["check_problem", "has_pressure_datum"]
 
 #: A boundary's normal counts as free where Σ_free n_k² exceeds this on one of its facets.
@@ -38,8 +43,8 @@ _NORMAL_TOL = 1e-10
 
 
 def check_problem(
-    domain,
-    law,
+    domain: Domain,
+    law: StressLaw,
     conditions: Sequence,
     periodic: tuple[str, str, Sequence[float]] | None = None,
     body_force: Sequence[float] | None = None,
@@ -168,7 +173,9 @@ def _check_periodic(domain, periodic) -> None:
     finite_vector("periodic", "translation", shift, (domain.dim,))
 
 
-def has_pressure_datum(domain, conditions: Sequence, periodic=None) -> bool:
+def has_pressure_datum(
+    domain: Domain, conditions: Sequence, periodic: tuple[str, str, Sequence[float]] | None = None
+) -> bool:
     """Whether some boundary leaves the normal velocity free, so that the normal stress fixes p there.
 
     A boundary prescribes its normal velocity when Velocity/FreeSlip conditions

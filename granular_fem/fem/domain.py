@@ -8,7 +8,7 @@ traction integrals, wall diagnostics) refers to boundaries by these names.
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -77,7 +77,7 @@ class Domain:
         """Local indices of the facets of boundary ``name``."""
         return self.facet_tags.find(self.tag(name))
 
-    def require(self, names) -> None:
+    def require(self, names: Iterable[str]) -> None:
         """Raise before any work if a boundary a scene needs is missing."""
         missing = [n for n in names if n not in self.boundaries]
         if missing:
@@ -86,7 +86,7 @@ class Domain:
                 f"{sorted(self.boundaries)}"
             )
 
-    def ds(self, name: str | None = None):
+    def ds(self, name: str | None = None) -> Any:
         """The exterior-facet measure, restricted to boundary ``name`` if given."""
         measure = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags)
         return measure if name is None else measure(self.tag(name))
@@ -188,7 +188,7 @@ def box(
     )
 
 
-def from_gmsh_model(model, comm: MPI.Comm, gdim: int, rank: int = 0) -> Domain:
+def from_gmsh_model(model: Any, comm: MPI.Comm, gdim: int, rank: int = 0) -> Domain:
     """A Domain from a gmsh model whose boundary physical groups have names.
 
     The physical groups of dimension gdim - 1 become the boundaries, named by

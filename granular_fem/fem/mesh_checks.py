@@ -273,7 +273,7 @@ def _check_folds(mesh, x, n_vertices, keys, cell, local, of_cells, per_key) -> N
 
 
 def gmsh_mesh_arrays(
-    gmsh, tdim: int, numbering: Literal["gmsh", "file"] = "gmsh", tag_offset: int = 0
+    gmsh: Any, tdim: int, numbering: Literal["gmsh", "file"] = "gmsh", tag_offset: int = 0
 ) -> MeshArrays:
     """The current gmsh model's mesh as dolfinx would read it: the elements of its physical groups.
 

@@ -31,9 +31,11 @@ with ν < 0, MODEL.md section 7), the run stops with that diagnosis unless
 
 from __future__ import annotations
 
+import os
 import time as _time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import ufl
@@ -47,6 +49,11 @@ from .monitors import GRID_SCALE_ROUGHNESS, EventKind, NodalDiagnostics, StateEv
 from .problem import FlowProblem
 from .solver import SolveError
 from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError, bdf_coefficients
+
+if TYPE_CHECKING:
+    from ..material import Material
+    from ..stress import StressLaw
+    from .domain import Domain
 
 __all__ = ["TimeStepping", "TransientFlow", "TransientError", "StepInfo", "IllPosedError"]
 
@@ -71,7 +78,16 @@ class TransientFlow(FlowProblem):
 
     kind = "TransientFlow"
 
-    def __init__(self, domain, law, conditions, stepping: TimeStepping, *, inflow_fabric=None, **kwargs):
+    def __init__(
+        self,
+        domain: Domain,
+        law: StressLaw | Material,
+        conditions: Sequence,
+        stepping: TimeStepping,
+        *,
+        inflow_fabric: Any = None,
+        **kwargs: Any,
+    ):
         if stepping.advect_fabric and kwargs.get("periodic") is not None:
             raise ValueError(
                 "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
@@ -138,7 +154,10 @@ class TransientFlow(FlowProblem):
 
     # -- initial state -------------------------------------------------------
     def set_initial(
-        self, velocity: Callable | None = None, pressure: float | Callable | None = None, fabric=None
+        self,
+        velocity: Callable | None = None,
+        pressure: float | Callable | None = None,
+        fabric: np.ndarray | None = None,
     ) -> None:
         """Set the initial state (and the BDF history to it); see FlowProblem.set_initial."""
         super().set_initial(velocity=velocity, pressure=pressure, fabric=fabric)
@@ -344,11 +363,11 @@ class TransientFlow(FlowProblem):
         return self.history
 
     # -- checkpoint and restart ----------------------------------------------
-    def save_checkpoint(self, path) -> None:
+    def save_checkpoint(self, path: str | os.PathLike[str]) -> None:
         """Write the full state to the checkpoint directory ``path`` (:func:`.checkpoint.save_checkpoint`)."""
         checkpoint.save_checkpoint(self, path)
 
-    def load_checkpoint(self, path) -> None:
+    def load_checkpoint(self, path: str | os.PathLike[str]) -> None:
         """Restore a state written by :meth:`save_checkpoint` (:func:`.checkpoint.load_checkpoint`)."""
         checkpoint.load_checkpoint(self, path)
 
