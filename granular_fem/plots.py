@@ -9,6 +9,8 @@ interactive session.
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +27,7 @@ def _figure(**kwargs):
     return Figure(**kwargs)
 
 
-def save_figure(fig, path, dpi: int = 110) -> pathlib.Path:
+def save_figure(fig: Any, path: str | pathlib.Path, dpi: int = 110) -> pathlib.Path:
     """Lay out and write (creating the folder) a matplotlib figure, closing it if pyplot made it."""
     fig.tight_layout()
     path = pathlib.Path(path)
@@ -78,7 +80,9 @@ def channel_figure(runs: dict, path: str | pathlib.Path, title: str) -> pathlib.
     return save_figure(fig, path)
 
 
-def work_precision(curves: dict, path, xlabel: str, ylabel: str, title: str, loglog: bool = True):
+def work_precision(
+    curves: dict, path: str | pathlib.Path, xlabel: str, ylabel: str, title: str, loglog: bool = True
+) -> pathlib.Path:
     """A work-precision chart: label -> (x values, y values), one curve each."""
     fig = _figure(figsize=(6.5, 4.5))
     ax = fig.subplots()
@@ -94,7 +98,12 @@ def work_precision(curves: dict, path, xlabel: str, ylabel: str, title: str, log
 
 
 def history_chart(
-    t, series: dict, path: str | pathlib.Path, title: str = "", xlabel: str = "time t [s]", ncols: int = 2
+    t: Sequence[float] | np.ndarray,
+    series: dict,
+    path: str | pathlib.Path,
+    title: str = "",
+    xlabel: str = "time t [s]",
+    ncols: int = 2,
 ) -> pathlib.Path:
     """Histories against time, one panel per entry of ``series``.
 

@@ -73,7 +73,7 @@ class GrainShape:
             raise ValueError(f"GrainShape: psi = {self.psi!r} is negative; rotary diffusion needs psi >= 0")
 
     @classmethod
-    def from_aspect_ratio(cls, Q: float, **kwargs) -> GrainShape:
+    def from_aspect_ratio(cls, Q: float, **kwargs: float | None) -> GrainShape:
         """Shape from the aspect ratio Q = l/d > 0 (Q > 1 prolate, Q < 1 oblate)."""
         if not math.isfinite(Q) or Q <= 0.0:
             raise ValueError(f"GrainShape.from_aspect_ratio: Q = {Q!r} must be a positive finite number")

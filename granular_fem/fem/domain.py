@@ -58,7 +58,7 @@ class Domain:
         return self.mesh.geometry.dim
 
     @property
-    def comm(self) -> MPI.Comm:
+    def comm(self) -> MPI.Intracomm:
         """The mesh's MPI communicator."""
         return self.mesh.comm
 

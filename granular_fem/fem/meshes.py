@@ -43,6 +43,7 @@ import pathlib
 import sys
 from collections.abc import Callable, Mapping
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 from mpi4py import MPI
@@ -207,7 +208,11 @@ def _raise_shared(error: tuple[str, str] | None) -> None:
 
 
 def gmsh_domain(
-    model: Callable[..., object], comm: MPI.Comm = MPI.COMM_WORLD, gdim: int = 2, rank: int = 0, **params
+    model: Callable[..., object],
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    gdim: int = 2,
+    rank: int = 0,
+    **params: Any,
 ) -> Domain:
     """A Domain from a gmsh-Python builder, run on one rank.
 
@@ -336,7 +341,7 @@ def _fmt(params: Mapping) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in params.items())
 
 
-def write_msh(model: Callable[..., object], path: str | pathlib.Path, **params) -> pathlib.Path:
+def write_msh(model: Callable[..., object], path: str | pathlib.Path, **params: Any) -> pathlib.Path:
     """Build ``model(**params)`` with gmsh (this process only) and write it to ``path`` (.msh).
 
     Only elements in physical groups are written, with the physical names,

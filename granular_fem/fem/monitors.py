@@ -11,7 +11,7 @@ over p (loss of confinement, docs/stability.md 9a).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import ufl
@@ -23,6 +23,9 @@ from ..backend import NUMPY, UFL
 from ..stress import StressLaw, deviatoric_stress, dissipation_density
 from . import forms
 from .stepping import TransientError
+
+if TYPE_CHECKING:
+    from .transient import TransientFlow
 
 __all__ = [
     "GRID_SCALE_ROUGHNESS",
@@ -103,7 +106,7 @@ class NodalDiagnostics:
     shear-rate magnitude), so both use the one definition of the law.
     """
 
-    def __init__(self, flow, v, p, A):
+    def __init__(self, flow: TransientFlow, v: Any, p: Any, A: Any | None):
         msh = flow.domain.mesh
         d = flow.domain.dim
         deg = flow.fabric.degree if flow.fabric is not None else 0

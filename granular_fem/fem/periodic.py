@@ -19,12 +19,18 @@ periodic meshing and the built-in meshes guarantee.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from .. import _compat as C
+
+if TYPE_CHECKING:
+    from .domain import Domain
 
 __all__ = ["PeriodicConstraint"]
 
@@ -61,7 +67,16 @@ class PeriodicConstraint:
         tol: matching tolerance on coordinates (m).
     """
 
-    def __init__(self, domain, W, slave: str, master: str, translation, bcs=(), tol: float = 1e-8):
+    def __init__(
+        self,
+        domain: Domain,
+        W: Any,
+        slave: str,
+        master: str,
+        translation: Sequence[float],
+        bcs: Sequence[Any] = (),
+        tol: float = 1e-8,
+    ):
         comm = domain.comm
         msh = domain.mesh
         self.sides, self.translation = (slave, master), tuple(float(v) for v in translation)

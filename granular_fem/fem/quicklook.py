@@ -40,6 +40,7 @@ import pathlib
 import shutil
 import subprocess
 import sys
+from typing import Any
 
 import numpy as np
 import ufl
@@ -160,7 +161,7 @@ def _check() -> str | None:
     return reason
 
 
-def available(comm=None) -> str | None:
+def available(comm: Any = None) -> str | None:
     """None if PNG quick-looks can be rendered here, else the reason (collective; same on every rank).
 
     Rank 0 checks (pyvista importable, a display or EGL, a test render in a
@@ -205,7 +206,7 @@ def _render(comm, path, arrays: dict, meta: dict) -> pathlib.Path | None:
     return path if comm.rank == 0 else None
 
 
-def _scalar(expr, component: int | None):
+def _scalar(expr, component: int | tuple[int, int] | None):
     shape = tuple(expr.ufl_shape)
     if shape == ():
         return expr
@@ -265,12 +266,12 @@ def _mesh_of(expr, mesh):
 
 
 def render_field(
-    field,
+    field: Any,
     path: str | pathlib.Path,
-    mesh=None,
+    mesh: Any = None,
     title: str | None = None,
     label: str | None = None,
-    component=None,
+    component: int | tuple[int, int] | None = None,
     cmap: str = "viridis",
     window_size: tuple[int, int] = (1000, 750),
     show_edges: bool = False,
@@ -333,9 +334,9 @@ def _fabric_glyphs(A, mesh, max_glyphs: int):
 
 
 def render_fabric(
-    A,
+    A: Any,
     path: str | pathlib.Path,
-    mesh=None,
+    mesh: Any = None,
     title: str | None = None,
     max_glyphs: int = 900,
     glyph_length: float | None = None,

@@ -81,6 +81,7 @@ the cylinder).
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,6 +92,8 @@ from mpi4py import MPI
 from .. import _compat as C
 from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity, fields
 from ..fem.domain import Domain
+from ..fem.steady import SteadyResult
+from ..fem.stepping import StepInfo
 from ..fem.transient import TimeStepping, TransientError, TransientFlow
 from ..friction import FrictionLaw, PowerLawFriction
 from ..options import NuWeight
@@ -277,7 +280,7 @@ def build_obstacle_channel(
     options: SolverOptions | None = None,
     domain: Domain | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
-):
+) -> tuple[TransientFlow, SteadyResult]:
     """The transient problem, started from the steady flow of the fresh (isotropic) material.
 
     ``options`` default to :class:`SolverOptions` with ``p_min = cfg.p_floor * cfg.P``;
@@ -492,11 +495,11 @@ def run_obstacle_channel(
     cfg: ObstacleChannel,
     stepping: TimeStepping,
     options: SolverOptions | None = None,
-    writer_path=None,
+    writer_path: str | pathlib.Path | None = None,
     write_every: int = 1,
-    progress=None,
+    progress: Callable[[TransientFlow, StepInfo], None] | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
-):
+) -> tuple[ObstacleRun, TransientFlow]:
     """Build the channel, march it to ``stepping.t_end``, record the history.
 
     A failed step is not an exception here: the history up to the failure is
@@ -515,6 +518,7 @@ def run_obstacle_channel(
     if writer_path is not None:
         writer = XDMFSeries(writer_path, flow.domain.mesh, _output_fields(flow))
         writer.write(0.0)
+    assert flow.fabric is not None  # the scene's grains are non-spherical
     state = {"A": flow.fabric.values(), "t": 0.0}
     n_own = flow.fabric.num_owned
 
@@ -547,6 +551,7 @@ def run_obstacle_channel(
     run.final = probes.windows()
     run.traction_drag = probes.traction_drag().tolist()
     run.cavity_fraction = probes.cavity_fraction()
+    assert flow.fabric is not None
     A = flow.fabric.values()[:n_own]
     tr = np.abs(np.einsum("nii->n", A) - 1.0).max(initial=0.0)
     run.trace_defect = comm.allreduce(float(tr), op=MPI.MAX)
@@ -576,7 +581,9 @@ def fabric_samples(flow: TransientFlow) -> tuple[np.ndarray, np.ndarray] | None:
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
-def fabric_figure(X: np.ndarray, A: np.ndarray, cfg: ObstacleChannel, path, title: str = "") -> pathlib.Path:
+def fabric_figure(
+    X: np.ndarray, A: np.ndarray, cfg: ObstacleChannel, path: str | pathlib.Path, title: str = ""
+) -> pathlib.Path:
     """A map of the fabric round the cylinder: order parameter λ₁ - λ₂ in colour, principal direction as bars.
 
     Args:

@@ -20,6 +20,8 @@ a rectangle. The strain unit is |ΔV|/H, the shear rate of the linear profile.
 
 from __future__ import annotations
 
+import pathlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -30,6 +32,7 @@ from ..channel1d import channel_parameters
 from ..fem import NormalStress, SolverOptions, Velocity, rectangle
 from ..fem.domain import Domain
 from ..fem.probes import MeanFabric, WallTraction
+from ..fem.stepping import StepInfo
 from ..fem.transient import TimeStepping, TransientFlow
 from ..friction import ConstantFriction
 from ..material import Material
@@ -267,9 +270,9 @@ def run_channel(
     stepping: TimeStepping,
     total_strain: float,
     options: SolverOptions | None = None,
-    writer_path=None,
+    writer_path: str | pathlib.Path | None = None,
     write_every: int = 1,
-    progress=None,
+    progress: Callable[[TransientFlow, StepInfo], None] | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
     material: Material | None = None,
     until_steady: bool = False,
