@@ -56,7 +56,7 @@ from __future__ import annotations
 import dataclasses
 import weakref
 from collections.abc import Hashable, Sequence
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple, get_args
 
 import numpy as np
 import ufl
@@ -65,6 +65,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from .. import _compat as C
+from ..options import check_choice
 from .output import dissipation_field, inertial_number_field
 
 if TYPE_CHECKING:
@@ -91,7 +92,7 @@ _FORMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 #: How a wall load is evaluated: the variational reaction of the residual, or the stress integral.
 WallMethod = Literal["reaction", "stress"]
-WALL_METHODS: tuple[str, ...] = ("reaction", "stress")
+WALL_METHODS: tuple[str, ...] = get_args(WallMethod)
 
 
 class NodalValues(NamedTuple):
@@ -188,10 +189,9 @@ def periodic_sides(flow: FlowProblem) -> tuple[str, ...]:
     return tuple(getattr(constraint, "sides", ())) if constraint is not None else ()
 
 
-def _wall(flow, name: str, method: str) -> None:
+def _wall(flow, name: str, method: WallMethod) -> None:
     """Refuse an unknown method, a boundary the mesh lacks, or a periodic side."""
-    if method not in WALL_METHODS:
-        raise ValueError(f"wall load: method = {method!r}; use one of {WALL_METHODS}")
+    check_choice("wall load", "method", method, WallMethod)
     flow.domain.tag(name)  # a clear error if the boundary does not exist
     if name in periodic_sides(flow):
         raise ValueError(
