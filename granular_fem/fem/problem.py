@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 import ufl
@@ -32,7 +32,6 @@ from mpi4py import MPI
 from .. import _compat as C
 from ..fabric import FabricModel
 from ..material import Material
-from ..options import check_choice
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import fabric as valid_fabric
@@ -87,7 +86,10 @@ class SolverOptions:
             raise ValueError(
                 f"SolverOptions: degree = {self.degree!r}; Taylor-Hood needs a velocity degree >= 2"
             )
-        check_choice("SolverOptions", "linear_solver", self.linear_solver, LinearSolver)
+        if self.linear_solver not in get_args(LinearSolver):
+            raise ValueError(
+                f"SolverOptions: linear_solver = {self.linear_solver!r}; use 'direct' or 'iterative'"
+            )
         if not self.continuation_factor > 1:
             raise ValueError("SolverOptions: continuation_factor must be > 1")
         if self.fabric_degree not in (0, 1):
