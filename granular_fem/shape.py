@@ -66,13 +66,14 @@ class GrainShape:
             object.__setattr__(self, "psi", diffusion_parameter(r))
         for name in ("lam", "psi"):
             finite("GrainShape", name, getattr(self, name))
+        assert self.lam is not None and self.psi is not None  # set just above
         if not -1.0 <= self.lam <= 1.0:
             raise ValueError(f"GrainShape: lam = {self.lam!r} is outside [-1, 1]")
         if self.psi < 0.0:
             raise ValueError(f"GrainShape: psi = {self.psi!r} is negative; rotary diffusion needs psi >= 0")
 
     @classmethod
-    def from_aspect_ratio(cls, Q: float, **kwargs) -> GrainShape:
+    def from_aspect_ratio(cls, Q: float, **kwargs: float | None) -> GrainShape:
         """Shape from the aspect ratio Q = l/d > 0 (Q > 1 prolate, Q < 1 oblate)."""
         positive("GrainShape.from_aspect_ratio", "Q", Q)
         return cls(r_g=(Q - 1.0) / (Q + 1.0), **kwargs)

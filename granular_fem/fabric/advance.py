@@ -25,6 +25,7 @@ import math
 from typing import Literal, get_args
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FabricError, FabricStepError
 from .explicit import _check_block, _Explicit
@@ -82,7 +83,9 @@ class _Stepper:
         self.uniform = L3.shape[0] == 1
         if method == "exp":
             self.block = _EXP_CHUNK[d] if not self.uniform else _CHUNK[d]
-            self.E = _uniform_propagator(L3[0].tobytes(), d, h, lam, psi) if self.uniform else None
+            self.E: tuple[np.ndarray, int] | None = (
+                _uniform_propagator(L3[0].tobytes(), d, h, lam, psi) if self.uniform else None
+            )
             return
         self.block = max(1, min(_CHUNK[d], n))
         self.ker = _Explicit(d, self.block)
@@ -98,6 +101,7 @@ class _Stepper:
         Lblk = self.L3 if self.uniform else self.L3[lo : lo + nb]
         if self.method == "exp":
             if self.uniform:
+                assert self.E is not None  # made in __init__ for a uniform gradient
                 E, r = self.E
                 _apply_exp(E, blk, d, self.substeps * r)
             else:
@@ -149,7 +153,7 @@ def _prepare(L, d_expected: int | None, n: int, dt, lam, psi, method, substeps):
 
 def advance_fabric_components(
     a: np.ndarray,
-    L,
+    L: ArrayLike,
     dt: float,
     lam: float,
     psi: float,
@@ -196,8 +200,8 @@ def advance_fabric_components(
 
 
 def advance_fabric(
-    A,
-    L,
+    A: ArrayLike,
+    L: ArrayLike,
     dt: float,
     lam: float,
     psi: float,

@@ -12,6 +12,8 @@ piecewise linear); DG0 holds its cell-midpoint values.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import ufl
 from dolfinx import fem
@@ -29,7 +31,7 @@ class FabricField:
         degree: 0 (DG0, one value per cell) or 1 (DG1).
     """
 
-    def __init__(self, mesh, degree: int = 1):
+    def __init__(self, mesh: Any, degree: int = 1):
         if degree not in (0, 1):
             raise ValueError(f"FabricField: degree = {degree!r}; the fabric is stored in DG0 or DG1")
         self.mesh = mesh
@@ -41,7 +43,7 @@ class FabricField:
         self.A.name = "fabric"
         self.L = fem.Function(self.space)
         self.L.name = "velocity_gradient"
-        self._L_expr = None
+        self._L_expr: Any = None
         self.set_isotropic()
 
     @property

@@ -43,6 +43,7 @@ import pathlib
 import sys
 from collections.abc import Callable, Mapping
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 from mpi4py import MPI
@@ -131,6 +132,7 @@ def import_mesh_script(name: str) -> ModuleType:
     if module is not None and getattr(module, "__file__", None) == str(path):
         return module
     spec = importlib.util.spec_from_file_location(key, path)
+    assert spec is not None and spec.loader is not None  # a .py file that exists
     module = importlib.util.module_from_spec(spec)
     sys.modules[key] = module
     spec.loader.exec_module(module)
@@ -206,7 +208,11 @@ def _raise_shared(error: tuple[str, str] | None) -> None:
 
 
 def gmsh_domain(
-    model: Callable[..., object], comm: MPI.Comm = MPI.COMM_WORLD, gdim: int = 2, rank: int = 0, **params
+    model: Callable[..., object],
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    gdim: int = 2,
+    rank: int = 0,
+    **params: Any,
 ) -> Domain:
     """A Domain from a gmsh-Python builder, run on one rank.
 
@@ -335,7 +341,7 @@ def _fmt(params: Mapping) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in params.items())
 
 
-def write_msh(model: Callable[..., object], path: str | pathlib.Path, **params) -> pathlib.Path:
+def write_msh(model: Callable[..., object], path: str | pathlib.Path, **params: Any) -> pathlib.Path:
     """Build ``model(**params)`` with gmsh (this process only) and write it to ``path`` (.msh).
 
     Only elements in physical groups are written, with the physical names,

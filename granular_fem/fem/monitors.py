@@ -11,7 +11,7 @@ over p (loss of confinement, docs/stability.md 9a).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import ufl
@@ -24,8 +24,12 @@ from ..stress import StressLaw, deviatoric_stress, dissipation_density
 from . import forms
 from .stepping import TransientError
 
+if TYPE_CHECKING:
+    from .transient import TransientFlow
+
 __all__ = [
     "GRID_SCALE_ROUGHNESS",
+    "EventKind",
     "NodalDiagnostics",
     "StateEvent",
     "rate_independent",
@@ -39,6 +43,10 @@ __all__ = [
 GRID_SCALE_ROUGHNESS = 1e-3
 
 
+EventKind = Literal["negative_dissipation", "grid_scale_growth", "ill_posed"]
+"""The criteria a transient run records in its events (:class:`StateEvent`)."""
+
+
 @dataclass(frozen=True)
 class StateEvent:
     """The first time a run's state left what the law and the mesh can be trusted with.
@@ -50,7 +58,7 @@ class StateEvent:
     """
 
     t: float
-    kind: Literal["negative_dissipation", "grid_scale_growth", "ill_posed"]
+    kind: EventKind
     message: str
 
 
@@ -98,7 +106,7 @@ class NodalDiagnostics:
     shear-rate magnitude), so both use the one definition of the law.
     """
 
-    def __init__(self, flow, v, p, A):
+    def __init__(self, flow: TransientFlow, v: Any, p: Any, A: Any | None):
         msh = flow.domain.mesh
         d = flow.domain.dim
         deg = flow.fabric.degree if flow.fabric is not None else 0

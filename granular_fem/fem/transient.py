@@ -31,9 +31,11 @@ with ν < 0, MODEL.md section 7), the run stops with that diagnosis unless
 
 from __future__ import annotations
 
+import os
 import time as _time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import ufl
@@ -43,10 +45,15 @@ from mpi4py import MPI
 from .. import _compat as C
 from ..fabric import FabricError
 from . import checkpoint, forms, monitors
-from .monitors import GRID_SCALE_ROUGHNESS, NodalDiagnostics, StateEvent, rate_independent
+from .monitors import GRID_SCALE_ROUGHNESS, EventKind, NodalDiagnostics, StateEvent, rate_independent
 from .problem import FlowProblem
 from .solver import SolveError
 from .stepping import IllPosedError, StepInfo, TimeStepping, TransientError, bdf_coefficients
+
+if TYPE_CHECKING:
+    from ..material import Material
+    from ..stress import StressLaw
+    from .domain import Domain
 
 __all__ = ["TimeStepping", "TransientFlow", "TransientError", "StepInfo", "IllPosedError"]
 
@@ -71,7 +78,16 @@ class TransientFlow(FlowProblem):
 
     kind = "TransientFlow"
 
-    def __init__(self, domain, law, conditions, stepping: TimeStepping, *, inflow_fabric=None, **kwargs):
+    def __init__(
+        self,
+        domain: Domain,
+        law: StressLaw | Material,
+        conditions: Sequence,
+        stepping: TimeStepping,
+        *,
+        inflow_fabric: Any = None,
+        **kwargs: Any,
+    ):
         if stepping.advect_fabric and kwargs.get("periodic") is not None:
             raise ValueError(
                 "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
@@ -84,6 +100,8 @@ class TransientFlow(FlowProblem):
         if self.has_fabric and stepping.advect_fabric:
             from .advection import FabricAdvection
 
+            assert self.fabric is not None  # has_fabric
+
             self.advection = FabricAdvection(
                 self.fabric,
                 self._fabric_rate_velocity(v),
@@ -91,7 +109,7 @@ class TransientFlow(FlowProblem):
                 scheme=stepping.advection_scheme,
                 inflow=inflow_fabric,
             )
-        self._diag = NodalDiagnostics(self, v, p, self.fabric.A if self.has_fabric else None)
+        self._diag = NodalDiagnostics(self, v, p, self.fabric.A if self.fabric is not None else None)
         self.t = 0.0
         self.step_count = 0
         self._dt_prev: float | None = None
@@ -136,7 +154,10 @@ class TransientFlow(FlowProblem):
 
     # -- initial state -------------------------------------------------------
     def set_initial(
-        self, velocity: Callable | None = None, pressure: float | Callable | None = None, fabric=None
+        self,
+        velocity: Callable | None = None,
+        pressure: float | Callable | None = None,
+        fabric: np.ndarray | None = None,
     ) -> None:
         """Set the initial state (and the BDF history to it); see FlowProblem.set_initial."""
         super().set_initial(velocity=velocity, pressure=pressure, fabric=fabric)
@@ -179,6 +200,7 @@ class TransientFlow(FlowProblem):
         newton = 0
         if not self.has_fabric:
             return self.solver.solve(), 1
+        assert self.fabric is not None and self.fabric_model is not None and A_n is not None  # has_fabric
         passes = 1 if st.coupling == "lagged" else st.coupling_max_it
         comm = self.domain.comm
         n_own = self.fabric.num_owned
@@ -220,7 +242,7 @@ class TransientFlow(FlowProblem):
         t0 = _time.perf_counter()
         dt = self.stepping.dt if dt is None else dt
         w_saved = self.w.x.array.copy()
-        A_n = self.fabric.values() if self.has_fabric else None
+        A_n = self.fabric.values() if self.fabric is not None else None
         halvings, last_error = 0, None
         while True:
             try:
@@ -231,6 +253,7 @@ class TransientFlow(FlowProblem):
                 self.w.x.array[:] = w_saved
                 self.w.x.scatter_forward()
                 if A_n is not None:
+                    assert self.fabric is not None  # A_n is its saved state
                     self.fabric.set(A_n)
                 if halvings >= self.stepping.max_halvings:
                     message = (
@@ -276,10 +299,12 @@ class TransientFlow(FlowProblem):
         self._diag.min_roughness = rough if r_min is None else min(r_min, rough)
         growing = r_min is not None and rough > GRID_SCALE_ROUGHNESS and rough > 100 * r_min
         if growing and frac > 0:
+            assert r_min is not None  # growing
             message = monitors.ill_posed_growth(self.t, r_min, rough, frac)
             self._event("grid_scale_growth", message, warn=False)
             raise IllPosedError(message)
         if growing:
+            assert r_min is not None
             self._event("grid_scale_growth", monitors.grid_scale_growth(self.t, r_min, rough))
         if frac > 0:
             self._ill_posed_message = monitors.ill_posed(self.t, frac)
@@ -289,7 +314,7 @@ class TransientFlow(FlowProblem):
             self._event("ill_posed", self._ill_posed_message)
         return rough
 
-    def _event(self, kind: str, message: str, warn: bool = True) -> None:
+    def _event(self, kind: EventKind, message: str, warn: bool = True) -> None:
         """Record the first time a criterion fires (and warn once about it)."""
         if any(e.kind == kind for e in self.events):
             return
@@ -325,7 +350,7 @@ class TransientFlow(FlowProblem):
         if not (np.isfinite(step) and step > 0):
             raise ValueError(f"run: dt = {dt!r} must be a positive number")
         eps = 1e-12 * max(1.0, abs(t_end))
-        if hasattr(progress, "halved"):  # a ProgressLine also reports step halvings
+        if progress is not None and hasattr(progress, "halved"):  # a ProgressLine also reports step halvings
             self.on_halving = progress.halved
         while self.t < t_end - eps:
             info = self.step(min(step, t_end - self.t))
@@ -338,11 +363,11 @@ class TransientFlow(FlowProblem):
         return self.history
 
     # -- checkpoint and restart ----------------------------------------------
-    def save_checkpoint(self, path) -> None:
+    def save_checkpoint(self, path: str | os.PathLike[str]) -> None:
         """Write the full state to the checkpoint directory ``path`` (:func:`.checkpoint.save_checkpoint`)."""
         checkpoint.save_checkpoint(self, path)
 
-    def load_checkpoint(self, path) -> None:
+    def load_checkpoint(self, path: str | os.PathLike[str]) -> None:
         """Restore a state written by :meth:`save_checkpoint` (:func:`.checkpoint.load_checkpoint`)."""
         checkpoint.load_checkpoint(self, path)
 

@@ -81,6 +81,7 @@ the cylinder).
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,8 +92,11 @@ from mpi4py import MPI
 from .. import _compat as C
 from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity, fields
 from ..fem.domain import Domain
+from ..fem.steady import SteadyResult
+from ..fem.stepping import StepInfo
 from ..fem.transient import TimeStepping, TransientError, TransientFlow
 from ..friction import FrictionLaw, PowerLawFriction
+from ..options import NuWeight
 from ..parameters import THESIS_ETA
 from ..shape import GrainShape
 from ..stress import StressLaw
@@ -155,7 +159,7 @@ class ObstacleChannel:
     r_g: float = 0.5
     eta: float = THESIS_ETA
     phi: float | None = None
-    nu_weight: str = "unit"
+    nu_weight: NuWeight = "unit"
     friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
     d_g: float = 0.01
     delta: float = 0.05
@@ -277,7 +281,7 @@ def build_obstacle_channel(
     options: SolverOptions | None = None,
     domain: Domain | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
-):
+) -> tuple[TransientFlow, SteadyResult]:
     """The transient problem, started from the steady flow of the fresh (isotropic) material.
 
     ``options`` default to :class:`SolverOptions` with ``p_min = cfg.p_floor * cfg.P``;
@@ -361,6 +365,7 @@ class ChannelProbes:
         ds = flow.domain.ds("obstacle")
         traction = ufl.dot(flow.stress, n)
         self._traction_drag = [C.form(-traction[i] * ds) for i in range(2)]
+        assert flow.fabric is not None  # the scene's grains are non-spherical
         A = flow.fabric.A
         x = ufl.SpatialCoordinate(msh)
         S = 2.0 * ufl.sqrt(0.25 * (A[0, 0] - A[1, 1]) ** 2 + A[0, 1] ** 2 + 1e-300)
@@ -481,6 +486,7 @@ def _output_fields(flow: TransientFlow) -> dict:
     v, p = ufl.split(flow.w)
     fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["pressure"]: p, FIELD_NAMES["stress"]: flow.stress}
     fields[FIELD_NAMES["dissipation"]] = flow.dissipation_field
+    assert flow.fabric is not None  # the scene's grains are non-spherical
     fields[FIELD_NAMES["fabric"]] = flow.fabric.A
     fields.update(fabric_fields(flow.fabric.A))
     return fields
@@ -490,11 +496,11 @@ def run_obstacle_channel(
     cfg: ObstacleChannel,
     stepping: TimeStepping,
     options: SolverOptions | None = None,
-    writer_path=None,
+    writer_path: str | pathlib.Path | None = None,
     write_every: int = 1,
-    progress=None,
+    progress: Callable[[TransientFlow, StepInfo], None] | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
-):
+) -> tuple[ObstacleRun, TransientFlow]:
     """Build the channel, march it to ``stepping.t_end``, record the history.
 
     A failed step is not an exception here: the history up to the failure is
@@ -513,6 +519,7 @@ def run_obstacle_channel(
     if writer_path is not None:
         writer = XDMFSeries(writer_path, flow.domain.mesh, _output_fields(flow))
         writer.write(0.0)
+    assert flow.fabric is not None  # the scene's grains are non-spherical
     state = {"A": flow.fabric.values(), "t": 0.0}
     n_own = flow.fabric.num_owned
 
@@ -527,6 +534,7 @@ def run_obstacle_channel(
         run.coupling.append(info.coupling_iterations)
         run.min_dissipation.append(info.min_dissipation)
         run.psd_points.append(f.advection.stats["psd_points"] if f.advection is not None else 0)
+        assert f.fabric is not None  # the scene's grains are non-spherical
         A = f.fabric.values()
         change = float(np.max(np.abs(A - state["A"])[:n_own], initial=0.0))
         run.fabric_rate = comm.allreduce(change, op=MPI.MAX) / info.dt
@@ -544,6 +552,7 @@ def run_obstacle_channel(
     run.final = probes.windows()
     run.traction_drag = probes.traction_drag().tolist()
     run.cavity_fraction = probes.cavity_fraction()
+    assert flow.fabric is not None
     A = flow.fabric.values()[:n_own]
     tr = np.abs(np.einsum("nii->n", A) - 1.0).max(initial=0.0)
     run.trace_defect = comm.allreduce(float(tr), op=MPI.MAX)
@@ -562,6 +571,7 @@ def fabric_samples(flow: TransientFlow) -> tuple[np.ndarray, np.ndarray] | None:
     msh = flow.domain.mesh
     S = C.functionspace(msh, C.element("DG", msh, 0, (2, 2)))
     A0 = fem.Function(S)
+    assert flow.fabric is not None  # the scene's grains are non-spherical
     A0.interpolate(C.expression(flow.fabric.A, C.interpolation_points(S), msh))
     n = S.dofmap.index_map.size_local
     X = S.tabulate_dof_coordinates()[:n, :2]
@@ -572,7 +582,9 @@ def fabric_samples(flow: TransientFlow) -> tuple[np.ndarray, np.ndarray] | None:
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
-def fabric_figure(X: np.ndarray, A: np.ndarray, cfg: ObstacleChannel, path, title: str = "") -> pathlib.Path:
+def fabric_figure(
+    X: np.ndarray, A: np.ndarray, cfg: ObstacleChannel, path: str | pathlib.Path, title: str = ""
+) -> pathlib.Path:
     """A map of the fabric round the cylinder: order parameter λ₁ - λ₂ in colour, principal direction as bars.
 
     Args:

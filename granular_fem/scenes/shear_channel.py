@@ -20,7 +20,10 @@ a rectangle. The strain unit is |ΔV|/H, the shear rate of the linear profile.
 
 from __future__ import annotations
 
+import pathlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from mpi4py import MPI
@@ -28,13 +31,20 @@ from mpi4py import MPI
 from ..fem import NormalStress, SolverOptions, Velocity, rectangle
 from ..fem.domain import Domain
 from ..fem.probes import MeanFabric, WallTraction
+from ..fem.stepping import StepInfo
 from ..fem.transient import TimeStepping, TransientFlow
 from ..friction import ConstantFriction
 from ..material import Material
+from ..options import NuWeight, check_choice
 from ..parameters import THESIS_ETA, THESIS_PHI, channel_parameters
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields
+
+ChannelStart = Literal["linear", "rest"]
+"""Initial state of :class:`ShearChannel`: the linear shear profile, or rest."""
+ChannelReversal = Literal["field", "walls"]
+"""How :class:`ShearChannel` reverses the shear: the whole field at once, or the walls only."""
 
 __all__ = [
     "ShearChannel",
@@ -95,8 +105,8 @@ class ShearChannel:
     r_g: float = 0.5
     phi: float | None = None
     eta: float | None = None
-    nu_weight: str = "unit"
-    start: str = "linear"
+    nu_weight: NuWeight = "unit"
+    start: ChannelStart = "linear"
     V_wall: float = 1.0
     P_wall: float = 0.1
     mu_s: float = 0.4
@@ -105,16 +115,14 @@ class ShearChannel:
     ny: int = 16
     nx: int = 2
     density: float = 1.0
-    reversal: str = "field"
+    reversal: ChannelReversal = "field"
     reversal_strain: float | None = None
     delta: float = 1e-3
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
-        if self.reversal not in ("field", "walls"):
-            raise ValueError(f"ShearChannel: reversal = {self.reversal!r}; use 'field' or 'walls'")
-        if self.start not in ("linear", "rest"):
-            raise ValueError(f"ShearChannel: start = {self.start!r}; use 'linear' or 'rest'")
+        check_choice("ShearChannel", "reversal", self.reversal, ChannelReversal)
+        check_choice("ShearChannel", "start", self.start, ChannelStart)
         positive_fields(self, ("V_wall", "P_wall", "height", "length", "density", "delta"))
         if not 0.0 <= self.r_g <= 0.5 and (self.phi is None or self.eta is None):
             raise ValueError(
@@ -141,6 +149,8 @@ def channel_law(cfg: ShearChannel) -> tuple[StressLaw, GrainShape]:
     if cfg.phi is None:
         phi, eta = channel_parameters(cfg.r_g)
     else:
+        if cfg.eta is None:
+            raise ValueError("ShearChannel: phi is given without eta; pass both (e.g. from the calibration)")
         phi, eta = cfg.phi, cfg.eta
     return StressLaw.thesis_2d(friction, phi, eta, nu_weight=cfg.nu_weight, delta=cfg.delta), shape
 
@@ -260,9 +270,9 @@ def run_channel(
     stepping: TimeStepping,
     total_strain: float,
     options: SolverOptions | None = None,
-    writer_path=None,
+    writer_path: str | pathlib.Path | None = None,
     write_every: int = 1,
-    progress=None,
+    progress: Callable[[TransientFlow, StepInfo], None] | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
     material: Material | None = None,
     until_steady: bool = False,
@@ -309,6 +319,7 @@ def run_channel(
         fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["pressure"]: p, FIELD_NAMES["stress"]: flow.stress}
         fields[FIELD_NAMES["dissipation"]] = flow.dissipation_field
         if flow.has_fabric:
+            assert flow.fabric is not None  # has_fabric
             fields[FIELD_NAMES["fabric"]] = flow.fabric.A
             fields.update(fabric_fields(flow.fabric.A))
         writer = XDMFSeries(writer_path, flow.domain.mesh, fields)
@@ -317,7 +328,7 @@ def run_channel(
     wall, fabric = WallTraction("top wall mean T n [Pa]", boundary="top"), MeanFabric("mean fabric")
 
     def record(f: TransientFlow, info) -> None:
-        tr = wall.record(f)
+        tr = np.asarray(wall.record(f))
         run.t.append(f.t)
         run.strain.append(rate * f.t)
         run.wall_T12.append(tr[0])
@@ -428,7 +439,9 @@ def summarise(run: ChannelRun) -> dict:
     eig = np.linalg.eigvalsh(A[-1])[::-1]
     dA11 = A_fwd[:, 0, 0] - A_fwd[0, 0, 0]
     target = 0.95 * dA11[-1]
-    reach = np.flatnonzero(np.abs(dA11) >= abs(target) - 1e-15) if abs(dA11[-1]) > 1e-12 else []
+    reach: np.ndarray | list[int] = (
+        np.flatnonzero(np.abs(dA11) >= abs(target) - 1e-15) if abs(dA11[-1]) > 1e-12 else []
+    )
     i_min = int(np.argmin(np.abs(T12)))
     out = {
         "status": run.status,
