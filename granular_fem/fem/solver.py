@@ -12,15 +12,27 @@ from __future__ import annotations
 import itertools
 import weakref
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 import ufl
 from dolfinx import fem
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from .. import _compat as C
+from . import forms
 
-__all__ = ["SolveError", "NonlinearSolver", "DIRECT_OPTIONS", "ITERATIVE_OPTIONS", "reason_name"]
+__all__ = [
+    "SolveError",
+    "NonlinearSolver",
+    "DIRECT_OPTIONS",
+    "ITERATIVE_OPTIONS",
+    "IterativeSetup",
+    "iterative_setup",
+    "rigid_body_modes",
+    "reason_name",
+]
 
 #: Newton with backtracking line search, MUMPS LU: the default for small problems.
 DIRECT_OPTIONS: dict[str, object] = {
@@ -70,6 +82,136 @@ ITERATIVE_OPTIONS: dict[str, object] = {
     "fieldsplit_p_ksp_type": "preonly",
     "fieldsplit_p_pc_type": "jacobi",
 }
+
+
+@dataclass(frozen=True)
+class IterativeSetup:
+    """What the iterative linear solver needs beside the residual: one per problem.
+
+    Attributes:
+        P: the preconditioning bilinear form (the Jacobian with -M_p/η_eff as
+            its pressure block).
+        fieldsplit: {"u": velocity dofs, "p": pressure dofs}, owned, in global
+            numbering of the mixed space, sorted; the velocity dofs are
+            node-blocked (a node's d components consecutive).
+        block_size: d, the velocity block size.
+        near_nullspace: the rigid-body modes of the velocity block at its dofs,
+            (len(fieldsplit["u"]), d(d+1)/2): the near null space of its AMG.
+        petsc_options: the PETSc options of the iterative solver (without prefix).
+    """
+
+    P: ufl.Form
+    fieldsplit: dict[str, np.ndarray]
+    block_size: int
+    near_nullspace: np.ndarray
+    petsc_options: dict[str, object]
+
+
+def rigid_body_modes(X: np.ndarray, component: np.ndarray) -> np.ndarray:
+    """The rigid-body modes (d translations, d(d-1)/2 rotations) at vector dofs.
+
+    Row i is the value of each mode at a dof of component ``component[i]`` at
+    the point ``X[i]`` (d columns): the translations e_k and the rotations
+    x ↦ x_a e_b - x_b e_a (2-D: 3 modes, 3-D: 6). They span the kernel of
+    v ↦ sym grad v, so of any operator of the stress's D: the near null
+    space smoothed-aggregation AMG interpolates exactly. Not orthonormal.
+    """
+    n, d = X.shape
+    pairs = [(0, 1)] if d == 2 else [(0, 1), (1, 2), (2, 0)]
+    modes = np.zeros((n, d + len(pairs)))
+    modes[np.arange(n), component] = 1.0
+    for j, (a, b) in enumerate(pairs):
+        modes[:, d + j] = np.where(component == b, X[:, a], 0.0) - np.where(component == a, X[:, b], 0.0)
+    return modes
+
+
+def _velocity_dofs(W) -> tuple[np.ndarray, int, np.ndarray]:
+    """The owned velocity dofs of a mixed space (global, sorted, node-blocked), d, and their modes.
+
+    PCFIELDSPLIT needs sorted split ISs; the mixed dofmap numbers a node's d
+    velocity components consecutively, so the sorted dofs are node-blocked:
+    the collapsed space's nodes in the order of their first dof.
+    """
+    V, vmap = C.collapse(W.sub(0))
+    bs = V.dofmap.index_map_bs
+    n_own = V.dofmap.index_map.size_local
+    nodes = np.asarray(vmap, dtype=np.int64)[: n_own * bs].reshape(n_own, bs)
+    im, bs_w = W.dofmap.index_map, W.dofmap.index_map_bs
+    if np.any(nodes >= im.size_local * bs_w):
+        raise RuntimeError("iterative_setup: an owned velocity dof is a ghost of the mixed space")
+    order = np.argsort(nodes[:, 0], kind="stable")
+    nodes = nodes[order]
+    if not np.all(np.diff(nodes, axis=1) == 1):
+        raise RuntimeError(
+            "iterative_setup: the mixed dofmap does not number a node's velocity components "
+            "consecutively; the velocity block cannot be node-blocked"
+        )
+    X = V.tabulate_dof_coordinates()[:n_own, :bs][order]
+    # centred coordinates: the rotations then stay orthogonal to the translations' span
+    comm = W.mesh.comm
+    total = comm.allreduce(np.array([*X.sum(axis=0), len(X)]), op=MPI.SUM)
+    X = X - total[:bs] / max(total[bs], 1)
+    modes = rigid_body_modes(np.repeat(X, bs, axis=0), np.tile(np.arange(bs), n_own))
+    return nodes.ravel() + im.local_range[0] * bs_w, bs, modes
+
+
+def _pressure_dofs(W) -> np.ndarray:
+    _, pmap = C.collapse(W.sub(1))
+    pmap = np.asarray(pmap, dtype=np.int64)
+    im, bs_w = W.dofmap.index_map, W.dofmap.index_map_bs
+    return np.sort(pmap[pmap < im.size_local * bs_w]) + im.local_range[0] * bs_w
+
+
+def iterative_setup(W, F: ufl.Form, w: fem.Function, delta, p_min, law, dx) -> IterativeSetup:
+    """The block preconditioner of the iterative solver for a velocity-pressure problem.
+
+    The preconditioning matrix is
+
+        P = [[J_uu, J_up], [J_pu, -M_p/η_eff]],  η_eff = c p₊ μ_s φ / (2 |D|_δ),
+
+    the Jacobian itself (its velocity block the consistent tangent: a Picard
+    operator preconditions the tangent's soft modes along N poorly) with the
+    Schur complement S = -B J_uu⁻¹ Bᵀ approximated by the viscosity-scaled
+    pressure mass matrix, with S's (negative) sign. The velocity block is solved
+    by smoothed-aggregation AMG that sees the vector structure: the velocity
+    split is node-blocked (block size d) and the rigid-body modes are its near
+    null space. Steady and transient problems call this alike (for a transient
+    F, J_uu includes the mass term); pass the result to
+    :class:`NonlinearSolver` as ``iterative``. Measurements:
+    docs/steady_3d_scaling.md.
+
+    Args:
+        W: the mixed (velocity, pressure) space.
+        F: the residual form.
+        w: the mixed unknown.
+        delta: δ, the rate regularisation (a Constant).
+        p_min: the pressure floor of the law (a Constant).
+        law: the stress law (its c, φ and μ_s scale η_eff).
+        dx: the volume measure of the residual.
+    """
+    v, p = ufl.split(w)
+    _, q = ufl.TestFunctions(W)
+    _, dp = ufl.TrialFunctions(W)
+    Dv = ufl.sym(ufl.grad(v))
+    Dd = ufl.sqrt(ufl.inner(Dv, Dv) + delta**2)
+    eta_eff = law.c * forms.positive_pressure(p, p_min) * law.friction.mu_s * law.phi / (2 * Dd)
+    P = ufl.derivative(F, w) - (1.0 / eta_eff) * dp * q * dx
+    u_dofs, bs, modes = _velocity_dofs(W)
+    return IterativeSetup(P, {"u": u_dofs, "p": _pressure_dofs(W)}, bs, modes, dict(ITERATIVE_OPTIONS))
+
+
+def _near_nullspace(modes: np.ndarray, comm) -> PETSc.NullSpace:
+    """An orthonormal PETSc near null space from the columns of ``modes`` (owned rows)."""
+    vecs = []
+    for col in modes.T:
+        vec = PETSc.Vec().createMPI((len(col), PETSc.DECIDE), comm=comm)
+        vec.setArray(np.ascontiguousarray(col, dtype=PETSc.ScalarType))
+        for other in vecs:  # modified Gram-Schmidt
+            vec.axpy(-vec.dot(other), other)
+        vec.normalize()
+        vecs.append(vec)
+    return PETSc.NullSpace().create(vectors=vecs, comm=comm)
+
 
 _REASONS = {
     getattr(PETSc.SNES.ConvergedReason, k): k
@@ -128,10 +270,14 @@ class NonlinearSolver:
         P: optional preconditioning bilinear form.
         prefix: PETSc options prefix (unique per problem).
         options: PETSc options merged over ``DIRECT_OPTIONS``.
-        fieldsplit: optional {name: dof indices (local, owned)} for
-            PC fieldsplit (names "u" and "p" for the Stokes split).
+        fieldsplit: optional {name: owned dofs in global numbering} for PC
+            fieldsplit (names "u" and "p" for the Stokes split).
         constraint: optional :class:`~granular_fem.fem.periodic.PeriodicConstraint`;
-            Newton then runs on the reduced unknowns (F_r = Pᵀ F, J_r = Pᵀ J P).
+            Newton then runs on the reduced unknowns (F_r = Pᵀ F, J_r = Pᵀ J P,
+            and P_r = Pᵀ P P for a preconditioning form).
+        iterative: the iterative linear solver's set-up (:func:`iterative_setup`):
+            its preconditioning form and its splits, the velocity split with its
+            block size and its rigid-body modes as near null space.
     """
 
     def __init__(
@@ -145,7 +291,11 @@ class NonlinearSolver:
         options: Mapping[str, object] | None = None,
         fieldsplit: Mapping[str, np.ndarray] | None = None,
         constraint=None,
+        iterative: IterativeSetup | None = None,
     ):
+        if iterative is not None:
+            P = iterative.P if P is None else P
+            fieldsplit = iterative.fieldsplit
         self.u = u
         self.bcs = list(bcs)
         self._F = C.form(F)
@@ -161,13 +311,15 @@ class NonlinearSolver:
         self.Pmat = C.create_matrix(self._P) if self._P is not None else None
         self.x = C.petsc_vec(u).duplicate()
         self.constraint = constraint
+        self.Pmat_red = None
         if constraint is not None:
-            if self._P is not None or fieldsplit:
-                raise ValueError("periodic constraints work with the direct linear solver only")
             self.b_red = constraint.reduced_vector()
             self.x_red = constraint.reduced_vector()
             C.assemble_matrix(self.A, self._J, self.bcs)
             self.A_red = self.A.ptap(constraint.P)
+            if self.Pmat is not None:
+                C.assemble_matrix(self.Pmat, self._P, self.bcs)
+                self.Pmat_red = self.Pmat.ptap(constraint.P)
 
         snes = PETSc.SNES().create(comm)
         snes.setOptionsPrefix(self.prefix)
@@ -183,13 +335,18 @@ class NonlinearSolver:
             )
         else:
             snes.setFunction(_weak_callback(self, "_residual_reduced"), self.b_red)
-            snes.setJacobian(_weak_callback(self, "_jacobian_reduced"), self.A_red, self.A_red)
+            snes.setJacobian(
+                _weak_callback(self, "_jacobian_reduced"),
+                self.A_red,
+                self.Pmat_red if self.Pmat_red is not None else self.A_red,
+            )
+        self.near_nullspace = None
+        self.split_is: dict[str, PETSc.IS] = {}
         if fieldsplit:
             pc = snes.getKSP().getPC()
             pc.setType("fieldsplit")
-            pc.setFieldSplitIS(
-                *[(name, PETSc.IS().createGeneral(idx, comm=comm)) for name, idx in fieldsplit.items()]
-            )
+            self.split_is = dict(self._split_is(fieldsplit, iterative, comm))
+            pc.setFieldSplitIS(*self.split_is.items())
         snes.setFromOptions()
         self._clear_options()
         self.snes = snes
@@ -224,6 +381,42 @@ class NonlinearSolver:
     def _jacobian_reduced(self, snes, x_red, A, P) -> None:
         C.assemble_matrix(self.A, self._J, self.bcs)
         self.A.ptap(self.constraint.P, result=self.A_red)
+        if self.Pmat is not None:
+            C.assemble_matrix(self.Pmat, self._P, self.bcs)
+            self.Pmat.ptap(self.constraint.P, result=self.Pmat_red)
+
+    def _split_is(self, fieldsplit, iterative, comm) -> list[tuple[str, PETSc.IS]]:
+        """The split ISs (reduced numbering under a constraint); the velocity IS blocked, with its modes.
+
+        PCFIELDSPLIT queries each split IS for "nearnullspace" and attaches it to
+        the sub-matrix it extracts (on every rebuild), where GAMG finds it.
+        """
+        keep, red = {}, {}
+        for name, dofs in fieldsplit.items():
+            dofs = np.asarray(dofs, dtype=np.int64)
+            if self.constraint is None:
+                keep[name], red[name] = np.ones(len(dofs), dtype=bool), dofs
+                continue
+            P = self.constraint.P
+            red_of_local = np.full(P.getLocalSize()[0], -1, dtype=np.int64)
+            nonslave = self.constraint.nonslave_local
+            red_of_local[nonslave] = P.getOwnershipRangeColumn()[0] + np.arange(len(nonslave))
+            mapped = red_of_local[dofs - P.getOwnershipRange()[0]]
+            keep[name], red[name] = mapped >= 0, mapped[mapped >= 0]
+        out = []
+        for name in fieldsplit:
+            is_ = PETSc.IS().createGeneral(red[name].astype(PETSc.IntType), comm=comm)
+            if iterative is not None and name == "u":
+                bs = iterative.block_size
+                # a periodic wall corner may slave some of a node's components only
+                kept = keep[name].reshape(-1, bs)
+                whole = bool(np.all(kept.all(axis=1) == kept.any(axis=1)))
+                if comm.allreduce(whole, op=MPI.LAND):
+                    is_.setBlockSize(bs)
+                self.near_nullspace = _near_nullspace(iterative.near_nullspace[keep[name]], comm)
+                is_.compose("nearnullspace", self.near_nullspace)
+            out.append((name, is_))
+        return out
 
     @property
     def iterations(self) -> int:
@@ -294,7 +487,7 @@ class NonlinearSolver:
 
     def destroy(self) -> None:
         """Free the PETSc objects."""
-        extra = (self.b_red, self.x_red, self.A_red) if self.constraint is not None else ()
+        extra = (self.b_red, self.x_red, self.A_red, self.Pmat_red) if self.constraint is not None else ()
         for obj in (self.snes, self.A, self.Pmat, self.b, self.x, *extra):
             if obj is not None:
                 obj.destroy()

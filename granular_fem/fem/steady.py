@@ -54,7 +54,7 @@ from .boundary import build_boundary_data
 from .domain import Domain
 from .fabric_field import FabricField
 from .periodic import PeriodicConstraint
-from .solver import ITERATIVE_OPTIONS, NonlinearSolver, SolveError
+from .solver import NonlinearSolver, SolveError, iterative_setup
 
 __all__ = ["SolverOptions", "SteadyFlow", "SteadyResult"]
 
@@ -209,22 +209,11 @@ class SteadyFlow:
             F = F - self.boundary.traction
         self.F = F
 
-        solver_opts = dict(ITERATIVE_OPTIONS) if options.linear_solver == "iterative" else {}
-        solver_opts.update(options.petsc_options or {})
-        P, split = None, None
+        setup = None
         if options.linear_solver == "iterative":
-            du, dp = ufl.TrialFunctions(self.W)
-            Dv = ufl.sym(ufl.grad(v))
-            Dd = ufl.sqrt(ufl.inner(Dv, Dv) + self.delta**2)
-            eta_eff = law.c * forms.positive_pressure(p, self.p_min) * law.friction.mu_s * law.phi / (2 * Dd)
-            # the Jacobian itself (its velocity block is the consistent tangent, which
-            # is rank-deficient along N for a rate-independent law, so a Picard
-            # viscous operator preconditions it poorly) minus the scaled pressure
-            # mass: the Schur complement -B A⁻¹ Bᵀ ≈ -M_p/η_eff is negative, and the
-            # matching sign keeps the preconditioned spectrum on one side of 0
-            # (half the Krylov iterations of +M_p/η_eff; docs/steady_3d_scaling.md)
-            P = ufl.derivative(F, self.w) - (1.0 / eta_eff) * dp * q * dx
-            split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
+            setup = iterative_setup(self.W, F, self.w, self.delta, self.p_min, law, dx)
+        solver_opts = dict(setup.petsc_options) if setup is not None else {}
+        solver_opts.update(options.petsc_options or {})
         self.constraint = None
         if periodic is not None:
             slave, master, shift = periodic
@@ -235,11 +224,10 @@ class SteadyFlow:
             F,
             self.w,
             self.boundary.dirichlet,
-            P=P,
             prefix=options.prefix,
             options=solver_opts,
-            fieldsplit=split,
             constraint=self.constraint,
+            iterative=setup,
         )
 
         self._default_pressure(conditions)

@@ -62,7 +62,7 @@ from .boundary import build_boundary_data
 from .domain import Domain
 from .fabric_field import FabricField
 from .periodic import PeriodicConstraint
-from .solver import NonlinearSolver, SolveError
+from .solver import NonlinearSolver, SolveError, iterative_setup
 from .steady import SolverOptions
 
 #: Roughness above which, where the law is ill-posed, the growth is called grid-scale.
@@ -285,13 +285,19 @@ class TransientFlow:
         if periodic is not None:
             slave, master, shift = periodic
             self.constraint = PeriodicConstraint(domain, W, slave, master, shift, self.boundary.dirichlet)
+        setup = None
+        if options.linear_solver == "iterative":
+            setup = iterative_setup(W, F, self.w, self.delta, self.p_min, law, dx)
+        solver_opts = dict(setup.petsc_options) if setup is not None else {}
+        solver_opts.update(options.petsc_options or {})
         self.solver = NonlinearSolver(
             F,
             self.w,
             self.boundary.dirichlet,
             prefix=options.prefix,
-            options=dict(options.petsc_options or {}),
+            options=solver_opts,
             constraint=self.constraint,
+            iterative=setup,
         )
 
         # pointwise diagnostics at the nodes of a DG0/DG1 space
