@@ -125,12 +125,26 @@ def run_case(spec: dict) -> dict:
 
     import numpy as np
     from mpi4py import MPI
+    from petsc4py import PETSc
 
+    import granular_fem.fem.steady as steady_module
     from granular_fem.fem import SolveError, SolverOptions
     from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
     from granular_fem.shape import GrainShape
 
     comm = MPI.COMM_WORLD
+    PETSc.Log.begin()
+    fabric_s = [0.0]
+    steady_fabric = steady_module.steady_fabric
+
+    def timed_fabric(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return steady_fabric(*args, **kwargs)
+        finally:
+            fabric_s[0] += time.perf_counter() - t
+
+    steady_module.steady_fabric = timed_fabric
     comm.barrier()
     t0 = time.perf_counter()
     law = _law(spec["delta"])
@@ -196,6 +210,20 @@ def run_case(spec: dict) -> dict:
         "delta_path": path,
         "stress": stress,
     }
+    # per-rank cost of each phase (PETSc's log, rank 0; seconds, messages, reductions)
+    out["phases"] = {
+        name: PETSc.Log.Event(event).getPerfInfo()
+        for name, event in (
+            ("residual", "SNESFunctionEval"),
+            ("jacobian", "SNESJacobianEval"),
+            ("pc_setup", "PCSetUp"),
+            ("ksp_solve", "KSPSolve"),
+            ("pc_apply", "PCApply"),
+            ("mat_mult", "MatMult"),
+            ("orthogonalisation", "KSPGMRESOrthog"),
+        )
+    }
+    out["phases"]["fabric"] = {"time": fabric_s[0]}
     if comm.rank == 0:
         out["maxrss_sum_MB"] = float(sum(rss))
         out["maxrss_max_MB"] = float(max(rss))

@@ -48,16 +48,20 @@ DIRECT_OPTIONS: dict[str, object] = {
     "mat_mumps_icntl_14": 100,
 }
 
-#: Krylov with a Schur-complement block preconditioner: AMG on velocity, the
-#: viscosity-scaled pressure mass matrix for the Schur complement (the
-#: preconditioning matrix's pressure block; see forms.schur_preconditioner).
-#: SOR smoothing on the AMG levels (instead of Jacobi) halves the Krylov
-#: iterations on the anisotropic consistent tangent of the μ(I) law; the
-#: restart of 100 bounds the Krylov memory (2 x 100 vectors for FGMRES) at 1e6
-#: unknowns. Newton's relative tolerance is tighter than the direct solver's: from
-#: rest ‖F₀‖ ∝ 1/δ, and 1e-9 of it leaves velocity errors (~1e-8) that the fabric
-#: fixed point amplifies instead of damping (absolute tolerance 1e-10 decides).
-#: Measurements: docs/steady_3d_scaling.md.
+#: Krylov with a Schur-complement block preconditioner: smoothed-aggregation AMG
+#: on the node-blocked velocity block with the rigid-body modes as near null
+#: space (iterative_setup), the viscosity-scaled pressure mass matrix for the
+#: Schur complement (the preconditioning matrix's pressure block). On the AMG
+#: levels Chebyshev(4)/Jacobi: SOR breaks down with the rotations in the near
+#: null space (an aggregate of one Dirichlet node cannot carry 6 modes, its
+#: coarse rows are zero and SOR's block inverse hits a zero pivot; Jacobi takes 1
+#: there); 4 Chebyshev sweeps and a drop threshold of 0.02 on the aggregation graph
+#: (aggregates then follow the tangent's strong couplings) cut the iterations and their
+#: growth with the mesh. The restart of 100 bounds the Krylov memory (2 x 100
+#: vectors for FGMRES) at 1e6 unknowns. Newton's relative tolerance is tighter than
+#: the direct solver's: from rest ‖F₀‖ ∝ 1/δ, and 1e-9 of it leaves velocity errors
+#: (~1e-8) that the fabric fixed point amplifies instead of damping (absolute
+#: tolerance 1e-10 decides). Measurements: docs/steady_3d_scaling.md.
 ITERATIVE_OPTIONS: dict[str, object] = {
     "snes_type": "newtonls",
     "snes_linesearch_type": "bt",
@@ -77,8 +81,10 @@ ITERATIVE_OPTIONS: dict[str, object] = {
     "fieldsplit_u_ksp_type": "preonly",
     "fieldsplit_u_pc_type": "gamg",
     "fieldsplit_u_pc_gamg_esteig_ksp_type": "cg",
+    "fieldsplit_u_pc_gamg_threshold": 0.02,
     "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
-    "fieldsplit_u_mg_levels_pc_type": "sor",
+    "fieldsplit_u_mg_levels_ksp_max_it": 4,
+    "fieldsplit_u_mg_levels_pc_type": "jacobi",
     "fieldsplit_p_ksp_type": "preonly",
     "fieldsplit_p_pc_type": "jacobi",
 }

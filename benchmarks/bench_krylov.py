@@ -1,0 +1,335 @@
+"""Krylov iterations per Newton step against the mesh: does the iterative solver scale?
+
+Two ladders, each rung a fresh process (``mpirun -n RANKS``), the iterative
+linear solver with its defaults (``linear_solver="iterative"``:
+FGMRES, Schur fieldsplit, GAMG on the node-blocked velocity block with the
+rigid-body modes as near null space; granular_fem.fem.solver.iterative_setup):
+
+1. the steady 3-D sheared box of ``benchmarks/steady_3d_scaling.py`` (r_g = 0.5,
+   the calibration's law, fabric fixed point, perturbed Newton start, δ = 1e-6),
+   n = 4, 8, 16, 22 cells per side (2,312 → 285,542 unknowns);
+2. the transient 2-D shear channel (r_g = 0.5, thesis law, periodic sides),
+   one BDF1 step (Δt = 0.02) from rest, ny × nx = 16 x 2 → 256 x 32 cells
+   (669 → 150,348 unknowns, the mesh doubling both ways).
+
+The target (issue 16): the Krylov iterations per Newton step grow by at most
+1.3x per doubling of the cells per side; per doubling means the ratio of
+successive rungs raised to 1/log2(h_coarse/h_fine). Each rung also records
+PETSc's per-rank time of the phases (assembly, preconditioner set-up, Krylov
+iterations, fabric update), from which the projection in the section is made.
+Wall times are on a shared 2-core machine: the 1-minute load average of each
+rung is recorded beside it.
+
+    .venv/bin/python benchmarks/bench_krylov.py            # both ladders (the box's n = 22 rung: ~1 h)
+    .venv/bin/python benchmarks/bench_krylov.py --quick    # box n = 4 and channel 16 x 2 (seconds)
+    .venv/bin/python benchmarks/run_all.py --only krylov   # the same, into docs/benchmarks.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_common import load_average  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+BOX_LADDER = (4, 8, 16, 22)
+CHANNEL_LADDER = ((16, 2), (32, 4), (64, 8), (128, 16), (256, 32))
+GROWTH_TARGET = 1.3
+
+
+# ---------------------------------------------------------------------------
+# worker: one channel step in this (MPI) process
+# ---------------------------------------------------------------------------
+
+
+def run_channel(spec: dict) -> dict:
+    """One BDF1 step of the channel from rest; Newton and Krylov counts, time, phases (rank 0)."""
+    import resource
+
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from granular_fem.fem import SolverOptions
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    comm = MPI.COMM_WORLD
+    PETSc.Log.begin()
+    t0 = time.perf_counter()
+    cfg = ShearChannel(r_g=0.5, start=spec.get("start", "rest"), ny=spec["ny"], nx=spec["nx"])
+    flow = build_shear_channel(
+        cfg,
+        TimeStepping(dt=spec.get("dt", 0.02), t_end=spec.get("dt", 0.02), scheme="bdf1"),
+        SolverOptions(linear_solver=spec.get("solver", "iterative"), petsc_options=spec.get("petsc_options")),
+        comm=comm,
+    )
+    solver, krylov, newton = flow.solver, [], []
+    inner = solver.solve
+
+    def counted():
+        try:
+            its = inner()
+            newton.append(its)
+            return its
+        finally:
+            krylov.append(solver.snes.getLinearSolveIterations())
+
+    solver.solve = counted
+    comm.barrier()
+    t1 = time.perf_counter()
+    status = "ok"
+    try:
+        info = flow.step()
+        halvings = info.halvings
+    except Exception as exc:  # noqa: BLE001  (a failed rung is a row of the table)
+        status, halvings = f"failed: {str(exc)[:200]}", None
+    comm.barrier()
+    t2 = time.perf_counter()
+    rss = comm.gather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, root=0)
+    red = solver.snes.getFunction()[0].getSize()
+    out = {
+        **spec,
+        "case": "channel",
+        "dofs": int(flow.W.dofmap.index_map.size_global * flow.W.dofmap.index_map_bs),
+        "reduced_dofs": int(red),
+        "ranks": comm.size,
+        "status": status,
+        "halvings": halvings,
+        "build_s": t1 - t0,
+        "solve_s": t2 - t1,
+        "newton": newton,
+        "newton_total": int(sum(newton)),
+        "krylov_per_solve": krylov,
+        "krylov_total": int(sum(krylov)),
+        "krylov_per_newton": sum(krylov) / max(sum(newton), 1),
+        "ksp_type": solver.snes.getKSP().getType(),
+        "phases": {
+            name: PETSc.Log.Event(event).getPerfInfo()
+            for name, event in (
+                ("residual", "SNESFunctionEval"),
+                ("jacobian", "SNESJacobianEval"),
+                ("pc_setup", "PCSetUp"),
+                ("ksp_solve", "KSPSolve"),
+            )
+        },
+    }
+    if comm.rank == 0:
+        out["maxrss_sum_MB"] = float(sum(rss))
+        out["loadavg_1min"] = os.getloadavg()[0]
+    return out
+
+
+# ---------------------------------------------------------------------------
+# driver
+# ---------------------------------------------------------------------------
+
+
+def _launch(args: list[str], ranks: int, timeout: float) -> dict | str:
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    cmd = ["mpirun", "-n", str(ranks), sys.executable, *args]
+    try:
+        proc = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return f"timeout after {timeout:.0f} s"
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    return f"crashed (exit {proc.returncode}): {(proc.stderr or proc.stdout)[-400:]}"
+
+
+def box_rung(n: int, ranks: int, timeout: float) -> dict:
+    """One rung of the box ladder through steady_3d_scaling's worker."""
+    from steady_3d_scaling import dofs_of
+
+    spec = {"study": "krylov", "solver": "iterative", "n": n, "delta": 1e-6, "start": "perturbed"}
+    rec = _launch(
+        [str(REPO / "benchmarks" / "steady_3d_scaling.py"), "--worker", json.dumps(spec)], ranks, timeout
+    )
+    if isinstance(rec, str):
+        return {**spec, "case": "box", "dofs": dofs_of(n), "ranks": ranks, "status": rec}
+    return rec | {"case": "box"}
+
+
+def channel_rung(ny: int, nx: int, ranks: int, timeout: float) -> dict:
+    """One rung of the channel ladder in a fresh process."""
+    spec = {"ny": ny, "nx": nx}
+    rec = _launch([str(Path(__file__).resolve()), "--worker", json.dumps(spec)], ranks, timeout)
+    if isinstance(rec, str):
+        return {**spec, "case": "channel", "ranks": ranks, "status": rec}
+    return rec
+
+
+def growth(rows: list[dict], size_key) -> list[float | None]:
+    """Per-doubling growth of the Krylov count between successive ok rungs (None for the first)."""
+    out, last = [], None
+    for r in rows:
+        if r.get("status") != "ok":
+            out.append(None)
+            continue
+        if last is None:
+            out.append(None)
+        else:
+            doublings = math.log2(size_key(r) / size_key(last))
+            out.append((r["krylov_per_newton"] / last["krylov_per_newton"]) ** (1.0 / doublings))
+        last = r
+    return out
+
+
+def _table(rows: list[dict], label, size_key) -> list[str]:
+    head = ["mesh", "unknowns", "status", "Newton its", "Krylov its", "per Newton", "growth per doubling"]
+    head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r, gr in zip(rows, growth(rows, size_key), strict=True):
+        if r.get("status") != "ok":
+            cells = [label(r), f"{r.get('dofs', 0):,}", r["status"][:80].replace("|", "/")]
+            out.append("| " + " | ".join(cells + [""] * (len(head) - len(cells))) + " |")
+            continue
+        cells = [
+            label(r),
+            f"{r['dofs']:,}",
+            "ok",
+            str(r["newton_total"]),
+            str(r["krylov_total"]),
+            f"{r['krylov_per_newton']:.1f}",
+            "-" if gr is None else f"{gr:.2f}",
+            f"{r['build_s']:.1f}",
+            f"{r['solve_s']:.1f}",
+            f"{r.get('maxrss_sum_MB', float('nan')):.0f}",
+            f"{r.get('loadavg_1min', float('nan')):.1f}",
+        ]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def _target(name: str, rows: list[dict], size_key, asked: str) -> dict:
+    ok = [r for r in rows if r.get("status") == "ok"]
+    gr = [x for x in growth(rows, size_key) if x is not None]
+    span = f"{ok[0]['dofs']:,} → {ok[-1]['dofs']:,} unknowns" if ok else "no rung ran"
+    worst = max(gr) if gr else None
+    measured = f"max {worst:.2f}x per doubling over {span}" if worst is not None else span
+    failed = [r for r in rows if r.get("status") != "ok"]
+    note = "; ".join(f"{r.get('dofs', '?')}: {r['status'][:60]}" for r in failed)
+    return {
+        "target": f"{name}: Krylov its per Newton grow ≤ {GROWTH_TARGET}x per doubling",
+        "asked": asked,
+        "measured": measured,
+        "met": (worst is not None and worst <= GROWTH_TARGET and not failed) if ok else False,
+        "note": note or "",
+    }
+
+
+def run(
+    quick: bool = False, ranks: int = 1, box_ns=None, channel_meshes=None, timeout: float = 7200.0
+) -> dict:
+    """Both ladders; the run_all section (markdown, data, targets)."""
+    box_ns = ((4,) if quick else BOX_LADDER) if box_ns is None else box_ns
+    channel_meshes = (
+        (CHANNEL_LADDER[:1] if quick else CHANNEL_LADDER) if channel_meshes is None else channel_meshes
+    )
+    load0 = load_average()
+    box, channel = [], []
+    for ny, nx in channel_meshes:
+        channel.append(channel_rung(ny, nx, ranks, timeout))
+        print(
+            "channel",
+            json.dumps(
+                {
+                    k: channel[-1].get(k)
+                    for k in ("ny", "nx", "dofs", "status", "krylov_per_newton", "solve_s", "loadavg_1min")
+                }
+            ),
+            flush=True,
+        )
+    for n in box_ns:
+        box.append(box_rung(n, ranks, timeout))
+        print(
+            "box",
+            json.dumps(
+                {
+                    k: box[-1].get(k)
+                    for k in ("n", "dofs", "status", "krylov_per_newton", "total_s", "loadavg_1min")
+                }
+            ),
+            flush=True,
+        )
+    data = {"ranks": ranks, "box": box, "channel": channel, "load_before_after": [load0, load_average()]}
+    return {
+        "name": "bench_krylov",
+        "markdown": markdown(data),
+        "data": data,
+        "targets": [
+            _target("3-D box", box, lambda r: r["n"], "2,312 → ≥ 285,542 unknowns"),
+            _target("2-D channel", channel, lambda r: r["ny"], "669 → ≥ 150,000 unknowns"),
+        ],
+        "figures": [],
+    }
+
+
+def markdown(data: dict) -> str:
+    """The section of docs/benchmarks.md: the two ladders' tables."""
+    la = data["load_before_after"]
+    lines = [
+        "## 8. Krylov iterations against the mesh (iterative solver)",
+        "",
+        f"`benchmarks/bench_krylov.py`, {data['ranks']} rank(s), one fresh process per rung; "
+        f"**a loaded machine** (1-minute load {la[0]:.1f} → {la[1]:.1f} on 2 cores, shared with other "
+        "engineers' runs): the iteration counts are the result, the times only say the order of magnitude. "
+        f"Target: ≤ {GROWTH_TARGET}x per doubling of the cells per side.",
+        "",
+        "3-D sheared box (steady, r_g = 0.5, the calibration's law, fabric fixed point, perturbed start):",
+        "",
+        *_table(data["box"], lambda r: f"n = {r['n']}", lambda r: r["n"]),
+        "",
+        "2-D shear channel (one BDF1 step from rest, Δt = 0.02, r_g = 0.5, periodic sides):",
+        "",
+        *_table(data["channel"], lambda r: f"{r['ny']} x {r['nx']}", lambda r: r["ny"]),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--ranks", type=int, default=1)
+    ap.add_argument("--box", type=int, nargs="*", default=None, help="box ladder (cells per side)")
+    ap.add_argument(
+        "--channel", type=int, nargs="*", default=None, help="channel ladder: ny values (nx = ny/8)"
+    )
+    ap.add_argument(
+        "--out", type=Path, default=REPO / "results" / "benchmarks" / "bench_krylov_standalone.json"
+    )
+    args = ap.parse_args(argv)
+    if args.worker:
+        from mpi4py import MPI
+
+        rec = run_channel(json.loads(args.worker))
+        if MPI.COMM_WORLD.rank == 0:
+            print("RESULT " + json.dumps(rec, default=float), flush=True)
+        return 0
+    meshes = None if args.channel is None else [(ny, max(ny // 8, 1)) for ny in args.channel]
+    res = run(args.quick, args.ranks, args.box, meshes)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=1, default=float))
+    print(res["markdown"])
+    for t in res["targets"]:
+        print(t)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
