@@ -21,7 +21,7 @@ Wall times are on a shared 2-core machine: the 1-minute load average of each
 rung is recorded beside it.
 
     .venv/bin/python benchmarks/bench_krylov.py            # both ladders (the box's n = 22 rung: ~1 h)
-    .venv/bin/python benchmarks/bench_krylov.py --quick    # box n = 4 and channel 16 x 2 (seconds)
+    .venv/bin/python benchmarks/bench_krylov.py --quick    # channel 16 x 2 only (seconds: the CI smoke run)
     .venv/bin/python benchmarks/run_all.py --only krylov   # the same, into docs/benchmarks.md
 """
 
@@ -191,6 +191,8 @@ def growth(rows: list[dict], size_key) -> list[float | None]:
 def _table(rows: list[dict], label, size_key) -> list[str]:
     head = ["mesh", "unknowns", "status", "Newton its", "Krylov its", "per Newton", "growth per doubling"]
     head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load"]
+    if not rows:
+        return ["(not run: the quick run has one channel rung only)"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r, gr in zip(rows, growth(rows, size_key), strict=True):
         if r.get("status") != "ok":
@@ -214,7 +216,7 @@ def _table(rows: list[dict], label, size_key) -> list[str]:
     return out
 
 
-def _target(name: str, rows: list[dict], size_key, asked: str) -> dict:
+def _target(name: str, rows: list[dict], size_key, asked: str, quick: bool = False) -> dict:
     ok = [r for r in rows if r.get("status") == "ok"]
     gr = [x for x in growth(rows, size_key) if x is not None]
     span = f"{ok[0]['dofs']:,} → {ok[-1]['dofs']:,} unknowns" if ok else "no rung ran"
@@ -226,8 +228,8 @@ def _target(name: str, rows: list[dict], size_key, asked: str) -> dict:
         "target": f"{name}: Krylov its per Newton grow ≤ {GROWTH_TARGET}x per doubling",
         "asked": asked,
         "measured": measured,
-        "met": (worst is not None and worst <= GROWTH_TARGET and not failed) if ok else False,
-        "note": note or "",
+        "met": None if quick else bool(ok and worst is not None and worst <= GROWTH_TARGET and not failed),
+        "note": "quick run: one rung, no growth measured" if quick else note,
     }
 
 
@@ -235,7 +237,7 @@ def run(
     quick: bool = False, ranks: int = 1, box_ns=None, channel_meshes=None, timeout: float = 7200.0
 ) -> dict:
     """Both ladders; the run_all section (markdown, data, targets)."""
-    box_ns = ((4,) if quick else BOX_LADDER) if box_ns is None else box_ns
+    box_ns = (() if quick else BOX_LADDER) if box_ns is None else box_ns
     channel_meshes = (
         (CHANNEL_LADDER[:1] if quick else CHANNEL_LADDER) if channel_meshes is None else channel_meshes
     )
@@ -271,11 +273,105 @@ def run(
         "markdown": markdown(data),
         "data": data,
         "targets": [
-            _target("3-D box", box, lambda r: r["n"], "2,312 → ≥ 285,542 unknowns"),
-            _target("2-D channel", channel, lambda r: r["ny"], "669 → ≥ 150,000 unknowns"),
+            _target("3-D box", box, lambda r: r["n"], "2,312 → ≥ 285,542 unknowns", quick),
+            _target("2-D channel", channel, lambda r: r["ny"], "669 → ≥ 150,000 unknowns", quick),
         ],
         "figures": [],
     }
+
+
+#: assumptions of the cluster projection (stated in the section)
+CLUSTER = {
+    "unknowns": 1e8,
+    "ranks": 1024,
+    "allreduce_latency_s": 5e-6,  # one MPI_Allreduce of a few doubles per tree level (InfiniBand-class)
+    "reductions_per_iteration": 52,  # FGMRES(100): ~50 dot products (classical Gram-Schmidt, one reduction
+    # each in PETSc's default) + 2 norms, averaged over a restart cycle
+    "halo_per_iteration_s": 2e-4,  # neighbour exchanges of the MatMults in one V-cycle + the outer product
+    "setup_overhead": 1.5,  # GAMG set-up per dof, many ranks against one (coarse levels, repartitioning)
+}
+
+
+def projection(rows: list[dict], cluster: dict = CLUSTER) -> dict | None:
+    """The time of a steady box solve of ``cluster['unknowns']`` on ``cluster['ranks']`` ranks.
+
+    From the largest ok box rung: per-dof, per-rank costs of assembly
+    (residual + Jacobian), AMG set-up, one Krylov iteration and one fabric
+    update, scaled to N/P unknowns per rank (weak scaling of the local work);
+    the Krylov count extrapolated with the worst measured growth per doubling;
+    communication added per Krylov iteration (reductions x latency x log2 P,
+    plus halo exchanges); the Newton and fabric iteration counts as measured.
+    """
+    ok = [r for r in rows if r.get("status") == "ok" and r.get("phases")]
+    if not ok:
+        return None
+    r = ok[-1]
+    ph = {k: v.get("time", 0.0) for k, v in r["phases"].items()}
+    n_local = r["dofs"] / r["ranks"]
+    newton, krylov = max(r["newton_total"], 1), max(r["krylov_total"], 1)
+    fabric_calls = max(len(r["newton"]) - 1, 1)
+    per_dof = {
+        "assembly": (ph["residual"] + ph["jacobian"]) / newton / n_local,
+        "pc_setup": ph["pc_setup"] / newton / n_local,
+        "iteration": max(ph["ksp_solve"] - ph["pc_setup"], 0.0) / krylov / n_local,
+        "fabric": ph["fabric"] / fabric_calls / n_local,
+    }
+    N, P = cluster["unknowns"], cluster["ranks"]
+    nP = N / P
+    gr = [x for x in growth(rows, lambda x: x["n"]) if x is not None]
+    g = max(gr) if gr else 1.0
+    n_side = next(n for n in range(1, 100000) if 3 * (2 * n + 1) ** 3 + (n + 1) ** 3 >= N)
+    k = r["krylov_per_newton"] * g ** math.log2(n_side / r["n"])
+    comm_it = cluster["reductions_per_iteration"] * cluster["allreduce_latency_s"] * math.log2(P)
+    comm_it += cluster["halo_per_iteration_s"]
+    t = {
+        "assembly": newton * per_dof["assembly"] * nP,
+        "amg set-up": newton * per_dof["pc_setup"] * nP * cluster["setup_overhead"],
+        "Krylov iterations (local work)": newton * k * per_dof["iteration"] * nP,
+        "communication": newton * k * comm_it,
+        "fabric update": fabric_calls * per_dof["fabric"] * nP,
+    }
+    return {
+        "from": {"n": r["n"], "dofs": r["dofs"], "ranks": r["ranks"], "load": r.get("loadavg_1min")},
+        "per_dof_s": per_dof,
+        "growth_per_doubling": g,
+        "n_side": n_side,
+        "krylov_per_newton": k,
+        "newton": newton,
+        "fabric_calls": fabric_calls,
+        "times_s": t,
+        "total_s": sum(t.values()),
+        "cluster": cluster,
+    }
+
+
+def _projection_md(pr: dict | None) -> list[str]:
+    if pr is None:
+        return ["(no box rung with PETSc phase times ran: no projection)", ""]
+    c, f = pr["cluster"], pr["from"]
+    lines = [
+        f"**Projection: a {c['unknowns']:.0e}-unknown steady box (n = {pr['n_side']}) "
+        f"on {c['ranks']} ranks.** From the largest rung measured (n = {f['n']}, {f['dofs']:,} unknowns, "
+        f"{f['ranks']} rank(s), load {f['load']:.1f}: per-dof costs inflated by the load, so the projection "
+        "is pessimistic by up to that factor over 2 cores) the per-rank, per-dof costs: "
+        + ", ".join(f"{k} {v * 1e6:.2f} µs" for k, v in pr["per_dof_s"].items())
+        + f". Krylov iterations per Newton step extrapolated from {f['n']} to {pr['n_side']} cells per side "
+        f"with the worst measured growth per doubling ({pr['growth_per_doubling']:.2f}x): "
+        f"{pr['krylov_per_newton']:.0f}; {pr['newton']} Newton steps and {pr['fabric_calls']} fabric updates "
+        "as measured. Assumptions: the local work per rank scales with N/P "
+        f"({c['unknowns'] / c['ranks']:.2g} unknowns per rank, weak scaling of assembly, smoothing and "
+        f"MatMult); an MPI_Allreduce costs {c['allreduce_latency_s'] * 1e6:.0f} µs per tree level "
+        f"(log2 P = {math.log2(c['ranks']):.0f} levels), {c['reductions_per_iteration']} per FGMRES(100) "
+        f"iteration; halo exchanges {c['halo_per_iteration_s'] * 1e3:.1f} ms per iteration; GAMG set-up "
+        f"{c['setup_overhead']}x its serial per-dof cost (coarse levels on few ranks).",
+        "",
+        "| phase | projected time [s] |",
+        "|---|---|",
+        *[f"| {k} | {v:.0f} |" for k, v in pr["times_s"].items()],
+        f"| **total** | **{pr['total_s']:.0f}** |",
+        "",
+    ]
+    return lines
 
 
 def markdown(data: dict) -> str:
@@ -297,6 +393,7 @@ def markdown(data: dict) -> str:
         "",
         *_table(data["channel"], lambda r: f"{r['ny']} x {r['nx']}", lambda r: r["ny"]),
         "",
+        *_projection_md(projection(data["box"])),
     ]
     return "\n".join(lines)
 
@@ -313,7 +410,12 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--out", type=Path, default=REPO / "results" / "benchmarks" / "bench_krylov_standalone.json"
     )
+    ap.add_argument("--markdown-from", type=Path, default=None, help="print the section from a stored JSON")
     args = ap.parse_args(argv)
+    if args.markdown_from:
+        res = json.loads(args.markdown_from.read_text())
+        print(markdown(res["data"]))
+        return 0
     if args.worker:
         from mpi4py import MPI
 

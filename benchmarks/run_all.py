@@ -14,7 +14,9 @@ Items (one module ``benchmarks/bench_<name>.py`` each, with ``run(quick) -> dict
    accuracy of the wall-stress history;
 5. ``delta``: the regularisation δ: error against δ, Newton iterations with and without continuation;
 6. ``breakdown``: the cost of one transient channel step, piece by piece, against a linear Stokes solve;
-7. ``mpi``: 1 against 2 ranks on ≥ 2x10⁵ DOFs (MPI jobs launched from here).
+7. ``mpi``: 1 against 2 ranks on ≥ 2x10⁵ DOFs (MPI jobs launched from here);
+8. ``krylov``: Krylov iterations per Newton step of the iterative solver against the mesh (3-D box,
+   2-D channel), and the projection to a cluster (the full ladder takes hours on a loaded machine).
 
 The full run writes ``results/benchmarks/<name>.json`` (numbers, the section's Markdown,
 the targets), the charts ``docs/figures/wp_*.png`` / ``bench_*.png`` and assembles
@@ -55,6 +57,7 @@ ITEMS = {
     "delta": ("bench_delta", "5. Regularisation δ", "wp_delta"),
     "breakdown": ("bench_breakdown", "6. Cost of one step", "bench_breakdown"),
     "mpi": ("bench_mpi", "7. MPI", "bench_mpi"),
+    "krylov": ("bench_krylov", "8. Krylov iterations against the mesh", "bench_krylov"),
 }
 
 

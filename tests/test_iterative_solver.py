@@ -162,3 +162,15 @@ def test_transient_iterative_runs_krylov_and_equals_direct():
     assert flow.solver.near_nullspace is not None
     assert len(flow.solver.near_nullspace.getVecs()) == 3  # 2-D: 2 translations, 1 rotation
     assert _relative_difference(flow.w, direct.w) < KRYLOV_RTOL
+
+
+def test_petsc_options_from_command_line_words():
+    from granular_fem.fem.solver import parse_petsc_options
+
+    assert parse_petsc_options(["ksp_rtol=1e-8", "-ksp_monitor", "fieldsplit_u_pc_gamg_threshold=0.05"]) == {
+        "ksp_rtol": "1e-8",
+        "ksp_monitor": "",
+        "fieldsplit_u_pc_gamg_threshold": "0.05",
+    }
+    with pytest.raises(ValueError, match="key=value"):
+        parse_petsc_options(["=3"])

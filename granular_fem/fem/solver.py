@@ -31,6 +31,7 @@ __all__ = [
     "IterativeSetup",
     "iterative_setup",
     "rigid_body_modes",
+    "parse_petsc_options",
     "reason_name",
 ]
 
@@ -204,6 +205,23 @@ def iterative_setup(W, F: ufl.Form, w: fem.Function, delta, p_min, law, dx) -> I
     P = ufl.derivative(F, w) - (1.0 / eta_eff) * dp * q * dx
     u_dofs, bs, modes = _velocity_dofs(W)
     return IterativeSetup(P, {"u": u_dofs, "p": _pressure_dofs(W)}, bs, modes, dict(ITERATIVE_OPTIONS))
+
+
+def parse_petsc_options(words) -> dict[str, str]:
+    """PETSc options from command-line words ``key=value`` (or ``key`` for a flag).
+
+    For a script's repeatable ``--petsc-option`` argument, passed on as
+    ``SolverOptions(petsc_options=...)``: the keys are PETSc's option names
+    without the leading dash and without the problem's prefix, e.g.
+    ``ksp_rtol=1e-8`` or ``fieldsplit_u_pc_gamg_threshold=0.05``.
+    """
+    out = {}
+    for word in words:
+        key, _, value = str(word).lstrip("-").partition("=")
+        if not key:
+            raise ValueError(f"PETSc option {word!r}: write key=value, e.g. ksp_rtol=1e-8")
+        out[key] = value
+    return out
 
 
 def _near_nullspace(modes: np.ndarray, comm) -> PETSc.NullSpace:
