@@ -70,6 +70,40 @@ VARIANTS = {
 }
 
 
+# Variants of the velocity block for the linear study: name -> (PETSc overrides, near null space of the
+# velocity split: "rigid" (the default: rigid-body modes, block size 3), "translations" (block size 3,
+# GAMG's default modes) or "scalar" (the old unblocked split, block size 1))
+LINEAR_VARIANTS = {
+    "defaults (rigid modes, Chebyshev(4)/Jacobi, threshold 0.02)": ({}, "rigid"),
+    "rigid modes, Chebyshev(2)/Jacobi, threshold 0": (
+        {"fieldsplit_u_mg_levels_ksp_max_it": 2, "fieldsplit_u_pc_gamg_threshold": 0.0},
+        "rigid",
+    ),
+    "rigid modes, Chebyshev(2)/Jacobi, threshold 0.02": ({"fieldsplit_u_mg_levels_ksp_max_it": 2}, "rigid"),
+    "rigid modes, Chebyshev(2)/SOR": (
+        {"fieldsplit_u_mg_levels_ksp_max_it": 2, "fieldsplit_u_mg_levels_pc_type": "sor"},
+        "rigid",
+    ),
+    "rigid modes, no prolongator smoothing": ({"fieldsplit_u_pc_gamg_agg_nsmooths": 0}, "rigid"),
+    "translations, Chebyshev(2)/SOR, threshold 0.02": (
+        {"fieldsplit_u_mg_levels_ksp_max_it": 2, "fieldsplit_u_mg_levels_pc_type": "sor"},
+        "translations",
+    ),
+    "scalar split, Chebyshev(2)/SOR (the previous defaults)": (
+        {
+            "fieldsplit_u_mg_levels_ksp_max_it": 2,
+            "fieldsplit_u_mg_levels_pc_type": "sor",
+            "fieldsplit_u_pc_gamg_threshold": 0.0,
+        },
+        "scalar",
+    ),
+    "hypre BoomerAMG (translations' block size 3, strong threshold 0.5)": (
+        {"fieldsplit_u_pc_type": "hypre", "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5},
+        "translations",
+    ),
+}
+
+
 def dofs_of(n: int) -> int:
     """Unknowns of P2/P1 on the n³ box: 3 (2n+1)³ + (n+1)³."""
     return 3 * (2 * n + 1) ** 3 + (n + 1) ** 3
@@ -231,6 +265,87 @@ def run_case(spec: dict) -> dict:
     return out
 
 
+def run_linear(spec: dict) -> list[dict]:
+    """Krylov iterations of one linear solve (the first Newton step) for each variant of LINEAR_VARIANTS.
+
+    The box at the perturbed start with the fabric at A_ss of that flow; J, P and
+    F assembled once, then each variant's KSP solves J x = F to ksp_rtol.
+    """
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from granular_fem import _compat as C
+    from granular_fem.fabric import steady_fabric
+    from granular_fem.fem import SolverOptions
+    from granular_fem.fem.solver import ITERATIVE_OPTIONS
+    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
+    from granular_fem.shape import GrainShape
+
+    comm = MPI.COMM_WORLD
+    cfg = ShearedLayer(dim=3, gamma_dot=1.0, P_wall=1.0, n=spec["n"], periodic=False)
+    options = SolverOptions(linear_solver="iterative")
+    problem = build_sheared_layer(cfg, _law(1e-6), GrainShape(0.5), options, comm)
+    problem.set_initial(velocity=_perturbed)
+    problem.fabric.set(
+        steady_fabric(problem.fabric.velocity_gradient(), problem.shape.lam, problem.shape.psi)
+    )
+    s = problem.solver
+    C.petsc_vec(s.u).copy(s.x)
+    s._residual(None, s.x, s.b)
+    s._jacobian(None, s.x, s.A, s.Pmat)
+    u_split = problem.solver.split_is["u"]
+    rows = []
+    for k, (name, (extra, modes)) in enumerate(LINEAR_VARIANTS.items()):
+        prefix = f"linear_{k}_"
+        opts = PETSc.Options()
+        merged = dict(ITERATIVE_OPTIONS) | extra
+        for key, value in merged.items():
+            opts[prefix + key] = value
+        is_u = PETSc.IS().createGeneral(u_split.getIndices(), comm=comm)
+        if modes != "scalar":
+            is_u.setBlockSize(3)
+        if modes == "rigid":
+            is_u.compose("nearnullspace", s.near_nullspace)
+        ksp = PETSc.KSP().create(comm)
+        ksp.setOptionsPrefix(prefix)
+        ksp.setOperators(s.A, s.Pmat)
+        ksp.getPC().setType("fieldsplit")
+        ksp.getPC().setFieldSplitIS(("u", is_u), ("p", s.split_is["p"]))
+        ksp.setFromOptions()
+        y = s.b.duplicate()
+        t0 = time.perf_counter()
+        ksp.solve(s.b, y)
+        rows.append(
+            {
+                "study": "linear",
+                "variant": name,
+                "n": spec["n"],
+                "dofs": int(s.A.getSize()[0]),
+                "krylov": int(ksp.getIterationNumber()),
+                "reason": int(ksp.getConvergedReason()),
+                "solve_s": time.perf_counter() - t0,
+                "loadavg_1min": os.getloadavg()[0],
+            }
+        )
+        for key in merged:
+            opts.delValue(prefix + key)
+        ksp.destroy()
+        y.destroy()
+    return rows
+
+
+def _perturbed(x):
+    import numpy as np
+
+    return np.vstack(
+        [
+            x[1] + 0.3 * np.sin(np.pi * x[0]) * np.sin(np.pi * x[1]) * np.sin(np.pi * x[2]),
+            0.1 * np.sin(np.pi * x[0]) * np.sin(np.pi * x[1]),
+            0 * x[0],
+        ]
+    )
+
+
 # ---------------------------------------------------------------------------
 # driver: a fresh mpirun process per case
 # ---------------------------------------------------------------------------
@@ -257,7 +372,8 @@ def launch(spec: dict, ranks: int, timeout: float) -> dict:
         return {**spec, "dofs": dofs_of(spec["n"]), "status": f"timeout after {timeout:.0f} s"}
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
-            return json.loads(line[7:]) | {"process_s": time.perf_counter() - t0}
+            rec = json.loads(line[7:])
+            return rec | {"process_s": time.perf_counter() - t0} if isinstance(rec, dict) else rec
     tail = (proc.stderr or proc.stdout)[-600:]
     return {**spec, "dofs": dofs_of(spec["n"]), "status": f"crashed (exit {proc.returncode}): {tail}"}
 
@@ -441,6 +557,41 @@ def markdown(data: dict) -> str:
         "Charts: `results/benchmarks/steady_3d_scaling_{time,memory,krylov}.png`.",
         "",
     ]
+    if data.get("krylov"):
+        L += [
+            "## Iterative solver: Krylov iterations per Newton step against the mesh (current defaults)",
+            "",
+            "From `benchmarks/bench_krylov.py` (its box ladder; 1 rank, a loaded machine: the load "
+            "of each rung is in the JSON).",
+            "",
+            *_fmt_runs(data["krylov"]),
+            "",
+        ]
+    if data.get("linear"):
+        ns = sorted({r["n"] for r in data["linear"] if "n" in r})
+        head = ["velocity block variant", *[f"n = {n} ({dofs_of(n):,})" for n in ns]]
+        L += [
+            "## Velocity-block variants: Krylov iterations of the first Newton step",
+            "",
+            "`--linear-study`: one linear solve J x = F at the perturbed start (fabric at A_ss of that "
+            "flow) to ksp_rtol = 1e-7, per variant (`LINEAR_VARIANTS` in the script); "
+            "'PC failed' = the preconditioner broke down (SOR's zero pivot with the rotations).",
+            "",
+            "| " + " | ".join(head) + " |",
+            "|" + "---|" * len(head),
+        ]
+        for name in LINEAR_VARIANTS:
+            cells = []
+            for n in ns:
+                r = next((r for r in data["linear"] if r.get("variant") == name and r.get("n") == n), None)
+                if r is None:
+                    cells.append("-")
+                elif r["reason"] > 0:
+                    cells.append(str(r["krylov"]))
+                else:
+                    cells.append("PC failed" if r["krylov"] == 0 else f"{r['krylov']} (diverged)")
+            L.append("| " + " | ".join([name, *cells]) + " |")
+        L.append("")
     if data.get("options"):
         L += [
             "## Iterative option: Krylov iterations against the mesh for the old and new settings",
@@ -468,9 +619,10 @@ I ≈ 0.01 of this case; δ²/|D|² for a constant μ, i.e. zero for a
 rate-independent law), against the full secant stiffness across N. In simple
 shear N ∝ e1⊗e2 + e2⊗e1, so the soft modes are the shear profiles v1(y) (and
 v2(x)): the tangent is an anisotropic operator whose weak direction follows the
-flow. Smoothed-aggregation AMG on the velocity block (scalar, block size 1: the
-fieldsplit IS carries no block structure) does not resolve that anisotropy, and
-its Krylov count grows with the mesh. Replacing the tangent by an isotropic
+flow. Smoothed-aggregation AMG on the velocity block does not resolve that
+anisotropy, and its Krylov count grows with the mesh (the ladder tables above
+were measured before the velocity block got its vector structure, below).
+Replacing the tangent by an isotropic
 (Picard, or Picard plus the missing N-stiffness, or a larger δ for the
 preconditioner only) operator makes AMG happy but preconditions the soft modes
 badly: measured with an exact (LU) solve of such blocks, the outer iterations
@@ -508,14 +660,35 @@ sweeps, ILU/ASM smoothers, inner GMRES on the velocity block (fewer outer, more
 total work), Schur factorisation "full"/"lower"/"diag" (within ±10 % of "upper",
 "diag" 2.5 times the count), `selfp` Schur preconditioning.
 
-**What would bound the iterations.** AMG that sees the vector structure: a
-velocity IS in node-blocked order with block size 3 and the rigid-body modes as
-near null space (GAMG on the velocity block alone then grew from 21 to 36
-iterations for n = 4 → 10, instead of 26 → 67); that needs the fieldsplit IS to be
-built from the collapsed velocity space's (blocked) dof order in
-`NonlinearSolver`, which this change did not touch. Beyond that, a
-preconditioner aware of the flow-aligned anisotropy (semi-coarsening or line
-smoothers along the shear gradient).
+**The vector structure (this session's change).** The fieldsplit's velocity
+IS is now the collapsed velocity space's dofs in node-blocked order (block
+size 3; PCFIELDSPLIT needs sorted ISs, and the mixed dofmap numbers a node's
+three components consecutively, so the sorted IS is blocked), and the six
+rigid-body modes, built from the velocity dof coordinates, are composed on it as
+"nearnullspace", which PCFIELDSPLIT attaches to the velocity sub-matrix on every
+rebuild (PETSc 3.18 here; the same query exists in later PETSc).
+`granular_fem.fem.solver.iterative_setup` builds all of it, for steady and
+transient problems alike (periodic sides: the ISs and modes in the reduced
+numbering, P_r = Pᵀ P P). The consistent tangent stays the velocity block.
+With the rotations in the near null space, SOR on the AMG levels breaks down:
+an aggregate of one Dirichlet node (its row decoupled, so a singleton in the
+graph) cannot carry six modes on three dofs, its coarse rows are zero, and
+SOR's inode block inverse hits a zero pivot (PC failed, tables above);
+Jacobi takes 1 on a zero diagonal, so the levels use Chebyshev/Jacobi, with
+4 sweeps and a graph threshold of 0.02, the variant with the fewest iterations
+and the slowest growth among those that work with the rigid modes (table of
+velocity-block variants).
+
+**What still makes the count grow.** The soft direction of the tangent
+(stiffness κ ≈ 0.1 along N, κ = δ²/|D|² ≈ 0 for a rate-independent law) is a
+property of the operator, not of the grid: AMG's aggregates follow the strong
+couplings but the near null space does not contain the soft shear profiles.
+Still to try (not done here): a Schur complement that sees the tangent
+(`selfp` was tried before; an approximate commutator such as PETSc's LSC),
+PCPATCH vertex-star (Vanka-type) smoothing on the velocity levels (PETSc has
+PCPATCH since 3.10, but it needs the PCPATCH callbacks or a DM, which dolfinx
+does not set), and hypre BoomerAMG, whose count grew least in the table of
+velocity-block variants but whose set-up cost and memory are higher.
 """
 
 
@@ -531,6 +704,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-ladder", action="store_true")
     ap.add_argument("--delta-study", action="store_true")
     ap.add_argument("--options-study", action="store_true")
+    ap.add_argument("--linear-study", action="store_true", help="first-step Krylov its per AMG variant")
+    ap.add_argument("--krylov-json", type=Path, default=None, help="bench_krylov.py's JSON: its box ladder")
     ap.add_argument("--study-n", type=int, nargs="+", default=[4, 7, 11])
     ap.add_argument("--variants", nargs="+", default=None, help="options study: names containing these")
     ap.add_argument("--merge", action="store_true", help="keep the other studies of an existing JSON")
@@ -546,7 +721,8 @@ def main(argv=None) -> int:
     if args.worker:
         from mpi4py import MPI
 
-        rec = run_case(json.loads(args.worker))
+        spec = json.loads(args.worker)
+        rec = run_linear(spec) if spec.get("study") == "linear" else run_case(spec)
         if MPI.COMM_WORLD.rank == 0:
             print("RESULT " + json.dumps(rec, default=float), flush=True)
         return 0
@@ -576,7 +752,16 @@ def main(argv=None) -> int:
             rows = [r for r in data.get("options", []) if (r["variant"], r["n"]) not in new] + rows
             rows.sort(key=lambda r: (list(VARIANTS).index(r["variant"]), r["n"]))
         data["options"] = rows
-    studies = ("ladder", "delta", "options")
+    if args.linear_study:
+        rows = []
+        for n in args.study_n:
+            rec = launch({"study": "linear", "solver": "iterative", "n": n}, args.ranks, timeout=3600)
+            rows += rec if isinstance(rec, list) else [rec]
+            say(json.dumps(rows[-1]))
+        data["linear"] = rows
+    if args.krylov_json:
+        data["krylov"] = json.loads(args.krylov_json.read_text())["data"]["box"]
+    studies = ("ladder", "delta", "options", "krylov")
     loads = [r["loadavg_1min"] for k in studies for r in data.get(k, []) if "loadavg_1min" in r]
     data["load_range"] = f"{min(loads):.1f}-{max(loads):.1f}" if loads else "n/a"
     args.out.parent.mkdir(parents=True, exist_ok=True)
