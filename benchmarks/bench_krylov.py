@@ -233,42 +233,40 @@ def _target(name: str, rows: list[dict], size_key, asked: str, quick: bool = Fal
     }
 
 
+def _say(case: str, r: dict) -> None:
+    keys = ("n", "ny", "nx", "dofs", "status", "newton", "krylov_per_newton", "solve_s", "loadavg_1min")
+    print(case, json.dumps({k: r[k] for k in keys if k in r}), flush=True)
+
+
 def run(
-    quick: bool = False, ranks: int = 1, box_ns=None, channel_meshes=None, timeout: float = 7200.0
+    quick: bool = False,
+    ranks: int = 1,
+    box_ns=None,
+    channel_meshes=None,
+    timeout: float = 7200.0,
+    partial: Path | None = None,
 ) -> dict:
-    """Both ladders; the run_all section (markdown, data, targets)."""
+    """Both ladders; the run_all section (markdown, data, targets), written to ``partial`` after each rung."""
     box_ns = (() if quick else BOX_LADDER) if box_ns is None else box_ns
-    channel_meshes = (
-        (CHANNEL_LADDER[:1] if quick else CHANNEL_LADDER) if channel_meshes is None else channel_meshes
-    )
+    if channel_meshes is None:
+        channel_meshes = CHANNEL_LADDER[:1] if quick else CHANNEL_LADDER
     load0 = load_average()
     box, channel = [], []
+    res = _section(quick, ranks, box, channel, load0)
     for ny, nx in channel_meshes:
         channel.append(channel_rung(ny, nx, ranks, timeout))
-        print(
-            "channel",
-            json.dumps(
-                {
-                    k: channel[-1].get(k)
-                    for k in ("ny", "nx", "dofs", "status", "krylov_per_newton", "solve_s", "loadavg_1min")
-                }
-            ),
-            flush=True,
-        )
+        _say("channel", channel[-1])
+        res = _section(quick, ranks, box, channel, load0, partial)
     for n in box_ns:
         box.append(box_rung(n, ranks, timeout))
-        print(
-            "box",
-            json.dumps(
-                {
-                    k: box[-1].get(k)
-                    for k in ("n", "dofs", "status", "krylov_per_newton", "total_s", "loadavg_1min")
-                }
-            ),
-            flush=True,
-        )
+        _say("box", box[-1])
+        res = _section(quick, ranks, box, channel, load0, partial)
+    return res
+
+
+def _section(quick, ranks, box, channel, load0, partial: Path | None = None) -> dict:
     data = {"ranks": ranks, "box": box, "channel": channel, "load_before_after": [load0, load_average()]}
-    return {
+    res = {
         "name": "bench_krylov",
         "markdown": markdown(data),
         "data": data,
@@ -278,6 +276,10 @@ def run(
         ],
         "figures": [],
     }
+    if partial is not None:
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        partial.write_text(json.dumps(res, indent=1, default=float))
+    return res
 
 
 #: assumptions of the cluster projection (stated in the section)
@@ -424,9 +426,7 @@ def main(argv=None) -> int:
             print("RESULT " + json.dumps(rec, default=float), flush=True)
         return 0
     meshes = None if args.channel is None else [(ny, max(ny // 8, 1)) for ny in args.channel]
-    res = run(args.quick, args.ranks, args.box, meshes)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(res, indent=1, default=float))
+    res = run(args.quick, args.ranks, args.box, meshes, partial=args.out)
     print(res["markdown"])
     for t in res["targets"]:
         print(t)
