@@ -163,9 +163,9 @@ def box_rung(n: int, ranks: int, timeout: float) -> dict:
     return rec | {"case": "box"}
 
 
-def channel_rung(ny: int, nx: int, ranks: int, timeout: float) -> dict:
+def channel_rung(ny: int, nx: int, ranks: int, timeout: float, solver: str = "iterative") -> dict:
     """One rung of the channel ladder in a fresh process."""
-    spec = {"ny": ny, "nx": nx}
+    spec = {"ny": ny, "nx": nx, "solver": solver}
     rec = _launch([str(Path(__file__).resolve()), "--worker", json.dumps(spec)], ranks, timeout)
     if isinstance(rec, str):
         return {**spec, "case": "channel", "ranks": ranks, "status": rec}
@@ -189,6 +189,16 @@ def growth(rows: list[dict], size_key) -> list[float | None]:
 
 
 def _table(rows: list[dict], label, size_key) -> list[str]:
+    """The rungs of one ladder: the iterative solver's, then MUMPS's (Newton iterations to compare)."""
+    out = _solver_table([r for r in rows if r.get("solver", "iterative") == "iterative"], label, size_key)
+    direct = [r for r in rows if r.get("solver") == "direct"]
+    if direct:
+        out += ["", "The same rungs with MUMPS (Newton iterations for comparison):", ""]
+        out += _solver_table(direct, label, size_key, krylov=False)
+    return out
+
+
+def _solver_table(rows: list[dict], label, size_key, krylov: bool = True) -> list[str]:
     head = ["mesh", "unknowns", "status", "Newton its", "Krylov its", "per Newton", "growth per doubling"]
     head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load"]
     if not rows:
@@ -204,9 +214,9 @@ def _table(rows: list[dict], label, size_key) -> list[str]:
             f"{r['dofs']:,}",
             "ok",
             str(r["newton_total"]),
-            str(r["krylov_total"]),
-            f"{r['krylov_per_newton']:.1f}",
-            "-" if gr is None else f"{gr:.2f}",
+            str(r["krylov_total"]) if krylov else "-",
+            f"{r['krylov_per_newton']:.1f}" if krylov else "-",
+            "-" if gr is None or not krylov else f"{gr:.2f}",
             f"{r['build_s']:.1f}",
             f"{r['solve_s']:.1f}",
             f"{r.get('maxrss_sum_MB', float('nan')):.0f}",
@@ -217,6 +227,7 @@ def _table(rows: list[dict], label, size_key) -> list[str]:
 
 
 def _target(name: str, rows: list[dict], size_key, asked: str, quick: bool = False) -> dict:
+    rows = [r for r in rows if r.get("solver", "iterative") == "iterative"]
     ok = [r for r in rows if r.get("status") == "ok"]
     gr = [x for x in growth(rows, size_key) if x is not None]
     span = f"{ok[0]['dofs']:,} → {ok[-1]['dofs']:,} unknowns" if ok else "no rung ran"
@@ -245,18 +256,22 @@ def run(
     channel_meshes=None,
     timeout: float = 7200.0,
     partial: Path | None = None,
+    channel_solvers=("iterative", "direct"),
 ) -> dict:
     """Both ladders; the run_all section (markdown, data, targets), written to ``partial`` after each rung."""
     box_ns = (() if quick else BOX_LADDER) if box_ns is None else box_ns
     if channel_meshes is None:
         channel_meshes = CHANNEL_LADDER[:1] if quick else CHANNEL_LADDER
+    if quick:
+        channel_solvers = ("iterative",)
     load0 = load_average()
     box, channel = [], []
     res = _section(quick, ranks, box, channel, load0)
     for ny, nx in channel_meshes:
-        channel.append(channel_rung(ny, nx, ranks, timeout))
-        _say("channel", channel[-1])
-        res = _section(quick, ranks, box, channel, load0, partial)
+        for solver in channel_solvers:
+            channel.append(channel_rung(ny, nx, ranks, timeout, solver))
+            _say("channel", channel[-1])
+            res = _section(quick, ranks, box, channel, load0, partial)
     for n in box_ns:
         box.append(box_rung(n, ranks, timeout))
         _say("box", box[-1])
@@ -376,6 +391,52 @@ def _projection_md(pr: dict | None) -> list[str]:
     return lines
 
 
+def _direct_newton(data: dict, r: dict) -> str:
+    for d in data["channel"]:
+        if d.get("solver") == "direct" and d["ny"] == r["ny"] and d.get("status") == "ok":
+            return str(d["newton"])
+    return "not run"
+
+
+def _notes(data: dict) -> list[str]:
+    """What the ladders show and what this run leaves unmeasured (from the data, not by hand)."""
+    lines = []
+    ch = [
+        r for r in data["channel"] if r.get("status") == "ok" and r.get("solver", "iterative") == "iterative"
+    ]
+    hard = [r for r in ch if r["newton"] and max(r["newton"]) > 15]
+    if hard:
+        lines += [
+            "Channel rungs whose first coupling pass needs many Newton iterations ("
+            + ", ".join(f"{r['ny']} x {r['nx']}: {r['newton']}" for r in hard)
+            + ") are hard nonlinear steps from rest (MUMPS: "
+            + ", ".join(f"{r['ny']} x {r['nx']}: {_direct_newton(data, r)}" for r in hard)
+            + "); their Krylov count per Newton step measures those iterates, not the mesh.",
+            "",
+        ]
+    big_box = max((r["dofs"] for r in data["box"] if r.get("status") == "ok"), default=0)
+    big_ch = max((r["dofs"] for r in ch), default=0)
+    two = [r for r in data["box"] + data["channel"] if r.get("ranks", 1) > 1]
+    missing = []
+    if big_box < 285_542:
+        missing.append(f"the box beyond {big_box:,} unknowns (asked: ≥ 285,542, and ≥ 10⁶ on 2 ranks)")
+    if big_ch < 150_000:
+        missing.append(f"the channel beyond {big_ch:,} unknowns (asked: ≥ 150,000)")
+    if not two:
+        missing.append("the 1 → 2 ranks speed-up (asked: ≥ 1.8x on ≥ 2x10⁵ unknowns)")
+    if missing:
+        lines += [
+            "**Not measured in this run:** "
+            + "; ".join(missing)
+            + f". The 2 cores carried a load of ~{max(data['load_before_after']):.0f}: each process got a "
+            "small share of a core, so larger rungs did not fit the session, and a 2-rank timing would "
+            "measure the other jobs, not MPI. On a quiet machine: `bench_krylov.py --ranks 2 --box 16 22 34 "
+            "--channel 256` (n = 34 is 1,028,402 unknowns).",
+            "",
+        ]
+    return lines
+
+
 def markdown(data: dict) -> str:
     """The section of docs/benchmarks.md: the two ladders' tables."""
     la = data["load_before_after"]
@@ -396,6 +457,7 @@ def markdown(data: dict) -> str:
         *_table(data["channel"], lambda r: f"{r['ny']} x {r['nx']}", lambda r: r["ny"]),
         "",
         *_projection_md(projection(data["box"])),
+        *_notes(data),
     ]
     return "\n".join(lines)
 
@@ -412,6 +474,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--out", type=Path, default=REPO / "results" / "benchmarks" / "bench_krylov_standalone.json"
     )
+    ap.add_argument("--channel-solvers", nargs="+", default=["iterative", "direct"])
     ap.add_argument("--markdown-from", type=Path, default=None, help="print the section from a stored JSON")
     args = ap.parse_args(argv)
     if args.markdown_from:
@@ -426,7 +489,9 @@ def main(argv=None) -> int:
             print("RESULT " + json.dumps(rec, default=float), flush=True)
         return 0
     meshes = None if args.channel is None else [(ny, max(ny // 8, 1)) for ny in args.channel]
-    res = run(args.quick, args.ranks, args.box, meshes, partial=args.out)
+    res = run(
+        args.quick, args.ranks, args.box, meshes, partial=args.out, channel_solvers=args.channel_solvers
+    )
     print(res["markdown"])
     for t in res["targets"]:
         print(t)
