@@ -296,6 +296,8 @@ def run_linear(spec: dict) -> list[dict]:
     u_split = problem.solver.split_is["u"]
     rows = []
     for k, (name, (extra, modes)) in enumerate(LINEAR_VARIANTS.items()):
+        if spec.get("variants") and not any(v in name for v in spec["variants"]):
+            continue
         prefix = f"linear_{k}_"
         opts = PETSc.Options()
         merged = dict(ITERATIVE_OPTIONS) | extra
@@ -755,7 +757,8 @@ def main(argv=None) -> int:
     if args.linear_study:
         rows = []
         for n in args.study_n:
-            rec = launch({"study": "linear", "solver": "iterative", "n": n}, args.ranks, timeout=3600)
+            spec = {"study": "linear", "solver": "iterative", "n": n, "variants": args.variants}
+            rec = launch(spec, args.ranks, timeout=7200)
             rows += rec if isinstance(rec, list) else [rec]
             say(json.dumps(rows[-1]))
         data["linear"] = rows
