@@ -202,7 +202,7 @@ def _solver_table(rows: list[dict], label, size_key, krylov: bool = True) -> lis
     head = ["mesh", "unknowns", "status", "Newton its", "Krylov its", "per Newton", "growth per doubling"]
     head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load"]
     if not rows:
-        return ["(not run: the quick run has one channel rung only)"]
+        return ["(no rung in this run)"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r, gr in zip(rows, growth(rows, size_key), strict=True):
         if r.get("status") != "ok":
