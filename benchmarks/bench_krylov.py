@@ -226,7 +226,7 @@ def _solver_table(rows: list[dict], label, size_key, krylov: bool = True) -> lis
     return out
 
 
-def _target(name: str, rows: list[dict], size_key, asked: str, quick: bool = False) -> dict:
+def _target(name: str, rows: list[dict], size_key, asked: str, min_dofs: int, quick: bool = False) -> dict:
     rows = [r for r in rows if r.get("solver", "iterative") == "iterative"]
     ok = [r for r in rows if r.get("status") == "ok"]
     gr = [x for x in growth(rows, size_key) if x is not None]
@@ -239,7 +239,11 @@ def _target(name: str, rows: list[dict], size_key, asked: str, quick: bool = Fal
         "target": f"{name}: Krylov its per Newton grow ≤ {GROWTH_TARGET}x per doubling",
         "asked": asked,
         "measured": measured,
-        "met": None if quick else bool(ok and worst is not None and worst <= GROWTH_TARGET and not failed),
+        "met": None
+        if quick
+        else bool(
+            ok and worst is not None and worst <= GROWTH_TARGET and not failed and ok[-1]["dofs"] >= min_dofs
+        ),
         "note": "quick run: one rung, no growth measured" if quick else note,
     }
 
@@ -286,8 +290,8 @@ def _section(quick, ranks, box, channel, load0, partial: Path | None = None) -> 
         "markdown": markdown(data),
         "data": data,
         "targets": [
-            _target("3-D box", box, lambda r: r["n"], "2,312 → ≥ 285,542 unknowns", quick),
-            _target("2-D channel", channel, lambda r: r["ny"], "669 → ≥ 150,000 unknowns", quick),
+            _target("3-D box", box, lambda r: r["n"], "2,312 → ≥ 285,542 unknowns", 285_542, quick),
+            _target("2-D channel", channel, lambda r: r["ny"], "669 → ≥ 150,000 unknowns", 150_000, quick),
         ],
         "figures": [],
     }
@@ -412,6 +416,17 @@ def _notes(data: dict) -> list[str]:
             + ") are hard nonlinear steps from rest (MUMPS: "
             + ", ".join(f"{r['ny']} x {r['nx']}: {_direct_newton(data, r)}" for r in hard)
             + "); their Krylov count per Newton step measures those iterates, not the mesh.",
+            "",
+        ]
+    gr = [x for x in growth(ch, lambda r: r["ny"]) if x is not None]
+    if gr and max(gr) > GROWTH_TARGET:
+        lines += [
+            "The channel's count is not bounded. Its law has a constant μ (rate-independent), so the "
+            "tangent has no stiffness along N = D/|D|_δ (δ²/|D|² only): the soft shear modes are held by "
+            "the inertia ρ/Δt alone, which at fixed Δt falls against the viscous stiffness like h². That "
+            "near-singular, flow-aligned operator is what GAMG with the rigid-body modes does not capture "
+            "(the likely cause, not isolated by a measurement here; the 3-D box's rate-dependent μ(I) keeps "
+            "κ = I μ'/μ ≈ 0.1 along N, and its count is bounded).",
             "",
         ]
     big_box = max((r["dofs"] for r in data["box"] if r.get("status") == "ok"), default=0)
