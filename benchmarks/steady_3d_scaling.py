@@ -687,8 +687,8 @@ property of the operator, not of the grid: AMG's aggregates follow the strong
 couplings but the near null space does not contain the soft shear profiles.
 Still to try (not done here): a Schur complement that sees the tangent
 (`selfp` was tried before; an approximate commutator such as PETSc's LSC),
-PCPATCH vertex-star (Vanka-type) smoothing on the velocity levels (PETSc has
-PCPATCH since 3.10, but it needs the PCPATCH callbacks or a DM, which dolfinx
+PCPATCH vertex-star (Vanka-type) smoothing on the velocity levels (PETSc 3.18 here has
+PCPATCH, but it needs its discretisation callbacks or a DM, which dolfinx
 does not set), and hypre BoomerAMG, whose count grew least in the table of
 velocity-block variants but whose set-up cost and memory are higher.
 """
