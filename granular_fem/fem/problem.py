@@ -41,7 +41,7 @@ from .checks import check_problem
 from .domain import Domain
 from .fabric_field import FabricField
 from .periodic import PeriodicConstraint
-from .solver import ITERATIVE_OPTIONS, NonlinearSolver
+from .solver import NonlinearSolver, iterative_setup
 
 __all__ = ["FlowProblem", "LinearSolver", "SolverOptions", "collapsed"]
 
@@ -113,15 +113,6 @@ def collapsed(w: fem.Function, i: int, name: str) -> fem.Function:
     f.x.array[:] = w.x.array[vmap]
     f.name = name
     return f
-
-
-def _owned_global_dofs(W, sub_index: int) -> np.ndarray:
-    """Global indices of the owned dofs of sub-space ``sub_index`` of a mixed space."""
-    _, local = C.collapse(W.sub(sub_index))
-    local = np.asarray(local, dtype=np.int64)
-    im, bs = W.dofmap.index_map, W.dofmap.index_map_bs
-    owned = local[local < im.size_local * bs]
-    return np.sort(owned + im.local_range[0] * bs).astype(np.int32)
 
 
 class FlowProblem:
@@ -205,7 +196,7 @@ class FlowProblem:
             self.constraint = PeriodicConstraint(
                 domain, self.W, slave, master, shift, self.boundary.dirichlet
             )
-        self.solver = self._create_solver(v, p, q)
+        self.solver = self._create_solver()
         self._integral_cache: dict[tuple, tuple] = {}
 
     # -- hooks for the subclasses ----------------------------------------------
@@ -235,42 +226,27 @@ class FlowProblem:
             terms["traction"] = -self.boundary.traction
         return terms
 
-    def _preconditioner(self, v, p, q):
-        """The iterative solver's preconditioning form and its velocity/pressure index sets.
+    def _create_solver(self) -> NonlinearSolver:
+        """SNES on F with the options of ``options.linear_solver`` (the same for every problem kind).
 
-        The Jacobian itself (its velocity block is the consistent tangent, which
-        is rank-deficient along N for a rate-independent law, so a Picard viscous
-        operator preconditions it poorly) minus the scaled pressure mass: the
-        Schur complement -B A⁻¹ Bᵀ ≈ -M_p/η_eff is negative, and the matching sign
-        keeps the preconditioned spectrum on one side of 0
-        (docs/steady_3d_scaling.md); η_eff = c p μ_s φ / (2 |D|_δ).
+        "iterative": :func:`~granular_fem.fem.solver.iterative_setup` (FGMRES, a
+        Schur-complement fieldsplit, GAMG on the node-blocked velocity with the
+        rigid-body modes as near null space), for steady and transient alike.
         """
-        law = self.law
-        _, dp = ufl.TrialFunctions(self.W)
-        Dv = ufl.sym(ufl.grad(v))
-        Dd = ufl.sqrt(ufl.inner(Dv, Dv) + self.delta**2)
-        eta_eff = law.c * forms.positive_pressure(p, self.p_min) * law.friction.mu_s * law.phi / (2 * Dd)
-        P = ufl.derivative(self.F, self.w) - (1.0 / eta_eff) * dp * q * self.dx
-        split = {"u": _owned_global_dofs(self.W, 0), "p": _owned_global_dofs(self.W, 1)}
-        return P, split
-
-    def _create_solver(self, v, p, q) -> NonlinearSolver:
-        """SNES on F with the options of ``options.linear_solver`` (the same for every problem kind)."""
         options = self.options
-        solver_opts = dict(ITERATIVE_OPTIONS) if options.linear_solver == "iterative" else {}
-        solver_opts.update(options.petsc_options or {})
-        P, split = (None, None)
+        setup = None
         if options.linear_solver == "iterative":
-            P, split = self._preconditioner(v, p, q)
+            setup = iterative_setup(self.W, self.F, self.w, self.delta, self.p_min, self.law, self.dx)
+        solver_opts = dict(setup.petsc_options) if setup is not None else {}
+        solver_opts.update(options.petsc_options or {})
         return NonlinearSolver(
             self.F,
             self.w,
             self.boundary.dirichlet,
-            P=P,
             prefix=options.prefix,
             options=solver_opts,
-            fieldsplit=split,
             constraint=self.constraint,
+            iterative=setup,
         )
 
     # -- initial state -----------------------------------------------------------
