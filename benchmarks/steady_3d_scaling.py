@@ -128,9 +128,9 @@ def _law(delta: float):
 
 def _swap_schur_sign(problem, options: dict) -> None:
     """Rebuild the problem's solver with +M_p/η_eff in the preconditioner (the old sign), for comparison."""
-    import ufl
-
     import dataclasses
+
+    import ufl
 
     from granular_fem.fem import forms
     from granular_fem.fem.solver import NonlinearSolver, iterative_setup
