@@ -164,6 +164,7 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
     twin.w.x.scatter_forward()
     for dst in (twin.w_n, twin.w_nm1):
         dst.x.array[:] = twin.w.x.array
+    assert twin.fabric is not None and steady.fabric is not None  # the march is for problems with fabric
     twin.fabric.set(steady.fabric.values())
 
     _, vmap = C.collapse(twin.W.sub(0))
@@ -171,6 +172,7 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
     n_owned = twin.W.dofmap.index_map.size_local * twin.W.dofmap.index_map_bs
     vmap = vmap[vmap < n_owned]
     n_fab = twin.fabric.num_owned
+    fabric = twin.fabric
 
     out = PseudoTimeResult()
     strain_step, r_prev, rising = settings.first_strain_step, None, 0
@@ -178,7 +180,7 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
         for k in range(1, settings.max_steps + 1):
             rate = max(_rate_scale(twin), float(steady.law.delta))
             v_old = twin.w.x.array[vmap].copy()
-            A_old = twin.fabric.values()[:n_fab].copy()
+            A_old = fabric.values()[:n_fab].copy()
             try:
                 info = twin.step(strain_step / rate)
             except TransientError as exc:
@@ -188,7 +190,7 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
             taken = info.dt * rate
             v_new = twin.w.x.array[vmap]
             dv = _norm2(v_new - v_old, comm) / (taken * max(_norm2(v_new, comm), 1e-300))
-            dA = float(np.abs(twin.fabric.values()[:n_fab] - A_old).max(initial=0.0))
+            dA = float(np.abs(fabric.values()[:n_fab] - A_old).max(initial=0.0))
             dA = comm.allreduce(dA, op=MPI.MAX) / taken
             out.steps, out.strain = k, out.strain + taken
             out.velocity_change, out.fabric_change = dv, dA

@@ -227,7 +227,7 @@ def parse_petsc_options(words) -> dict[str, str]:
 
 def _near_nullspace(modes: np.ndarray, comm) -> PETSc.NullSpace:
     """An orthonormal PETSc near null space from the columns of ``modes`` (owned rows)."""
-    vecs = []
+    vecs: list[PETSc.Vec] = []
     for col in modes.T:
         vec = PETSc.Vec().createMPI((len(col), PETSc.DECIDE), comm=comm)
         vec.setArray(np.ascontiguousarray(col, dtype=PETSc.ScalarType))
@@ -572,7 +572,7 @@ class NonlinearSolver:
         infog = self._mumps_infog()
         if infog is None or infog[0] not in MUMPS_WORKSPACE_ERRORS:
             return None
-        old = int(float(self.options.get("mat_mumps_icntl_14", 20)))
+        old = int(float(str(self.options.get("mat_mumps_icntl_14", 20))))
         if old >= MUMPS_WORKSPACE_MAX:
             return None
         self.options["mat_mumps_icntl_14"] = min(2 * max(old, 20), MUMPS_WORKSPACE_MAX)

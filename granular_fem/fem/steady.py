@@ -138,7 +138,7 @@ class SteadyFlow(FlowProblem):
         self.w.x.array[:] = backup
         self.w.x.scatter_forward()
         delta = self.options.continuation_start or 1e4 * target
-        path = []
+        path: list[float] = []
         while True:
             self.delta.value = delta
             try:
@@ -169,7 +169,7 @@ class SteadyFlow(FlowProblem):
             self._solve_pseudo_time(result)
         else:
             self._solve_local(result)
-        if self.has_fabric:
+        if self.fabric is not None:
             result.fabric = self.fabric.A.copy()
             result.fabric.name = "fabric"
         result.velocity, result.pressure = collapsed(self.w, 0, "velocity"), collapsed(self.w, 1, "pressure")
@@ -190,15 +190,17 @@ class SteadyFlow(FlowProblem):
     def _solve_local(self, result: SteadyResult) -> None:
         """The local-equilibrium fixed point A = A_ss(L), stopped early where it diverges."""
         comm = self.domain.comm
+        fabric, model = self.fabric, self.fabric_model
+        assert fabric is not None and model is not None  # called only for problems with fabric
         changes: list[float] = []
         for it in range(1, self.options.fabric_max_it + 1):
             self._solve_momentum(result)
-            A_old = self.fabric.values()
-            A_new = self.fabric_model.steady(self.fabric.velocity_gradient())
-            n_own = self.fabric.num_owned
+            A_old = fabric.values()
+            A_new = np.asarray(model.steady(fabric.velocity_gradient()))
+            n_own = fabric.num_owned
             change = float(np.max(np.abs(A_new - A_old)[:n_own], initial=0.0))
             change = comm.allreduce(change, op=MPI.MAX)
-            self.fabric.set(A_new)
+            fabric.set(A_new)
             changes.append(change)
             result.fabric_iterations, result.fabric_change = it, change
             if change < self.options.fabric_tol:
