@@ -72,7 +72,7 @@ out = pathlib.Path(args.out)
 # breakdown); the case r_g = 0.5 "unit" is repeated on a mesh twice as fine,
 # and the linear starts are compared with the independent 1-D reference.
 ny, dt = (8, 0.1) if quick else (16, 0.05)
-forward, after = (3.0, 1.0) if quick else (25.0, 5.0)
+forward, after = (3.0, 1.0) if quick else (12.0, 4.0)
 cases = [(0.0, "unit")] + [(r, w) for r in (0.2, 0.5) for w in ("unit", "rate")]
 refined = [] if quick else [(0.5, "unit")]
 
@@ -98,11 +98,18 @@ def run_case(r_g: float, weight: str, start: str, ny: int) -> dict:
     )
     s = summarise(run) | {"wall_time_s": time.perf_counter() - t0, "ny": ny, "dt": dt}
     if start == "linear" and r_g > 0 and not quick:
-        s["reference_1d"] = reference_1d(cfg, forward)
+        s["reference_1d"] = reference_1d(cfg, 25.0)  # the 1-D reference is cheap: run it to its steady state
     runs.setdefault(start, {})[label] = run
     summary[label] = s
     if comm.rank == 0:
         print(f"{label:28s} {verdict(s):70s} {s['wall_time_s']:6.1f} s", flush=True)
+        ref = s.get("reference_1d")
+        if ref:
+            steady = "steady" if ref["steady_state"]["reached"] else "NOT steady"
+            print(
+                f"{'':28s} 1-D reference: {steady} T12/P {ref['wall_T12_over_P']:+.4f}",
+                f"by strain {ref['strain']:.0f}",
+            )
     return s
 
 
@@ -115,7 +122,12 @@ for start in ("linear", "rest"):
     for r_g, weight in refined:
         coarse = summary[f"r_g={r_g} {weight} {start}"]
         fine = run_case(r_g, weight, start, 2 * ny)
-        summary[f"r_g={r_g} {weight} {start}"]["mesh_check"] = mesh_check(coarse, fine, 2 * ny)
+        check = summary[f"r_g={r_g} {weight} {start}"]["mesh_check"] = mesh_check(coarse, fine, 2 * ny)
+        if comm.rank == 0:
+            print(
+                f"{'':28s} mesh check against ny={2 * ny}:",
+                "converged" if check["converged"] else "NOT converged",
+            )
 
 # %% outputs
 if comm.rank == 0:

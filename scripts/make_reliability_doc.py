@@ -85,11 +85,19 @@ def _truncate(ck: pathlib.Path) -> None:
     piece.write_bytes(piece.read_bytes()[:1000])
 
 
+_SIDES = ("bottom", "top", "left", "right")
+
+
+def _problem(conditions):
+    law = StressLaw.isotropic(ConstantFriction(0.4))
+    return SteadyFlow(rectangle(MPI.COMM_SELF, 1, 1, 2, 2), law, conditions)
+
+
 CASES = [
     ("r_g outside (-1, 1)", lambda: GrainShape(1.2)),
     ("r_g NaN", lambda: GrainShape(float("nan"))),
     ("φ < 0", lambda: StressLaw(ConstantFriction(0.4), phi=-1.0)),
-    ("η below the dissipation bound -1/2", lambda: StressLaw(ConstantFriction(0.4), eta=-0.8)),
+    ("η below the exact dissipation bound -3/4", lambda: StressLaw(ConstantFriction(0.4), eta=-0.8)),
     ("δ = 0", lambda: StressLaw(ConstantFriction(0.4), delta=0.0)),
     ("grain size negative", lambda: StressLaw(ConstantFriction(0.4), d_g=-1.0)),
     ("density infinite", lambda: StressLaw(ConstantFriction(0.4), rho_s=float("inf"))),
@@ -126,6 +134,28 @@ CASES = [
         ),
     ),
     ("boundary name the mesh lacks", lambda: rectangle(MPI.COMM_SELF, 1, 1, 1, 1).require(["inlet"])),
+    (
+        "no pressure datum (every wall velocity-prescribed)",
+        lambda: _problem([Velocity(b, (0.0, 0.0)) for b in _SIDES]),
+    ),
+    (
+        "two velocity conditions on one wall disagree",
+        lambda: _problem(
+            [Velocity("bottom", (0.0, 0.0)), Velocity("bottom", (1.0,), (0,)), NormalStress("top", 1.0)]
+        ),
+    ),
+    (
+        "NaN in a wall velocity",
+        lambda: _problem([Velocity("bottom", (float("nan"), 0.0)), NormalStress("top", 1.0)]),
+    ),
+    (
+        "velocity component out of range",
+        lambda: _problem([Velocity("bottom", (1.0,), components=(5,)), NormalStress("top", 1.0)]),
+    ),
+    (
+        "initial fabric with trace 2",
+        lambda: _channel().set_initial(fabric=[[1.0, 0.0], [0.0, 1.0]]),
+    ),
     ("steady state with the grains in tension", _tension),
     ("the thesis's rate weight from rest (ill-posed)", _ill_posed),
     ("no checkpoint at the path", lambda: _channel().load_checkpoint("no-such-checkpoint")),
