@@ -78,13 +78,12 @@ import math
 import numbers
 import warnings
 from dataclasses import dataclass
-from typing import Literal
-
 import numpy as np
 
 from .backend import NUMPY
 from .friction import FrictionLaw
 from .kinematics import inertial_number, regularised_norm, shear_rate, strain_rate
+from .options import NuWeight
 
 __all__ = [
     "StressLaw",
@@ -106,7 +105,6 @@ __all__ = [
 ]
 
 SQRT2 = math.sqrt(2.0)
-NuWeight = Literal["unit", "rate"]
 NU_WEIGHTS = ("unit", "rate")
 ETA_MIN: dict[int, float] = {2: -1.0, 3: -0.75}
 """The exact bound on η for ν = 0, per dimension: T:D ≥ 0 for every fabric and flow ⇔ η ≥ ETA_MIN[d]."""
@@ -167,7 +165,7 @@ class StressLaw:
     phi: float = 1.0
     eta: float = 0.0
     nu: float = 0.0
-    nu_weight: str = "unit"
+    nu_weight: NuWeight = "unit"
     gamma_dot_ref: float = 1.0
     delta: float = 1e-6
     d_g: float = 1.0
@@ -234,7 +232,7 @@ class StressLaw:
 
     @classmethod
     def thesis_2d(
-        cls, friction: FrictionLaw, phi: float, eta: float, nu_weight: str = "unit", **kw
+        cls, friction: FrictionLaw, phi: float, eta: float, nu_weight: NuWeight = "unit", **kw
     ) -> StressLaw:
         """The thesis's 2-D law (eq. 3.12): ν = η (eq. 3.11); φ in library units (φ_thesis/sqrt(2)).
 
@@ -395,8 +393,8 @@ def stress_over_pressure(law: StressLaw, L, A, p: float = 1.0) -> np.ndarray:
     """T/p on NumPy arrays (L, A of shape (..., d, d)); p enters through I = γ̇ d_g/sqrt(p/ρ_s)."""
     L = np.asarray(L, dtype=float)
     A = None if A is None else np.asarray(A, dtype=float)
-    p = np.asarray(p, dtype=float)
-    return cauchy_stress(law, L, A, p) / p[..., None, None]
+    p_arr = np.asarray(p, dtype=float)
+    return cauchy_stress(law, L, A, p_arr) / p_arr[..., None, None]
 
 
 # ----------------------------------------------------------------------------
@@ -404,7 +402,7 @@ def stress_over_pressure(law: StressLaw, L, A, p: float = 1.0) -> np.ndarray:
 # ----------------------------------------------------------------------------
 
 
-def _check_region_args(d: int, nu_weight: str) -> None:
+def _check_region_args(d: int, nu_weight: NuWeight) -> None:
     if d not in (2, 3):
         raise ValueError(f"dissipation region: d = {d!r}; use 2 or 3")
     if nu_weight not in NU_WEIGHTS:
