@@ -78,12 +78,14 @@ import math
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from .fabric import check_fabric, steady_fabric
 from .friction import ConstantFriction, FrictionLaw
+from .options import NuWeight
 from .shape import GrainShape
 from .stress import (
     NonDissipativeWarning,
@@ -96,6 +98,9 @@ from .stress import (
     is_dissipative,
 )
 from .validate import is_real
+
+Normalisation = Literal["T22", "p"]
+"""How the model stress is compared with the data (:func:`model_stress`)."""
 
 __all__ = [
     "DemState",
@@ -309,6 +314,7 @@ def load_dem_csv(path: str | Path) -> list[DemState]:
     for k, row in enumerate(reader):
         where = f"load_dem_csv({path.name}), data row {k + 1} (line {lines[reader.line_num - 1][0]})"
         if None in row:  # DictReader's key for the values beyond the header's columns
+            assert reader.fieldnames is not None  # a data row implies a header
             extra, n_cols = len(row[None]), len(reader.fieldnames)
             raise ValueError(f"{where}: {extra} more values than the {n_cols} columns of the header")
         dim = _cell(row, "dim")
@@ -318,6 +324,7 @@ def load_dem_csv(path: str | Path) -> list[DemState]:
         if r_g is None and Q is None:
             raise ValueError(f"{where}: give r_g or aspect_ratio")
         if r_g is None:
+            assert Q is not None  # one of r_g, Q is given (checked above)
             r_g = (Q - 1.0) / (Q + 1.0)
         elif Q is not None and abs((Q - 1.0) / (Q + 1.0) - r_g) > 1e-3:
             raise ValueError(
@@ -325,12 +332,12 @@ def load_dem_csv(path: str | Path) -> list[DemState]:
                 f"((Q-1)/(Q+1) = {(Q - 1) / (Q + 1):.4f})"
             )
         T = {n: _cell(row, n) for n in ("T11", "T12", "T22", "T33")}
-        se = {n: _cell(row, f"{n}_se") for n in _SE_KEYS}
+        se_cells = {n: _cell(row, f"{n}_se") for n in _SE_KEYS}
         for ratio, comp in (("mu", "T12"), ("N1_over_P", "T11"), ("N2_over_P", "T33")):
             v = _cell(row, f"{ratio}_se")
             if v is not None and T["T11"] is None and T["T12"] is None:
-                se[comp] = v
-        se = {n: v for n, v in se.items() if v is not None}
+                se_cells[comp] = v
+        se: dict[str, float] = {n: v for n, v in se_cells.items() if v is not None}
         if int(dim) != 3:
             se.pop("T33", None)
         if T["T11"] is None and T["T12"] is None:
@@ -341,6 +348,8 @@ def load_dem_csv(path: str | Path) -> list[DemState]:
         missing = [n for n in ("T11", "T12", "T22") if T[n] is None]
         if missing:
             raise ValueError(f"{where}: missing {missing}")
+        T11, T12, T22 = T["T11"], T["T12"], T["T22"]
+        assert T11 is not None and T12 is not None and T22 is not None  # none is missing (above)
         A = None
         if _cell(row, "A11") is not None:
             d = int(dim)
@@ -362,9 +371,9 @@ def load_dem_csv(path: str | Path) -> list[DemState]:
             state = DemState(
                 dim=int(dim),
                 r_g=float(r_g),
-                T11=T["T11"],
-                T12=T["T12"],
-                T22=T["T22"],
+                T11=T11,
+                T12=T12,
+                T22=T22,
                 T33=T["T33"] if int(dim) == 3 else None,
                 aspect_ratio=Q,
                 mu_p=_cell(row, "mu_p"),
@@ -401,7 +410,9 @@ def _state_fabric(state: DemState, L: np.ndarray, shape: GrainShape | None) -> n
     if state.A is not None:
         return np.array(state.A)
     s = shape if shape is not None else GrainShape(state.r_g)
-    return s.fabric_model().steady(L)
+    A = s.fabric_model().steady(L)
+    assert isinstance(A, np.ndarray)  # full_output=False
+    return A
 
 
 def model_stress(
@@ -409,7 +420,7 @@ def model_stress(
     state: DemState,
     gamma_dot: float = 1.0,
     shape: GrainShape | None = None,
-    normalisation: str = "T22",
+    normalisation: Normalisation = "T22",
 ) -> np.ndarray:
     """The law's steady simple-shear stress for a DEM state, normalised like the data.
 
@@ -435,7 +446,7 @@ def model_stress(
     return _law_stress(law, state, L, A, normalisation)
 
 
-def _check_normalisation(normalisation: str) -> None:
+def _check_normalisation(normalisation: Normalisation) -> None:
     if normalisation not in ("T22", "p"):
         raise ValueError(
             f"normalisation = {normalisation!r}; use 'T22' (model T22 = -1) or 'p' (model at p = |T22|)"
@@ -449,7 +460,7 @@ def _law_at_state(law: StressLaw, state: DemState) -> StressLaw:
 
 
 def _law_stress(
-    law: StressLaw, state: DemState, L: np.ndarray, A: np.ndarray, normalisation: str = "T22"
+    law: StressLaw, state: DemState, L: np.ndarray, A: np.ndarray, normalisation: Normalisation = "T22"
 ) -> np.ndarray:
     T = cauchy_stress(_law_at_state(law, state), L, A, 1.0)
     if normalisation == "p":
@@ -518,9 +529,9 @@ class FitResult:
     law: StressLaw
     fabric: np.ndarray
     weights: tuple[float, float, float]
-    nu_weight: str
+    nu_weight: NuWeight
     fit_nu: bool
-    normalisation: str
+    normalisation: Normalisation
     dissipative: bool
     success: bool
     message: str
@@ -547,7 +558,7 @@ class FitResult:
 def fit_parameters(
     rows: list[DemState],
     law_template: StressLaw | FrictionLaw | None = None,
-    nu_weight: str | None = None,
+    nu_weight: NuWeight | None = None,
     fit_nu: bool = False,
     weights: tuple[float, float, float] = (3.0, 1.0, 1.0),
     *,
@@ -555,7 +566,7 @@ def fit_parameters(
     gamma_dot: float = 1.0,
     shape: GrainShape | None = None,
     x0: tuple[float, ...] | None = None,
-    normalisation: str = "T22",
+    normalisation: Normalisation = "T22",
     use_se: bool | None = None,
     eta_bounds: tuple[float, float] | None = None,
     admissible: bool = False,
@@ -626,22 +637,22 @@ def fit_parameters(
     if min(a_w, b_w, k_w) < 0.0:
         raise ValueError(f"fit_parameters: weights {weights} must be >= 0")
 
-    fabrics, bases, data = [], [], []
+    fabrics, bases, data_rows = [], [], []
     for r in rows:
         L = _state_flow(r, gamma_dot)
         A = _state_fabric(r, L, shape)
         fabrics.append(A)
         bases.append(_basis(template, r, L, A))
-        data.append((r.T11, r.T12, np.nan if r.T33 is None else r.T33))
-    data = np.array(data)
+        data_rows.append((r.T11, r.T12, np.nan if r.T33 is None else r.T33))
+    data = np.array(data_rows)
     sw = np.sqrt([b_w, a_w, k_w])
-    sigma, have = [], 0
+    sigma_rows, have = [], 0
     for r in rows:
         comps = ("T11", "T12") + (("T33",) if r.dim == 3 and r.T33 is not None else ())
         got = [r.stderr(c) for c in comps]
         have += sum(g is not None for g in got)
-        sigma.append([np.nan if g is None else g for g in got] + [np.nan] * (3 - len(got)))
-    sigma = np.array(sigma)
+        sigma_rows.append([np.nan if g is None else g for g in got] + [np.nan] * (3 - len(got)))
+    sigma = np.array(sigma_rows)
     n_fitted = sum(2 + (r.dim == 3 and r.T33 is not None) for r in rows)
     if use_se is None:
         if 0 < have < n_fitted:
@@ -727,6 +738,7 @@ def fit_parameters(
         )
         if best is None or sol.cost < best.cost:
             best = sol
+    assert best is not None  # starts is never empty
     phi, eta, nu = params(best.x)
     nu_checked = nu if template.nu_weight == "unit" else 0.0  # what StressLaw checks
     law = _quiet_replace(
@@ -739,7 +751,7 @@ def fit_parameters(
         ),
     )
 
-    models, res, rel, diss = [], [], [], []
+    models, res_rows, rel, diss = [], [], [], []
     for r, A, (t11, t12, t33) in zip(rows, fabrics, data, strict=True):
         L = _state_flow(r, gamma_dot)
         T = _law_stress(law, r, L, A, normalisation)  # the full law, not the basis
@@ -747,10 +759,10 @@ def fit_parameters(
         models.append(T)
         m = np.array([T[0, 0], T[0, 1], T[2, 2] if r.dim == 3 else np.nan])
         e = np.array([t11, t12, t33])
-        res.append(m - e)
+        res_rows.append(m - e)
         with np.errstate(divide="ignore", invalid="ignore"):
             rel.append(np.abs(m - e) / np.abs(e))
-    res = np.array(res)
+    res = np.array(res_rows)
     cost = float(np.nansum(np.array([b_w, a_w, k_w]) * res**2))
     objective = float(np.nansum(np.array([b_w, a_w, k_w]) * (res / scale) ** 2))
     if not math.isclose(objective, 2.0 * best.cost, rel_tol=1e-8, abs_tol=1e-14):
@@ -947,6 +959,7 @@ def fit_mu_of_I(I, mu, mu_se=None, alpha: float | None = 0.4) -> MuIFit:
             )
             if best is None or sol.cost < best.cost:
                 best = sol
+        assert best is not None  # three starts
         x = best.x
         cov = np.linalg.pinv(best.jac.T @ best.jac)
     chi2 = float(np.sum(((x[0] + x[1] * I ** x[2] - mu) / sig) ** 2))
@@ -1040,12 +1053,14 @@ def fit_fabric_parameters(
     bad = [c for c in components if c not in _FABRIC_COMPONENTS]
     if bad:
         raise ValueError(f"fit_fabric_parameters: unknown components {bad}; use {list(_FABRIC_COMPONENTS)}")
+    measured: list[np.ndarray] = []
     for r in rows:
         if r.A is None or r.dim != 3:
             raise ValueError(
                 f"fit_fabric_parameters: the state at r_g = {r.r_g}, I = {r.I} has no measured 3-D fabric"
             )
-    data = np.array([[r.A[_FABRIC_COMPONENTS[c]] for c in components] for r in rows])
+        measured.append(r.A)
+    data = np.array([[A[_FABRIC_COMPONENTS[c]] for c in components] for A in measured])
     se = np.array([[np.nan if r.stderr(c) is None else r.stderr(c) for c in components] for r in rows])
     have = int(np.isfinite(se).sum())
     if use_se is None:
@@ -1086,6 +1101,7 @@ def fit_fabric_parameters(
         )
         if best is None or sol.cost < best.cost:
             best = sol
+    assert best is not None  # starts is never empty
     A, _ = model(best.x)
     chi2 = float(2.0 * best.cost)
     dof = data.size - 2

@@ -78,6 +78,7 @@ import math
 import numbers
 import warnings
 from dataclasses import dataclass
+
 import numpy as np
 
 from .backend import NUMPY
