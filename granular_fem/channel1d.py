@@ -99,6 +99,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from scipy import sparse
@@ -108,6 +109,7 @@ from .confinement import confining_pressure as wall_pressure
 from .confinement import unit_friction_law
 from .fabric import FabricModel
 from .friction import ConstantFriction, FrictionLaw
+from .options import NuWeight
 from .parameters import THESIS_ETA, THESIS_MU_S, THESIS_PHI, channel_parameters
 from .shape import GrainShape
 from .stress import (
@@ -136,6 +138,9 @@ __all__ = [
     "band_width",
 ]
 
+Start = Literal["linear", "rest"]
+ReversalMode = Literal["walls", "field"]
+Integrator = Literal["LSODA", "Radau", "BDF"]
 STARTS = ("linear", "rest")
 REVERSAL_MODES = ("walls", "field")
 INTEGRATORS = ("LSODA", "Radau", "BDF")
@@ -143,7 +148,7 @@ INTEGRATORS = ("LSODA", "Radau", "BDF")
 
 def thesis_channel_law(
     r_g: float,
-    nu_weight: str = "unit",
+    nu_weight: NuWeight = "unit",
     friction: FrictionLaw | None = None,
     **kw,
 ) -> tuple[StressLaw, GrainShape]:
@@ -218,13 +223,13 @@ class ChannelConfig:
     v_top: float = -1.0
     p_wall: float = 0.1
     rho: float = 1.0
-    start: str = "linear"
+    start: Start = "linear"
     A0: np.ndarray | None = field(default=None, compare=False)
     t_reversal: float | None = None
-    reversal_mode: str = "walls"
+    reversal_mode: ReversalMode = "walls"
     perturbation: float = 0.0
     n_output: int = 301
-    method: str = "LSODA"
+    method: Integrator = "LSODA"
     rtol: float = 1e-8
     atol: float = 1e-10
     max_step: float = math.inf
@@ -344,7 +349,7 @@ class _Semidiscrete:
         self.p_guess = np.full(self.N, cfg.p_wall)
         self.walls = (cfg.v_bottom, cfg.v_top)
         self.size = 3 * self.N - 1
-        self._pattern = None
+        self._pattern: tuple[np.ndarray, np.ndarray] | None = None
         self.nfev = 0
 
     def pack(self, v_inner: np.ndarray, a11: np.ndarray, a12: np.ndarray) -> np.ndarray:
@@ -574,6 +579,7 @@ def run_channel(cfg: ChannelConfig) -> ChannelResult:
     y_nodes = np.linspace(0.0, cfg.height, N + 1)
     y_cells = 0.5 * (y_nodes[1:] + y_nodes[:-1])
     model = _Semidiscrete(cfg)
+    jac_kw: dict[str, Any]
     if cfg.method == "LSODA":
         jac_kw = {"lband": model.BAND, "uband": model.BAND}
     else:
