@@ -149,6 +149,7 @@ class ShearReversal:
         if (self.reversal_strain is None) == (self.reversal_time is None):
             raise ValueError("ShearReversal: give exactly one of reversal_strain and reversal_time")
         v = self.reversal_strain if self.reversal_time is None else self.reversal_time
+        assert v is not None  # exactly one of the two is given (above)
         finite("ShearReversal", "reversal time/strain", v)
         if v <= 0.0:
             raise ValueError(f"ShearReversal: the reversal must come after t = 0 (got {v!r})")
@@ -158,6 +159,7 @@ class ShearReversal:
         """Reversal time (s)."""
         if self.reversal_time is not None:
             return float(self.reversal_time)
+        assert self.reversal_strain is not None  # exactly one is given (__post_init__)
         return float(self.reversal_strain) / abs(self.gamma_dot)
 
     def L(self, t: float) -> np.ndarray:
@@ -437,6 +439,7 @@ def run_homogeneous(config: HomogeneousConfig) -> HomogeneousResult:
                 "run_homogeneous: the pressure function returned a non-positive or non-finite value"
             )
     else:
+        assert config.pressure is not None  # no wall_pressure: pressure is given (__post_init__)
         p = np.full(nt, float(config.pressure))
     T = cauchy_stress(config.law, Ls, A_law, p)
     I = inertial_number_of(config.law, Ls, p)
