@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -72,6 +73,8 @@ __all__ = [
     "HOLDS",
 ]
 
+Hold = Literal["p", "T22"]
+"""What the plane-shear sensitivity holds fixed: the pressure or the normal stress -T22."""
 HOLDS = ("p", "T22")
 _FD = 1e-6  # relative step of the central differences (error ~1e-10 relative)
 _RATE_TOL = 1e-8  # |γ̇ τ_γ̇/τ12| below this: rate-independent (marginal)
@@ -181,12 +184,12 @@ def well_posed_window(
 # ---------------------------------------------------------------------------
 
 
-def _check_hold(hold: str) -> None:
+def _check_hold(hold: Hold) -> None:
     if hold not in HOLDS:
         raise ValueError(f"hold = {hold!r} is unknown; valid: {', '.join(map(repr, HOLDS))}")
 
 
-def _plane_shear_tau12(law: StressLaw, A, p, gamma_dot: float, d: int, hold: str):
+def _plane_shear_tau12(law: StressLaw, A, p, gamma_dot: float, d: int, hold: Hold):
     L = simple_shear_gradient(gamma_dot, d)
     if hold == "T22":
         p = confining_pressure(law, L, A, p)
@@ -226,7 +229,7 @@ class PlaneShearSensitivity:
     tau12: float
     dtau12_dgamma_dot: float
     relative: float
-    hold: str
+    hold: Hold
 
 
 def shear_rate_sensitivity(
@@ -236,7 +239,7 @@ def shear_rate_sensitivity(
     gamma_dot: float = 1.0,
     *,
     d: int | None = None,
-    hold: str = "p",
+    hold: Hold = "p",
 ) -> PlaneShearSensitivity:
     """∂τ12/∂γ̇ in simple shear at fixed fabric A; negative ⇒ ill-posed (``MODEL.md`` section 7).
 
@@ -482,7 +485,7 @@ def fabric_softening_modulus(
     p: float = 1.0,
     gamma_dot: float = 1.0,
     *,
-    hold: str = "p",
+    hold: Hold = "p",
 ) -> FabricSoftening:
     """Softening modulus H = dτ12/dγ along a homogeneous fabric path (``MODEL.md`` section 7).
 
@@ -527,6 +530,7 @@ def fabric_softening_modulus(
     if not softening:
         ok, reason = True, "tau12 does not fall along the fabric path (no fabric softening)"
     elif rate.relative > _RATE_TOL:
+        assert window is not None  # set above when softening
         bound = -float(H[k]) / rate.dtau12_dgamma_dot
         ok = True
         reason = (
@@ -535,6 +539,7 @@ def fabric_softening_modulus(
             "checked under mesh refinement"
         )
     else:
+        assert window is not None  # set above when softening
         bound = math.inf
         ok = False
         reason = (
