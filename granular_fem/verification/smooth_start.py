@@ -19,16 +19,20 @@ Finite-element code: dolfinx is imported when a function is called.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..parameters import THESIS_ETA, THESIS_PHI_LIBRARY
 
+if TYPE_CHECKING:
+    from ..fem.stepping import Scheme
+
 __all__ = ["smooth_start", "states_at"]
 
 
 def smooth_start(
-    scheme: str,
+    scheme: Scheme,
     dt: float,
     t_end: float,
     relaxed_from=None,
@@ -73,13 +77,14 @@ def smooth_start(
     if relaxed_from is not None:  # same mesh and spaces, so the same DOF layout
         for dst in (flow.w, flow.w_n, flow.w_nm1):
             dst.x.array[:] = relaxed_from.w.x.array
+        assert flow.fabric is not None  # r_g = 0.5 is not a sphere: the flow has a fabric
         flow.fabric.set(relaxed_from.fabric.values())
         flow.t = relaxed_from.t
     flow.run(callback=callback)
     return flow
 
 
-def states_at(scheme: str, dt: float, t_end: float, times: Iterable[float]) -> dict:
+def states_at(scheme: Scheme, dt: float, t_end: float, times: Iterable[float]) -> dict:
     """(velocity DOFs, fabric) of the smooth start at the given times, keyed by time.
 
     Raises:
