@@ -69,6 +69,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -76,6 +77,9 @@ from ..friction import ConstantFriction
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import integer, positive
+
+if TYPE_CHECKING:
+    from ..channel1d import ReversalMode, Start
 
 __all__ = [
     "FLUX_FORMS",
@@ -91,6 +95,7 @@ __all__ = [
 ]
 
 SQRT2 = math.sqrt(2.0)
+FluxForm = Literal["product", "conservative"]
 FLUX_FORMS = ("product", "conservative")
 STARTS = ("linear", "rest")
 
@@ -132,10 +137,10 @@ class FDConfig:
     v_top: float = -1.0
     p_wall: float = 0.1
     rho: float = 1.0
-    start: str = "linear"
+    start: Start = "linear"
     t_reversal: float | None = None
-    reversal_mode: str = "field"
-    flux_form: str = "product"
+    reversal_mode: ReversalMode = "field"
+    flux_form: FluxForm = "product"
     perturbation: float = 0.0
     record_every: int = 1
     check_every: int = 1
@@ -303,6 +308,7 @@ def run_thesis_fd(cfg: FDConfig) -> FDResult:
         The wall-stress history and the final state; ``stable`` says whether it blew up.
     """
     law, N, h, dt = cfg.law, cfg.n_intervals, cfg.h, cfg.dt
+    assert cfg.shape.lam is not None and cfg.shape.psi is not None  # GrainShape sets both
     lam, psi, rho = float(cfg.shape.lam), float(cfg.shape.psi), cfg.rho
     mu_of = law.friction.mu
     constant_mu = isinstance(law.friction, ConstantFriction)
@@ -455,6 +461,7 @@ def largest_stable_step(
                 lo = 0.5 * hi
             else:
                 hi = 0.5 * hi
+    assert lo is not None and hi is not None  # each branch above leaves both set
     while hi / lo > 1.0 + rel_tol:
         mid = math.sqrt(lo * hi)
         if stable(mid):
