@@ -56,7 +56,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -72,6 +72,13 @@ from ..calibration import (
 from ..friction import FrictionLaw, PowerLawFriction
 from ..shape import GrainShape
 from ..stress import ETA_MIN, StressLaw, eta_min_at_fabric, is_dissipative
+
+if TYPE_CHECKING:
+    from ..fem import SteadyResult
+    from ..fem.problem import LinearSolver
+
+FeStates = Literal["all", "one"]
+"""Which DEM states of each shape the scene solves in the FE box: all, or the median-I one."""
 
 __all__ = [
     "REAL_DEM",
@@ -161,8 +168,8 @@ class CalibrationBox:
     periodic: bool = True
     P_wall: float = 1.0
     d_g: float = 0.01
-    fe_states: str = "all"
-    linear_solver: str = "direct"
+    fe_states: FeStates = "all"
+    linear_solver: LinearSolver = "direct"
     constraint: Literal["admissible", "none"] = "admissible"
     probe_fixed_point: bool = True
     probe_iterations: int = 8
@@ -312,7 +319,7 @@ class CalibrationBoxResult:
     def summary(self) -> dict:
         """JSON-ready: per r_g φ, η, data and model stresses, T11 deficit, FE minus 0-D; the source."""
         fr = self.friction
-        out = {
+        out: dict[str, Any] = {
             "data_source": self.source,
             "friction": {"law": type(fr).__name__, **{k: float(v) for k, v in vars(fr).items()}},
             "friction_fitted_to_spheres": self.friction_fitted,
@@ -330,6 +337,11 @@ class CalibrationBoxResult:
         for r_g, s in self.shapes.items():
             rows = []
             for st, T in zip(s.states, s.model, strict=True):
+                if st.T33 is None:
+                    raise ValueError(
+                        f"CalibrationBoxResult.summary: the state at r_g = {st.r_g}, I = {st.I} has no T33; "
+                        "give T33 (or N2_over_P) for every 3-D state"
+                    )
                 data = {"T11": st.T11, "T12": st.T12, "T33": st.T33}
                 model = {"T11": T[0, 0], "T12": T[0, 1], "T33": T[2, 2]}
                 rel = {k: abs(model[k] - data[k]) / abs(data[k]) for k in data}
@@ -475,8 +487,17 @@ def calibrate(
     return friction, fitted, shapes
 
 
+def _inertial_number(state: DemState) -> float:
+    """The state's I; the box needs one (:func:`solve_box`)."""
+    if state.I is None:
+        raise ValueError(
+            f"CalibrationBox: the state at r_g = {state.r_g} has no inertial number; the box needs I > 0"
+        )
+    return state.I
+
+
 def _median_state(states: list[DemState]) -> DemState:
-    order = sorted(states, key=lambda s: s.I)
+    order = sorted(states, key=_inertial_number)
     return order[(len(order) - 1) // 2]
 
 
@@ -518,8 +539,10 @@ def solve_box(
     L = np.zeros((3, 3))
     L[0, 1] = gamma_w
     A0 = shape.fabric_model().steady(L)
+    assert isinstance(A0, np.ndarray)  # full_output=False
     if problem.fabric is not None:  # start from the 0-D fabric, not the isotropic one
         problem.fabric.set(np.broadcast_to(A0, (problem.fabric.num_nodes, 3, 3)))
+    result: SteadyResult | SimpleNamespace
     if problem.fabric is None:
         result = problem.solve()
         newton, fabric_its, fixed = list(result.newton_iterations), 0, None
@@ -806,7 +829,7 @@ def run_calibration_box(
             + ("" if s.identifiable else "  (spheres: φ(1 + 2η/3), η = 0)")
             + (
                 f"  [unconstrained: η = {s.unconstrained.eta:+.4f}, cost = {s.unconstrained.cost:.2e}]"
-                if s.identifiable and s.unconstrained is not s.fit
+                if s.identifiable and s.unconstrained is not None and s.unconstrained is not s.fit
                 else ""
             )
         )
@@ -861,7 +884,7 @@ def plot_calibration(result: CalibrationBoxResult, out_dir: str | Path) -> list[
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     r = np.array(sorted(result.shapes))
-    Is = sorted({st.I for s in result.shapes.values() for st in s.states})
+    Is = sorted({_inertial_number(st) for s in result.shapes.values() for st in s.states})
     colours = plt.cm.viridis(np.linspace(0.1, 0.85, len(Is)))
     tag = f"{result.source['kind']} data ({Path(result.source['file']).name})"
     paths = []
@@ -888,11 +911,14 @@ def plot_calibration(result: CalibrationBoxResult, out_dir: str | Path) -> list[
     fig, ax = plt.subplots(figsize=(6.2, 4.4))
     ax.plot(r, [result.shapes[x].law.phi for x in r], "o-", label="φ (library, = φ_thesis/√2)")
     ax.plot(r, [result.shapes[x].law.eta for x in r], "s-", label="η")
-    free = [x for x in r if result.shapes[x].identifiable and result.shapes[x].unconstrained is not None]
-    if free and any(result.shapes[x].unconstrained is not result.shapes[x].fit for x in free):
+    unconstrained = {
+        x: u for x in r if result.shapes[x].identifiable and (u := result.shapes[x].unconstrained) is not None
+    }
+    free = list(unconstrained)
+    if free and any(unconstrained[x] is not result.shapes[x].fit for x in free):
         ax.plot(
             free,
-            [result.shapes[x].unconstrained.eta for x in free],
+            [unconstrained[x].eta for x in free],
             "s--",
             mfc="none",
             label="η unconstrained",
