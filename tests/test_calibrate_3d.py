@@ -294,7 +294,10 @@ def test_the_scene_fits_inside_the_exact_bound_and_reports_the_free_fit():
         assert s.dissipative and s.fit.constrained
         if s.identifiable:
             assert s.law.eta >= -0.75 - 1e-12
-            assert s.fit.cost >= s.unconstrained.cost - 1e-12  # a constraint cannot lower the cost
+            # a constraint cannot lower the cost; two minimisations of this flat cost agree only to
+            # their own precision (where the bound is inactive they are one minimum: on the 0.11 lane's
+            # SciPy the free one stopped 1.1e-9 of the cost above it, parameters 3e-8 apart)
+            assert s.fit.cost >= s.unconstrained.cost * (1 - 1e-8)
             assert s.fit.at_bound == (r in below)
     free = cb.calibrate(replace(config, constraint="none"))[2]
     assert all(free[r].law.eta == shapes[r].unconstrained.eta for r in below)
