@@ -5,7 +5,9 @@ walls at rest, the lid sliding at 1 m/s under the confining stress P = 100 Pa
 (its normal velocity free: the pressure datum). With the default
 ICNTL(14) = 100 % MUMPS runs out of real workspace at the second Newton
 iteration (INFOG(1) = -9, INFOG(2) = 42710 entries missing): before, Newton
-failed with a bare DIVERGED_LINEAR_SOLVE; 200 % is enough.
+failed with a bare DIVERGED_LINEAR_SOLVE; 200 % is enough. Other MUMPS
+builds (the dolfinx 0.11 wheel's) estimate more workspace and solve the
+cavity at 100 %: there the two MUMPS tests are skipped, saying so.
 """
 
 from __future__ import annotations
@@ -34,15 +36,34 @@ def cavity(n: int = 8, **petsc):
     return SteadyFlow(dom, law, walls + lid, options=SolverOptions(petsc_options=petsc or None))
 
 
+def _needs_more_workspace() -> None:
+    """Skip unless this MUMPS build fails the cavity at ICNTL(14) = 100 % (the defect being tested)."""
+    from granular_fem.fem import solver
+
+    probe = cavity()
+    saved = solver.MUMPS_WORKSPACE_MAX
+    solver.MUMPS_WORKSPACE_MAX = 100  # no growth
+    try:
+        probe.solver.solve()
+    except solver.SolveError as exc:
+        if "INFOG(1) = -9" in str(exc):
+            return
+        raise
+    finally:
+        solver.MUMPS_WORKSPACE_MAX = saved
+    pytest.skip("this MUMPS build solves the cavity at ICNTL(14) = 100 %: no workspace error to recover from")
+
+
 def test_mumps_workspace_grows_and_the_solve_converges():
+    _needs_more_workspace()
     flow = cavity()
     with pytest.warns(RuntimeWarning, match=r"INFOG\(1\) = -9\): ICNTL\(14\) was raised from 100 to 200"):
         result = flow.solve()
-    assert result.delta_path == [1e-3]  # no continuation was needed
     assert flow.solver.options["mat_mumps_icntl_14"] == 200
-    # the same answer as a solve that starts with the larger workspace
+    # the same answer, by the same δ path, as a solve that starts with the larger workspace (on
+    # Debian 12 at the target δ at once; the 0.11 wheel's Newton needs the δ continuation for both)
     ref = cavity(mat_mumps_icntl_14=200)
-    ref.solve()
+    assert result.delta_path == ref.solve().delta_path
     assert np.allclose(flow.w.x.array, ref.w.x.array, rtol=1e-9, atol=1e-9 * np.abs(ref.w.x.array).max())
     # said once: a second solve (already at 200 %) is silent
     with warnings.catch_warnings():
@@ -53,6 +74,7 @@ def test_mumps_workspace_grows_and_the_solve_converges():
 def test_mumps_failure_names_infog_and_the_remedy(monkeypatch):
     from granular_fem.fem import solver
 
+    _needs_more_workspace()
     monkeypatch.setattr(solver, "MUMPS_WORKSPACE_MAX", 100)  # no growth: the failure must explain itself
     flow = cavity()
     with pytest.raises(solver.SolveError) as info:

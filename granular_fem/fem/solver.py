@@ -520,6 +520,18 @@ class NonlinearSolver:
                 break
             grown_from = grown if grown_from is None else grown_from
             self._restore(start)
+        if grown_from is not None and not self._workspace_warned:
+            # said whether or not the retried solve converges: the option has changed for good
+            self._workspace_warned = True
+            old, code = grown_from
+            new = self.options["mat_mumps_icntl_14"]
+            warnings.warn(
+                f"MUMPS's workspace was too small (INFOG(1) = {code}): ICNTL(14) was raised from {old} to "
+                f"{new} % and the solve retried; pass petsc_options={{'mat_mumps_icntl_14': {new}}} to "
+                "start there",
+                RuntimeWarning,
+                stacklevel=3,
+            )
         its = self.snes.getIterationNumber()
         norm = self.history[-1] if self.history else float("nan")
         if reason <= 0 or not np.isfinite(norm):
@@ -533,17 +545,6 @@ class NonlinearSolver:
                 reason,
                 its,
                 norm,
-            )
-        if grown_from is not None and not self._workspace_warned:
-            self._workspace_warned = True
-            old, code = grown_from
-            new = self.options["mat_mumps_icntl_14"]
-            warnings.warn(
-                f"MUMPS's workspace was too small (INFOG(1) = {code}): ICNTL(14) was raised from {old} to "
-                f"{new} % and the solve retried; pass petsc_options={{'mat_mumps_icntl_14': {new}}} to "
-                "start there",
-                RuntimeWarning,
-                stacklevel=3,
             )
         self._update_u(self.x)
         if not np.all(np.isfinite(self.u.x.array)):
@@ -577,7 +578,9 @@ class NonlinearSolver:
             return None
         self.options["mat_mumps_icntl_14"] = min(2 * max(old, 20), MUMPS_WORKSPACE_MAX)
         self._set_options()
-        self.snes.getKSP().getPC().reset()
+        pc = self.snes.getKSP().getPC()
+        pc.reset()
+        pc.setFromOptions()  # newer PETSc reads the MUMPS controls here, not at the next factorization
         return old, infog[0]
 
     def _linear_failure(self) -> str:
