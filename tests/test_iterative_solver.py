@@ -60,12 +60,19 @@ def _box(linear_solver: str, n: int = 3):
 
 
 def _relative_difference(a, b) -> float:
-    from granular_fem import _compat as C
+    """‖a - b‖/‖b‖ over the nodes, matched by position (a and b may be on different partitions)."""
+    from granular_fem.fem.fields import nodal_values
 
-    va, vb = C.petsc_vec(a), C.petsc_vec(b)
-    diff = va.copy()
-    diff.axpy(-1.0, vb)
-    return diff.norm() / vb.norm()
+    na, nb = nodal_values(a, gather=True), nodal_values(b, gather=True)
+    comm = a.function_space.mesh.comm
+    value = None
+    if comm.rank == 0:
+        ia = np.lexsort(np.round(na.x, 12).T[::-1])
+        ib = np.lexsort(np.round(nb.x, 12).T[::-1])
+        assert np.allclose(na.x[ia], nb.x[ib])
+        va, vb = np.asarray(na.values)[ia], np.asarray(nb.values)[ib]
+        value = float(np.linalg.norm(va - vb) / np.linalg.norm(vb))
+    return comm.bcast(value, root=0)
 
 
 def _counting(solver) -> list[int]:
@@ -161,7 +168,8 @@ def test_transient_iterative_runs_krylov_and_equals_direct():
     assert sum(krylov) > 0
     assert flow.solver.near_nullspace is not None
     assert len(flow.solver.near_nullspace.getVecs()) == 3  # 2-D: 2 translations, 1 rotation
-    assert _relative_difference(flow.w, direct.w) < KRYLOV_RTOL
+    assert _relative_difference(flow.velocity(), direct.velocity()) < KRYLOV_RTOL
+    assert _relative_difference(flow.pressure(), direct.pressure()) < KRYLOV_RTOL
 
 
 def test_petsc_options_from_command_line_words():
