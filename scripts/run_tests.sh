@@ -12,7 +12,7 @@ export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 # a dolfinx that fails to import must fail the suite, not skip the FE tests
 export GRANULAR_FEM_REQUIRE_FEM=1
 # the launcher of this lane, for tests that start MPI jobs of their own
-GRANULAR_FEM_MPIEXEC=$(command -v "$MPIEXEC" || echo "$MPIEXEC")
+GRANULAR_FEM_MPIEXEC=$(realpath "$(command -v "$MPIEXEC" || echo "$MPIEXEC")")  # absolute: tests launch from other folders
 export GRANULAR_FEM_MPIEXEC
 echo "== lane: $("$PY" -c 'from mpi4py import MPI; import dolfinx; from granular_fem import _compat as C; v = C.versions(); print(", ".join(f"{k} {x}" for k, x in v.items()))')"
 echo "== lane: MPI $("$PY" -c 'from mpi4py import MPI; print(MPI.Get_library_version().replace(chr(0), "").splitlines()[0])')"

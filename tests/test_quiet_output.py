@@ -120,7 +120,7 @@ def test_importing_and_plotting_change_no_process_state(tmp_path):
         OMP_NUM_THREADS="1",
     )
     proc = subprocess.run(
-        [mpiexec, "-n", "2", "-x", "PYTHONPATH", sys.executable, str(script)],
+        [mpiexec, "-n", "2", sys.executable, str(script)],  # the launchers pass the environment on
         cwd=tmp_path,
         env=env,
         capture_output=True,

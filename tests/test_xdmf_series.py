@@ -127,6 +127,7 @@ def test_the_cost_of_a_write_does_not_grow_with_the_steps_written(tmp_path):
 
 _KILLED_WRITER = f"""
 import sys
+from mpi4py import MPI  # first: the dolfinx wheel loads libmpi through mpi4py
 sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r})
 from test_xdmf_series import series
 out, c = series(sys.argv[1], n=24)

@@ -219,6 +219,7 @@ def _normal_has(msh, facets: np.ndarray, components: list[int]) -> bool:
         return False
     fdim = msh.topology.dim - 1
     msh.topology.create_connectivity(fdim, 0)
+    msh.topology.create_connectivity(0, msh.topology.dim)  # vertex midpoints need it on dolfinx >= 0.10
     f2v = msh.topology.connectivity(fdim, 0)
     verts = np.array([f2v.links(f)[: fdim + 1] for f in facets])
     X = dmesh.compute_midpoints(msh, 0, verts.reshape(-1).astype(np.int32)).reshape(len(facets), fdim + 1, 3)
