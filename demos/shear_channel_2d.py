@@ -50,8 +50,9 @@ abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = argparse.ArgumentParser(
     description="The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
-    "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to a steady state "
-    "(at most strain 12) and reversed; each value flagged where it is not steady or not converged. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
+    "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to a "
+    "steady state (at most strain 12) and reversed; each value flagged where it is not steady or not "
+    "converged. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
     "stress, dissipation; ParaView), the charts of thesis Figs. 3.5-3.10 and summary.json. About 7 minutes "
     "serially on a 2-core machine (--quick: a coarser, shorter run of the same cases)."
 )
