@@ -71,7 +71,7 @@ def worker(
 
     from granular_fem.fem.steady import SolverOptions
     from granular_fem.friction import PowerLawFriction
-    from granular_fem.parameters import THESIS_ETA, THESIS_PHI_LIBRARY
+    from granular_fem.parameters import THESIS_ETA
     from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
     from granular_fem.shape import GrainShape
     from granular_fem.stress import StressLaw
@@ -79,7 +79,11 @@ def worker(
     PETSc.Log.begin()
     comm = MPI.COMM_WORLD
     t_setup = time.perf_counter()
-    law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), THESIS_PHI_LIBRARY, THESIS_ETA, d_g=0.05)
+    # φ = 1/(1 + η), not the thesis's 2.836: at the thesis's φ the local fabric fixed point of this
+    # perturbed box is unstable (its change grows ×4-300 per iteration; it used to pass only because
+    # SNES's absolute tolerance absorbed the first change, issue 15), and the law is ill-posed there
+    # (docs/stability.md 11); the timing measures the same work on a problem that converges
+    law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), 1.0 / (1.0 + THESIS_ETA), THESIS_ETA, d_g=0.05)
     cfg = ShearedLayer(
         dim=2, gamma_dot=1.0, P_wall=0.1, height=1.0, length=float(length_ratio), n=n, periodic=periodic
     )
