@@ -27,16 +27,15 @@ returns ``inf`` or ``nan`` at I = 0 exactly.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, cast
 
 import numpy as np
 
 from .backend import NUMPY, ArrayNamespace, Scalar
+from .registry import build
 from .validate import finite
 
 __all__ = [
@@ -377,17 +376,4 @@ def friction_law(name: str, **params: float) -> FrictionLaw:
     Raises:
         ValueError: unknown name, unknown or missing parameter, or invalid value.
     """
-    key = str(name).strip().lower().replace("-", "_").replace(" ", "_")
-    if key not in FRICTION_LAWS:
-        raise ValueError(f"unknown friction law {name!r}; valid names: {', '.join(FRICTION_LAWS)}")
-    cls = FRICTION_LAWS[key]
-    accepted = [f.name for f in dataclasses.fields(cast("Any", cls)) if f.init]
-    unknown = sorted(set(params) - set(accepted))
-    missing = [p for p in accepted if p not in params]
-    if unknown or missing:
-        raise ValueError(
-            f"friction law {key!r} ({cls.__name__}) takes the parameters {', '.join(accepted)}"
-            + (f"; unknown: {', '.join(unknown)}" if unknown else "")
-            + (f"; missing: {', '.join(missing)}" if missing else "")
-        )
-    return cls(**params)
+    return build("friction law", FRICTION_LAWS, name, params)

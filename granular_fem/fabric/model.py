@@ -25,15 +25,15 @@ quadratic closure, whose fast kernels (:mod:`granular_fem.fabric.advance`,
 
 from __future__ import annotations
 
-import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar, cast
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..backend import NUMPY, ArrayNamespace, Tensor
+from ..registry import build
 from ..shape import GrainShape
 from ..validate import finite
 from .advance import FabricMethod, advance_fabric, advance_fabric_components
@@ -206,23 +206,4 @@ def fabric_model(name: str, **params: float) -> FabricModel:
     Raises:
         ValueError: unknown name, unknown or missing parameter, or invalid value.
     """
-    key = str(name).strip().lower().replace("-", "_").replace(" ", "_")
-    if key not in FABRIC_MODELS:
-        raise ValueError(f"unknown fabric model {name!r}; valid names: {', '.join(FABRIC_MODELS)}")
-    cls = FABRIC_MODELS[key]
-    fields = [f for f in dataclasses.fields(cast("Any", cls)) if f.init]
-    accepted = [f.name for f in fields]
-    required = [
-        f.name
-        for f in fields
-        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-    ]
-    unknown = sorted(set(params) - set(accepted))
-    missing = [p for p in required if p not in params]
-    if unknown or missing:
-        raise ValueError(
-            f"fabric model {key!r} ({cls.__name__}) takes the parameters {', '.join(accepted)}"
-            + (f"; unknown: {', '.join(unknown)}" if unknown else "")
-            + (f"; missing: {', '.join(missing)}" if missing else "")
-        )
-    return cls(**params)
+    return build("fabric model", FABRIC_MODELS, name, params)
