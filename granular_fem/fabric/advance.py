@@ -139,7 +139,10 @@ class _Stepper:
         blk /= tr
 
 
-def _prepare(L, d_expected: int | None, n: int, dt, lam, psi, method, substeps):
+def _stepper(
+    L, d_expected: int | None, n: int, dt, lam, psi, method, substeps
+) -> tuple[_Stepper | None, int]:
+    """Validate a call; its stepper (None if there is nothing to do: dt = 0 or no points) and d."""
     dt = _validate_step(dt, lam, psi, method, substeps)
     L = np.asarray(L, dtype=float)
     L3 = L[None] if L.ndim == 2 else L
@@ -148,7 +151,9 @@ def _prepare(L, d_expected: int | None, n: int, dt, lam, psi, method, substeps):
         raise FabricError(f"L of shape {L.shape} does not fit {n} points in {d_expected}-D")
     if not np.isfinite(L3).all():
         raise FabricError("advance_fabric: L holds non-finite values")
-    return dt, L3, d
+    if dt == 0.0 or n == 0:
+        return None, d
+    return _Stepper(L3, d, dt / substeps, float(lam), float(psi), method, substeps, n), d
 
 
 def advance_fabric_components(
@@ -190,10 +195,9 @@ def advance_fabric_components(
     d = {3: 2, 6: 3}.get(m)
     if d is None:
         raise FabricError(f"advance_fabric_components: a has {m} rows; 3 (2-D) or 6 (3-D) expected")
-    dt, L3, d = _prepare(L, d, n, dt, lam, psi, method, substeps)
-    if dt == 0.0 or n == 0:
+    st, _ = _stepper(L, d, n, dt, lam, psi, method, substeps)
+    if st is None:
         return a
-    st = _Stepper(L3, d, dt / substeps, float(lam), float(psi), method, substeps, n)
     for lo in range(0, n, st.block):
         st.run(a[:, lo : lo + st.block], lo)
     return a
@@ -237,10 +241,9 @@ def advance_fabric(
     """
     A3, L3, d, single = _as_batch(A, L)
     n = A3.shape[0]
-    dt, L3, d = _prepare(L3, d, n, dt, lam, psi, method, substeps)
+    st, d = _stepper(L3, d, n, dt, lam, psi, method, substeps)
     out = np.empty((n, d, d))
     if n:
-        st = _Stepper(L3, d, dt / substeps, float(lam), float(psi), method, substeps, n) if dt > 0 else None
         comps = SYM_COMPONENTS[d]
         nb = st.block if st else _CHUNK[d]
         buf = np.empty((len(comps), nb))

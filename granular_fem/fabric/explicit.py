@@ -101,15 +101,9 @@ class _Explicit:
         self.K = np.empty((m, nb))
         self.safe = False
 
-    def setup(self, Lblk: np.ndarray, h: float, lam: float, psi: float) -> None:
-        """Coefficients from the (nb, d, d) velocity gradients of the block.
-
-        Also sets ``safe``: every point satisfies the a-priori PSD bound
-        ``‖hG‖² ≤ c hq/d``, ``c = 1 - h(2|λ||D| + q) > 0``.
-        """
-        d, nb = self.d, Lblk.shape[0]
-        Lc = Lblk.transpose(1, 2, 0)
-        G, H, S, q, qd, w, t = (
+    def _coefficients(self, nb: int) -> tuple[np.ndarray, ...]:
+        """Views of the first nb points of the coefficients and scratch: G, H, S, q, qd, w, t."""
+        return (
             self.G[..., :nb],
             self.H[..., :nb],
             self.S[:, :nb],
@@ -118,6 +112,16 @@ class _Explicit:
             self.w[:nb],
             self.t[:nb],
         )
+
+    def setup(self, Lblk: np.ndarray, h: float, lam: float, psi: float) -> None:
+        """Coefficients from the (nb, d, d) velocity gradients of the block.
+
+        Also sets ``safe``: every point satisfies the a-priori PSD bound
+        ``‖hG‖² ≤ c hq/d``, ``c = 1 - h(2|λ||D| + q) > 0``.
+        """
+        d, nb = self.d, Lblk.shape[0]
+        Lc = Lblk.transpose(1, 2, 0)
+        G, H, S, q, qd, w, t = self._coefficients(nb)
         u, v = self.T[0, :nb], self.T[1, :nb]
         sD, sW = self.U[0, :nb], self.U[1, :nb]  # running sums for |D|², |W|²
         hl2 = 0.5 * h * lam
@@ -162,15 +166,7 @@ class _Explicit:
     def linear(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """P(y) and t(y) (views of the workspace) for a block y of shape (m, nb)."""
         d, nb = self.d, y.shape[1]
-        G, H, S, q, qd, w, t = (
-            self.G[..., :nb],
-            self.H[..., :nb],
-            self.S[:, :nb],
-            self.q[:nb],
-            self.qd[:nb],
-            self.w[:nb],
-            self.t[:nb],
-        )
+        G, H, S, q, qd, w, t = self._coefficients(nb)
         P = self.P[:, :nb]
         if d == 2:
             # components 11, 22, 12: 2(GA)_11, 2(GA)_22, (GA + AGᵀ)_12

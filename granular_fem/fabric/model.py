@@ -25,6 +25,7 @@ quadratic closure, whose fast kernels (:mod:`granular_fem.fabric.advance`,
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -93,17 +94,13 @@ class FabricModel(ABC):
         """
 
     @abstractmethod
-    def steady(
-        self,
-        L: ArrayLike,
-        A0: ArrayLike | None = None,
-        *,
-        tol: float = 1e-13,
-        max_iter: int = 30,
-        check_stability: bool = True,
-        full_output: bool = False,
-    ) -> np.ndarray | SteadyFabric:
+    def steady(self, L: ArrayLike, A0: ArrayLike | None = None, **options: Any) -> np.ndarray | SteadyFabric:
         """Steady fabric of the steady flow L, with the shape of L (or a :class:`SteadyFabric`).
+
+        ``A0`` is an optional initial guess; ``options`` are the options of the
+        model's steady solve (for :class:`NadlerFabric` those of
+        :func:`~granular_fem.fabric.steady_fabric`: ``tol``, ``max_iter``,
+        ``check_stability``, ``full_output``).
 
         Raises:
             FabricSteadyStateError: no stable steady fabric, or the solve did not converge.
@@ -154,42 +151,44 @@ class NadlerFabric(FabricModel):
         """λ ≠ 0: with λ = 0 (spheres) RHS(1/d) = 0 for every L, so an isotropic fabric stays 1/d."""
         return self.lam != 0.0
 
+    @property
+    def rate_factor(self) -> float:
+        """The factor k of ``dA/dt = k RHS_Nadler(A, L)``: 1 for Nadler's equation.
+
+        The one hook of a subclass that scales the rate
+        (:class:`~granular_fem.fabric.rate_factor.RateFactorFabric`): the methods
+        follow from it. The right-hand side is k RHS; with L frozen the equation
+        is autonomous, so a step of dt is Nadler's step of k dt; the steady states
+        are Nadler's, with the Jacobian eigenvalues and the residual times k.
+        """
+        return 1.0
+
     def rhs(self, A: Tensor, L: Tensor, xp: ArrayNamespace = NUMPY, delta: float = 0.0) -> Tensor:
-        """Nadler's right-hand side, :func:`~granular_fem.fabric.fabric_rhs`."""
-        return fabric_rhs(A, L, self.lam, self.psi, xp=xp, delta=delta)
+        """Nadler's right-hand side times k, :func:`~granular_fem.fabric.fabric_rhs`."""
+        return self.rate_factor * fabric_rhs(A, L, self.lam, self.psi, xp=xp, delta=delta)
 
     def advance(
         self, A: ArrayLike, L: ArrayLike, dt: float, method: FabricMethod = "exp", substeps: int = 1
     ) -> np.ndarray:
-        """One step with L frozen, :func:`~granular_fem.fabric.advance_fabric`."""
+        """One step with L frozen, :func:`~granular_fem.fabric.advance_fabric` over k dt."""
+        dt = self.rate_factor * float(dt)
         return advance_fabric(A, L, dt, self.lam, self.psi, method=method, substeps=substeps)
 
     def advance_components(
         self, a: np.ndarray, L: ArrayLike, dt: float, method: FabricMethod = "exp", substeps: int = 1
     ) -> np.ndarray:
         """In-place step on the component layout, :func:`~granular_fem.fabric.advance_fabric_components`."""
+        dt = self.rate_factor * float(dt)
         return advance_fabric_components(a, L, dt, self.lam, self.psi, method=method, substeps=substeps)
 
-    def steady(
-        self,
-        L: ArrayLike,
-        A0: ArrayLike | None = None,
-        *,
-        tol: float = 1e-13,
-        max_iter: int = 30,
-        check_stability: bool = True,
-        full_output: bool = False,
-    ) -> np.ndarray | SteadyFabric:
-        """The steady fabric, :func:`~granular_fem.fabric.steady_fabric`."""
-        return steady_fabric(
-            L,
-            self.lam,
-            self.psi,
-            A0,
-            tol=tol,
-            max_iter=max_iter,
-            check_stability=check_stability,
-            full_output=full_output,
+    def steady(self, L: ArrayLike, A0: ArrayLike | None = None, **options: Any) -> np.ndarray | SteadyFabric:
+        """The steady fabric, :func:`~granular_fem.fabric.steady_fabric` (``options`` are its keywords)."""
+        out = steady_fabric(L, self.lam, self.psi, A0, **options)
+        if not isinstance(out, SteadyFabric):
+            return out
+        k = self.rate_factor
+        return dataclasses.replace(
+            out, jacobian_eigenvalues=k * out.jacobian_eigenvalues, residual=k * out.residual
         )
 
 

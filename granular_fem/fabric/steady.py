@@ -9,7 +9,6 @@ and reports its stability.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -50,48 +49,6 @@ def _solve_batched(J: np.ndarray, F: np.ndarray) -> np.ndarray:
         return np.linalg.solve(J, F[..., None])[..., 0]
     except np.linalg.LinAlgError:
         return np.einsum("nij,nj->ni", np.linalg.pinv(J), F)
-
-
-@overload
-def steady_fabric(
-    L: ArrayLike,
-    lam: float,
-    psi: float,
-    A0: ArrayLike | None = ...,
-    *,
-    tol: float = ...,
-    max_iter: int = ...,
-    check_stability: bool = ...,
-    full_output: Literal[False] = ...,
-) -> np.ndarray: ...
-
-
-@overload
-def steady_fabric(
-    L: ArrayLike,
-    lam: float,
-    psi: float,
-    A0: ArrayLike | None = ...,
-    *,
-    tol: float = ...,
-    max_iter: int = ...,
-    check_stability: bool = ...,
-    full_output: Literal[True],
-) -> SteadyFabric: ...
-
-
-@overload
-def steady_fabric(
-    L: ArrayLike,
-    lam: float,
-    psi: float,
-    A0: ArrayLike | None = ...,
-    *,
-    tol: float = ...,
-    max_iter: int = ...,
-    check_stability: bool = ...,
-    full_output: bool = ...,
-) -> np.ndarray | SteadyFabric: ...
 
 
 def steady_fabric(
