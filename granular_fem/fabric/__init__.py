@@ -42,6 +42,7 @@ from .equation import (
     fabric_rhs,
     isotropic_fabric,
     project_psd,
+    smallest_eigenvalue,
 )
 from .errors import FabricError, FabricSteadyStateError, FabricStepError
 from .explicit import EXP_ROUNDOFF_TOL, psd_safe_timestep
@@ -73,6 +74,7 @@ __all__ = [
     "isotropic_fabric",
     "check_fabric",
     "project_psd",
+    "smallest_eigenvalue",
     "psd_safe_timestep",
     "steady_fabric",
     "FabricModel",

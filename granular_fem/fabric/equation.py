@@ -50,6 +50,7 @@ __all__ = [
     "isotropic_fabric",
     "check_fabric",
     "project_psd",
+    "smallest_eigenvalue",
 ]
 
 PSD_TOL = 1e-12
@@ -185,6 +186,39 @@ def project_psd(A: ArrayLike) -> np.ndarray:
     """
     w, V = np.linalg.eigh(np.asarray(A, dtype=float))
     return _project_eigen(w, V)
+
+
+def _smallest_eigenvalue_closed_form(A: np.ndarray) -> np.ndarray:
+    """Smallest eigenvalue of each symmetric A (n, d, d), in closed form (d = 2, 3)."""
+    d = A.shape[-1]
+    if d == 2:
+        m = 0.5 * (A[:, 0, 0] + A[:, 1, 1])
+        return m - np.hypot(0.5 * (A[:, 0, 0] - A[:, 1, 1]), A[:, 0, 1])
+    # trigonometric solution of the characteristic cubic (Smith 1961)
+    q = np.einsum("nii->n", A) / 3.0
+    off = A[:, 0, 1] ** 2 + A[:, 0, 2] ** 2 + A[:, 1, 2] ** 2
+    diag = (A[:, 0, 0] - q) ** 2 + (A[:, 1, 1] - q) ** 2 + (A[:, 2, 2] - q) ** 2
+    p = np.sqrt((diag + 2.0 * off) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    B = (A - q[:, None, None] * np.eye(3)) / safe[:, None, None]
+    r = np.clip(0.5 * np.linalg.det(B), -1.0, 1.0)
+    phi = np.arccos(r) / 3.0
+    return np.where(p > 0, q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0), q)
+
+
+def smallest_eigenvalue(A: np.ndarray) -> np.ndarray:
+    """Smallest eigenvalue of each symmetric A (n, d, d), d = 2 or 3, exact to LAPACK's accuracy near 0.
+
+    The closed form (:func:`_smallest_eigenvalue_closed_form`) is cheap but only a
+    filter: near repeated eigenvalues its error can reach ~1e-8 in 3-D. Where it
+    is below 1e-6, the value is recomputed by LAPACK (``eigvalsh``), so a PSD
+    decision at the PSD_TOL level is LAPACK's.
+    """
+    lmin = _smallest_eigenvalue_closed_form(A)
+    cand = np.flatnonzero(lmin < 1e-6)
+    if cand.size:
+        lmin[cand] = np.linalg.eigvalsh(A[cand])[:, 0]
+    return lmin
 
 
 # ----------------------------------------------------------------------------

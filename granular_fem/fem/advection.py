@@ -1,4 +1,4 @@
-"""Upwind discontinuous-Galerkin advection of the fabric field, and its splitting with the source.
+"""Upwind discontinuous-Galerkin advection of the fabric field.
 
 The fabric equation (``MODEL.md`` section 4, thesis eq. 2.9) is::
 
@@ -6,32 +6,16 @@ The fabric equation (``MODEL.md`` section 4, thesis eq. 2.9) is::
 
 :mod:`granular_fem.fabric` integrates its right-hand side pointwise; this
 module adds the transport ``∂A/∂t + v·∇A = 0`` (each component of A is carried
-by the same scalar equation), and :func:`strang_step` / :func:`lie_step`
-compose the two.
+by the same scalar equation), and :mod:`granular_fem.fem.splitting` composes
+the two (:func:`strang_step`, :func:`lie_step`, re-exported here).
 
 Space discretisation
 --------------------
-A is in the DG0/DG1 tensor space of :class:`~granular_fem.fem.fabric_field.FabricField`.
-The transport operator is the upwind DG form of the *advective* (non-conservative)
-equation, for a trial component a and a test function w of the scalar DG space::
-
-    K(a, w) = Σ_K ∫_K (v·∇a) w dx
-            + Σ_F ∫_F |v·n| (a_down - a_up) w_down dS
-            + ∫_{∂Ω, v·n<0} |v·n| a w ds
-
-    f(w)    = ∫_{∂Ω, v·n<0} |v·n| g w ds        (g: the inflow fabric)
-
-(upwind: on an interior facet with normal n = n('+'), the downwind side is '+'
-where v·n < 0 and '-' where v·n > 0). Written with u⁺ = max(v·n, 0),
-u⁻ = min(v·n, 0) this is ``-u⁻ [a] w('+') - u⁺ [a] w('-')``, [a] = a('+') - a('-').
-The advective form makes K annihilate constants whatever div v is (a discrete
-P2 velocity is only weakly divergence free); the inflow terms of K and f are
-integrated with one quadrature rule, so that K·1 = f(1) holds exactly also
-where v·n changes sign inside a boundary facet. A uniform fabric fed by the
-same inflow therefore stays exactly uniform, and since the scheme is linear
-and the trace is a linear combination of components, ``tr A = 1`` is kept to
-the accuracy of the linear solves (round-off with the default direct solver)
-for any inflow with unit trace. Outflow boundaries need no data.
+A is in the DG0/DG1 tensor space of :class:`~granular_fem.fem.fabric_field.FabricField`;
+the transport operator K and the inflow load f are the upwind DG forms of
+:mod:`granular_fem.fem.upwind` (:func:`transport_form`, :func:`inflow_form`,
+re-exported here), which keep a uniform fabric uniform and ``tr A = 1`` to the
+accuracy of the linear solves.
 
 Components are solved with one scalar DG matrix, not with the d x d tensor
 space: every component obeys the same equation, so one matrix (d² times
@@ -39,12 +23,11 @@ fewer unknowns, d⁴ times fewer non-zeros than the blocked tensor matrix) is
 assembled and factorised once per velocity and step size, and only the
 d(d+1)/2 independent components of the symmetric A are solved (3 in 2-D, 6
 in 3-D). With the default direct solver they go through one
-multi-right-hand-side triangular solve (MatMatSolve) per stage, two to three
-times faster than separate solves. Where the velocity changes every step the
-factorisation is the largest single cost (on a 64 x 64 triangle mesh about
-as much as the GMRES iterations it saves); :data:`ITERATIVE_OPTIONS` (GMRES
-with block Jacobi/ILU(0), 5-15 iterations at Courant numbers 1-4) needs no
-factorisation and is the practical choice on large 3-D meshes.
+multi-right-hand-side triangular solve (MatMatSolve) per stage.
+:data:`ITERATIVE_OPTIONS` (GMRES with block Jacobi/ILU(0)) needs no
+factorisation, for a velocity that changes every step and for large 3-D
+meshes (costs measured: ``docs/validation.md``, "The fabric transport's
+linear solves").
 
 Time discretisation (one-step methods, so that the step can be split)
 ----------------------------------------------------------------------
@@ -105,10 +88,12 @@ from petsc4py import PETSc
 from ufl.algorithms import estimate_total_polynomial_degree
 
 from .. import _compat as C
-from ..fabric import PSD_TOL, FabricError, FabricMethod, FabricModel, project_psd
+from ..fabric import PSD_TOL, FabricError, project_psd, smallest_eigenvalue
 from ..options import check_choice
 from .fabric_field import FabricField
+from .splitting import lie_step, strang_step
 from .stepping import AdvectionScheme
+from .upwind import inflow_form, normal_parts, transport_form
 
 __all__ = [
     "ADVECTION_SCHEMES",
@@ -122,10 +107,10 @@ __all__ = [
     "lie_step",
 ]
 
-#: Time schemes of :class:`FabricAdvection`: name -> (order, solves per component per step).
 PsdPolicy = Literal["project", "report", "raise"]
 """What :meth:`FabricAdvection.apply` does with a node that leaves the PSD cone."""
 
+#: Time schemes of :class:`FabricAdvection`: name -> (order, solves per component per step).
 ADVECTION_SCHEMES: dict[str, tuple[int, int]] = {"bdf1": (1, 1), "cn": (2, 1), "sdirk2": (2, 2)}
 
 _GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
@@ -160,63 +145,6 @@ class AdvectionError(FabricError):
     A :class:`~granular_fem.fabric.FabricError`, so that a time loop's recovery
     from a refused fabric step (restore, halve Δt) covers the transport too.
     """
-
-
-# ----------------------------------------------------------------------------
-# Weak forms
-# ----------------------------------------------------------------------------
-
-
-def _normal_parts(un):
-    """(u⁺, u⁻) = (max(un, 0), min(un, 0)), written with abs (no conditional)."""
-    return 0.5 * (un + abs(un)), 0.5 * (un - abs(un))
-
-
-def transport_form(a: Any, w: Any, v: Any, n: Any, dx: Any, dS: Any, ds: Any) -> Any:
-    """Upwind DG form of the advective transport v·∇a, for scalar trial a and test w.
-
-    ::
-
-        K(a, w) = Σ_K ∫_K (v·∇a) w dx
-                - Σ_F ∫_F (u⁻ w('+') + u⁺ w('-')) (a('+') - a('-')) dS
-                - ∫_∂Ω min(v·n, 0) a w ds
-
-    with u⁺ = max(v·n('+'), 0), u⁻ = min(v·n('+'), 0) on interior facets: the
-    jump term acts on the downwind side only. K·1 equals the inflow load of a
-    unit inflow (:func:`inflow_form`) if both are integrated with the same
-    quadrature rule on ds, so constants are transported exactly.
-
-    Args:
-        a: scalar trial function (DG).
-        w: scalar test function (DG).
-        v: velocity (UFL vector expression; continuous or not: avg(v) is used on facets).
-        n: ``ufl.FacetNormal``.
-        dx: cell measure.
-        dS: interior-facet measure.
-        ds: exterior-facet measure.
-    """
-    up, um = _normal_parts(ufl.dot(ufl.avg(v), n("+")))
-    jump_a = a("+") - a("-")
-    _, ubm = _normal_parts(ufl.dot(v, n))
-    return ufl.dot(v, ufl.grad(a)) * w * dx - (um * w("+") + up * w("-")) * jump_a * dS - ubm * a * w * ds
-
-
-def inflow_form(g: Any, W: Any, v: Any, n: Any, ds: Any) -> Any:
-    """Inflow load of the transport, for all components at once (tensor test function W).
-
-    ::
-
-        f(W) = -∫_∂Ω min(v·n, 0) g : W ds
-
-    Args:
-        g: inflow fabric, a d x d UFL expression (may depend on x and on a time Constant).
-        W: test function of the d x d tensor DG space.
-        v: velocity.
-        n: ``ufl.FacetNormal``.
-        ds: exterior-facet measure.
-    """
-    _, ubm = _normal_parts(ufl.dot(v, n))
-    return -ubm * ufl.inner(g, W) * ds
 
 
 # ----------------------------------------------------------------------------
@@ -305,7 +233,7 @@ class FabricAdvection:
         # where v·n changes sign inside a facet, and K·1 = f(1) (constants kept) must hold
         # at the discrete level, not only in exact integration
         if quadrature_degree is None:
-            _, um = _normal_parts(ufl.dot(velocity, n))
+            _, um = normal_parts(ufl.dot(velocity, n))
             quadrature_degree = max(
                 estimate_total_polynomial_degree(um * a * w),
                 estimate_total_polynomial_degree(um * ufl.inner(g, W)),
@@ -446,9 +374,9 @@ class FabricAdvection:
         """Solve the system for every row of ``rhs`` (m, n_own); return (solutions, KSP iterations).
 
         With a factorisation (preonly + LU/Cholesky) all components go through
-        one multi-right-hand-side triangular solve (MatMatSolve), a few times
-        faster than m separate solves; its relative residual is checked
-        instead of a KSP converged reason. Otherwise one KSP solve per component.
+        one multi-right-hand-side triangular solve (MatMatSolve; cost in
+        ``docs/validation.md``); its relative residual is checked instead of
+        a KSP converged reason. Otherwise one KSP solve per component.
         """
         m = rhs.shape[0]
         if self._factor is not None:
@@ -584,14 +512,9 @@ class FabricAdvection:
                 "(ksp_rtol)"
             )
         A /= tr[:, None, None]
-        lmin_nodes = _smallest_eigenvalue(A)
-        # the closed form is a filter (its error near repeated eigenvalues can reach
-        # ~1e-8 in 3-D); the decision is made with LAPACK at the candidates
-        cand = np.flatnonzero(lmin_nodes < 1e-6)
-        if cand.size:
-            lmin_nodes[cand] = np.linalg.eigvalsh(A[cand])[:, 0]
+        lmin_nodes = smallest_eigenvalue(A)
         lmin = comm.allreduce(float(lmin_nodes.min(initial=np.inf)), op=MPI.MIN)
-        bad = cand[lmin_nodes[cand] < -PSD_TOL]
+        bad = np.flatnonzero(lmin_nodes < -PSD_TOL)
         count = comm.allreduce(int(bad.size), op=MPI.SUM)
         if count and self.psd == "raise":
             raise AdvectionError(
@@ -616,24 +539,6 @@ class FabricAdvection:
                 obj.destroy()
 
 
-def _smallest_eigenvalue(A: np.ndarray) -> np.ndarray:
-    """Smallest eigenvalue of each symmetric A (n, d, d), in closed form (d = 2, 3)."""
-    d = A.shape[-1]
-    if d == 2:
-        m = 0.5 * (A[:, 0, 0] + A[:, 1, 1])
-        return m - np.hypot(0.5 * (A[:, 0, 0] - A[:, 1, 1]), A[:, 0, 1])
-    # trigonometric solution of the characteristic cubic (Smith 1961)
-    q = np.einsum("nii->n", A) / 3.0
-    off = A[:, 0, 1] ** 2 + A[:, 0, 2] ** 2 + A[:, 1, 2] ** 2
-    diag = (A[:, 0, 0] - q) ** 2 + (A[:, 1, 1] - q) ** 2 + (A[:, 2, 2] - q) ** 2
-    p = np.sqrt((diag + 2.0 * off) / 6.0)
-    safe = np.where(p > 0, p, 1.0)
-    B = (A - q[:, None, None] * np.eye(3)) / safe[:, None, None]
-    r = np.clip(0.5 * np.linalg.det(B), -1.0, 1.0)
-    phi = np.arccos(r) / 3.0
-    return np.where(p > 0, q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0), q)
-
-
 def _check_facet_ghosts(msh) -> None:
     """Refuse a parallel mesh without ghost cells: interior-facet integrals would miss facets."""
     comm = msh.comm
@@ -646,96 +551,3 @@ def _check_facet_ghosts(msh) -> None:
             "FabricAdvection: the mesh has no ghost cells on some rank; interior-facet (upwind) "
             "integrals need GhostMode.shared_facet (the dolfinx default)"
         )
-
-
-# ----------------------------------------------------------------------------
-# Splitting with the pointwise source
-# ----------------------------------------------------------------------------
-
-
-def _merge(parts: list[dict]) -> dict:
-    out = {"solves": 0, "ksp_iterations": 0, "psd_points": 0, "trace_defect": 0.0}
-    out.update(min_eigenvalue=np.inf, time_factorise=0.0, time_solve=0.0, time_project=0.0)
-    for p in parts:
-        for key in ("solves", "ksp_iterations", "psd_points", "time_factorise", "time_solve", "time_project"):
-            out[key] += p[key]
-        out["trace_defect"] = max(out["trace_defect"], p["trace_defect"])
-        if np.isfinite(p["min_eigenvalue"]):
-            out["min_eigenvalue"] = min(out["min_eigenvalue"], p["min_eigenvalue"])
-    return out
-
-
-def _source(
-    fabric: FabricField, L, dt: float, model: FabricModel, method: FabricMethod, substeps: int
-) -> None:
-    fabric.set(model.advance(fabric.values(), L, dt, method=method, substeps=substeps))
-
-
-def strang_step(
-    advection: FabricAdvection,
-    fabric: FabricField,
-    L: np.ndarray,
-    dt: float,
-    model: FabricModel,
-    method: FabricMethod = "exp",
-    substeps: int = 1,
-) -> dict:
-    """One Strang-split step of the full fabric equation, in place: transport Δt/2, source Δt, transport Δt/2.
-
-    ::
-
-        A^{n+1} = T(Δt/2) S(Δt) T(Δt/2) A^n
-
-    with T the upwind-DG transport (:meth:`FabricAdvection.apply`) and S the
-    pointwise source (the model's right-hand side, for Nadler's
-    ``W A - A W + λ(D A + A D - 2(A:D)A) - ψ|D|(A - 1/d)``) integrated by
-    ``model.advance`` with L frozen over the step. Second order in Δt if both parts are (``scheme`` "cn" or
-    "sdirk2", ``method`` "exp" with a midpoint L); the inflow data of the
-    transport substeps is the physical inflow fabric, whose splitting error is
-    confined to the inflow boundary layer. Each transport substep keeps
-    tr A = 1 and projects onto the PSD cone before the source sees the field
-    (the "exp" integrator refuses non-PSD input).
-
-    Args:
-        advection: the transport of ``fabric``.
-        fabric: the fabric field (``advection.fabric``).
-        L: velocity gradient at the fabric's nodes, (n, d, d) or one (d, d) (1/s),
-            e.g. ``fabric.velocity_gradient()`` of the midpoint velocity.
-        dt: step Δt (s).
-        model: the fabric model whose source is integrated (e.g. NadlerFabric).
-        method: the pointwise integrator, one of :data:`granular_fem.fabric.FABRIC_METHODS`.
-        substeps: its substeps per step.
-
-    Returns:
-        The two transport substeps' diagnostics merged (counts summed, the
-        worst trace defect and smallest eigenvalue).
-    """
-    if fabric is not advection.fabric:
-        raise ValueError("strang_step: advection transports a different FabricField")
-    first = advection.apply(0.5 * dt)
-    _source(fabric, L, dt, model, method, substeps)
-    second = advection.apply(0.5 * dt)
-    return _merge([first, second])
-
-
-def lie_step(
-    advection: FabricAdvection,
-    fabric: FabricField,
-    L: np.ndarray,
-    dt: float,
-    model: FabricModel,
-    method: FabricMethod = "exp",
-    substeps: int = 1,
-) -> dict:
-    """One Lie-split step, in place: source Δt, then transport Δt (first order in Δt).
-
-    ::
-
-        A^{n+1} = T(Δt) S(Δt) A^n
-
-    Half the transport solves of :func:`strang_step`; arguments and result as there.
-    """
-    if fabric is not advection.fabric:
-        raise ValueError("lie_step: advection transports a different FabricField")
-    _source(fabric, L, dt, model, method, substeps)
-    return _merge([advection.apply(dt)])
