@@ -251,57 +251,106 @@ def test_rate_factor_in_the_channel_equals_its_0d_model():
     np.testing.assert_allclose(res.T12_wall, ref.T[:, 0, 1], rtol=0, atol=2e-9)
 
 
-# --- a new model is one class: defined here, used by the 0-D model and the channel unchanged ------
+# --- a new model is one class: defined here, used by the 0-D model, the channel and the FE transient ---
+
+
+@dataclass(frozen=True)
+class Relaxation(FabricModel):
+    """Pure relaxation dA/dt = -c|D|(A - 1/d): A(t) = 1/d + (A0 - 1/d) exp(-c|D|t) in closed form.
+
+    Unregistered (no ``name``): a caller needs only the object.
+    """
+
+    c: float
+
+    @property
+    def needs_fabric(self) -> bool:
+        return False
+
+    def rhs(self, A, L, xp=NUMPY, delta=0.0):
+        D = 0.5 * (L + xp.transpose(L))
+        d = A.shape[-1]
+        return xp.smul(-self.c * xp.sqrt(xp.inner(D, D)), A - xp.identity(d) / d)
+
+    def advance(self, A, L, dt, method="exp", substeps=1):
+        D = 0.5 * (L + np.swapaxes(L, -1, -2))
+        decay = np.exp(-self.c * np.sqrt(np.einsum("...ij,...ij->...", D, D)) * dt)
+        d = A.shape[-1]
+        return np.eye(d) / d + decay[..., None, None] * (A - np.eye(d) / d)
+
+    def steady(self, L, A0=None, **options):
+        return isotropic_fabric(np.shape(L)[-1])
+
+
+def relaxed(A0, c, nD, t):
+    """The closed-form fabric of :class:`Relaxation` at the times t (one |D| for all)."""
+    d = A0.shape[-1]
+    return np.eye(d) / d + np.exp(-c * nD * np.asarray(t))[..., None, None] * (A0 - np.eye(d) / d)
 
 
 def test_a_model_defined_in_one_place_registers_and_runs_everywhere():
-    """Pure relaxation dA/dt = -c|D|(A - 1/d): A(t) = 1/d + (A0 - 1/d) exp(-c|D|t) in closed form."""
+    """Registered by a name, the test model runs through the 0-D model and the 1-D channel unchanged."""
 
     @dataclass(frozen=True)
-    class Relaxation(FabricModel):
+    class Registered(Relaxation):
         name: ClassVar[str] = "test_relaxation"
-        c: float
-
-        @property
-        def needs_fabric(self) -> bool:
-            return False
-
-        def rhs(self, A, L, xp=NUMPY, delta=0.0):
-            D = 0.5 * (L + xp.transpose(L))
-            d = A.shape[-1]
-            return xp.smul(-self.c * xp.sqrt(xp.inner(D, D)), A - xp.identity(d) / d)
-
-        def advance(self, A, L, dt, method="exp", substeps=1):
-            D = 0.5 * (L + np.swapaxes(L, -1, -2))
-            decay = np.exp(-self.c * np.sqrt(np.einsum("...ij,...ij->...", D, D)) * dt)
-            d = A.shape[-1]
-            return np.eye(d) / d + decay[..., None, None] * (A - np.eye(d) / d)
-
-        def steady(self, L, A0=None, **kw):
-            return isotropic_fabric(np.shape(L)[-1])
 
     try:
-        assert FABRIC_MODELS["test_relaxation"] is Relaxation
-        assert fabric_model("test_relaxation", c=0.7) == Relaxation(0.7)
+        assert FABRIC_MODELS["test_relaxation"] is Registered
+        assert fabric_model("test_relaxation", c=0.7) == Registered(0.7)
         with pytest.raises(ValueError, match="taken"):
 
             @dataclass(frozen=True)
             class Other(Relaxation):
                 name: ClassVar[str] = "test_relaxation"
 
-        model = Relaxation(0.7)
+        model = Registered(0.7)
         A0 = np.array([[0.8, 0.15], [0.15, 0.2]])
         res = run_homogeneous(
             HomogeneousConfig(LAW, model, SimpleShear(2.0), t_end=3.0, dt=0.1, pressure=1.0, A0=A0)
         )
         assert res.fabric_carried  # the law is anisotropic, so A is integrated
-        exact = 0.5 * np.eye(2) + np.exp(-0.7 * math.sqrt(2.0) * res.t)[:, None, None] * (
-            A0 - 0.5 * np.eye(2)
-        )
-        np.testing.assert_allclose(res.A, exact, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(res.A, relaxed(A0, 0.7, math.sqrt(2.0), res.t), rtol=0, atol=1e-15)
         law, _ = thesis_channel_law(0.5, "unit")
         ch = run_channel(ChannelConfig(law, model, t_end=1.0, n_cells=4, n_output=11, A0=A0, rtol=1e-11))
-        exact = 0.5 * np.eye(2) + np.exp(-0.7 * math.sqrt(2.0) * ch.t)[:, None, None] * (A0 - 0.5 * np.eye(2))
+        exact = relaxed(A0, 0.7, math.sqrt(2.0), ch.t)
         np.testing.assert_allclose(ch.A, np.broadcast_to(exact[:, None], ch.A.shape), rtol=0, atol=1e-8)
     finally:
         FABRIC_MODELS.pop("test_relaxation", None)
+
+
+@pytest.mark.fem
+def test_a_model_defined_here_runs_through_the_fe_transient():
+    """TransientFlow takes the test model as it is (no edit to fem/): the channel's homogeneous shear.
+
+    From the linear start the flow stays homogeneous (uniform stress, so the
+    linear velocity solves the momentum equation at every step), |D| = 2V/(H√2),
+    and the relaxation's exact step makes the FE fabric the closed form at
+    every node to the coupling and Newton tolerances.
+    """
+    pytest.importorskip("dolfinx")
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.material import Material
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel, channel_law
+
+    cfg = ShearChannel(r_g=0.5, ny=2, nx=1)
+    law, _ = channel_law(cfg)
+    model = Relaxation(0.7)
+    t_end = cfg.time_of_strain(2.0)
+    flow = build_shear_channel(cfg, TimeStepping(dt=t_end / 8, t_end=t_end), material=Material(law, model))
+    assert flow.has_fabric and flow.fabric_model is model
+    A0 = np.array([[0.8, 0.15], [0.15, 0.2]])
+    n = flow.fabric.values().shape[0]
+    flow.fabric.set(np.broadcast_to(A0, (n, 2, 2)))
+    times, fabrics = [], []
+
+    def record(f, info):
+        times.append(f.t)
+        fabrics.append(f.fabric.values())
+
+    flow.run(callback=record)
+    assert len(times) == 8 and math.isclose(times[-1], t_end)
+    nD = abs(cfg.shear_rate) / math.sqrt(2.0)
+    exact = relaxed(A0, 0.7, nD, times)
+    np.testing.assert_allclose(np.stack(fabrics), np.broadcast_to(exact[:, None], (8, n, 2, 2)), atol=1e-10)
+    assert abs(fabrics[-1][0, 0, 0] - 0.5) < 0.5 * abs(A0[0, 0] - 0.5)  # it did relax
