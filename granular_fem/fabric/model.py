@@ -20,7 +20,10 @@ the 1-D channel, and the finite-element problems), with no edit elsewhere
 
 :class:`NadlerFabric` is the first member: Nadler's equation with the
 quadratic closure, whose fast kernels (:mod:`granular_fem.fabric.advance`,
-:mod:`granular_fem.fabric.steady`) are its private optimisation.
+:mod:`granular_fem.fabric.steady`) are its private optimisation. A variant of
+Nadler's equation subclasses it and states only what differs: the rate factor
+of :class:`~granular_fem.fabric.rate_factor.RateFactorFabric` is one property
+(:attr:`NadlerFabric.rate_factor`).
 """
 
 from __future__ import annotations
@@ -114,7 +117,8 @@ class NadlerFabric(FabricModel):
     ``dA/dt = W A - A W + λ (D A + A D - 2 (A:D) A) - ψ |D| (A - 1/d)``,
     ``D = sym L``, ``W = skew L``, ``|D| = sqrt(D:D)``. The methods are
     :func:`~granular_fem.fabric.fabric_rhs`, :func:`~granular_fem.fabric.advance_fabric`
-    and :func:`~granular_fem.fabric.steady_fabric` with this model's λ, ψ.
+    and :func:`~granular_fem.fabric.steady_fabric` with this model's λ, ψ, scaled
+    by :attr:`rate_factor` (1 here).
 
     Attributes:
         lam: tumbling parameter λ, dimensionless, in [-1, 1].
