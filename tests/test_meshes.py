@@ -1,4 +1,4 @@
-"""The gmsh geometries of meshes/, their named boundaries, periodic meshing and file loading.
+"""The gmsh geometries (fem/geometries.py, meshes/), their named boundaries, periodic meshing, file loading.
 
 * each geometry builds (gmsh on rank 0) into a Domain with its named
   boundaries, whose measures are the exact lengths/areas (second-order
@@ -8,6 +8,9 @@
   the graded mesh does not match;
 * a boundary a problem needs but the mesh lacks, or a wrong builder
   parameter, raises a clear error on every rank (no rank waits);
+* the scripts of meshes/ write the package's geometries (the same .msh as
+  write_msh of the builder), and the package builds them without the
+  repository's meshes/ folder (a non-editable install has none);
 * a mesh written as .msh by a script's __main__ loads back (load_gmsh, and
   load_mesh through meshio), and converted by meshio to .vtu/.xdmf it loads
   with the same boundaries; a file without tagged facets is refused with an
@@ -17,6 +20,9 @@
 from __future__ import annotations
 
 import math
+import os
+import pathlib
+import subprocess
 import sys
 
 import numpy as np
@@ -26,6 +32,8 @@ pytestmark = pytest.mark.fem
 
 pytest.importorskip("dolfinx")
 pytest.importorskip("gmsh")
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
 
 
 def measures(domain):
@@ -176,7 +184,7 @@ def test_builder_errors_reach_every_rank():
     import gmsh
     from mpi4py import MPI
 
-    from granular_fem.fem.meshes import annulus, gmsh_domain, import_mesh_script
+    from granular_fem.fem.meshes import annulus, gmsh_domain
 
     with pytest.raises(ValueError, match="0 < R_i < R_o"):
         annulus(MPI.COMM_WORLD, R_i=2.0, R_o=1.0)
@@ -193,8 +201,6 @@ def test_builder_errors_reach_every_rank():
 
     with pytest.raises(ValueError, match=r"physical groups \[7\] have no name"):
         gmsh_domain(unnamed_square, MPI.COMM_WORLD, gdim=2)
-    with pytest.raises(FileNotFoundError, match="no geometry script 'torus'.*annulus"):
-        import_mesh_script("torus")
 
 
 def on_rank_zero(comm, work):
@@ -210,20 +216,81 @@ def on_rank_zero(comm, work):
         raise RuntimeError(f"rank 0 failed: {error}")
 
 
-def write_annulus_msh(path, order):
-    """Run meshes/annulus.py as a script (its __main__ writes the .msh), in this process."""
+def run_script(name, *args):
+    """Run meshes/<name>.py as a script (its __main__ writes the .msh), in this process."""
     import runpy
 
-    from granular_fem.fem.meshes import mesh_directory
-
-    script = mesh_directory() / "annulus.py"
+    script = REPO / "meshes" / f"{name}.py"
     argv = sys.argv
-    sys.argv = [str(script), "--h", "0.3", "--order", str(order), "-o", str(path)]
+    sys.argv = [str(script), *map(str, args)]
     try:
         runpy.run_path(str(script), run_name="__main__")
     finally:
         sys.argv = argv
+
+
+def write_annulus_msh(path, order):
+    run_script("annulus", "--h", 0.3, "--order", order, "-o", path)
     assert path.is_file()
+
+
+@pytest.mark.parametrize(
+    "name, args, params",
+    [
+        ("annulus", ("--h", 0.4, "--R_o", 2.0), dict(h=0.4, R_o=2.0)),
+        (
+            "obstacle_channel",
+            ("--h", 0.3, "--h-obstacle", 0.1, "--centre", 1.0, 0.4, "--no-periodic"),
+            dict(h=0.3, h_obstacle=0.1, centre=(1.0, 0.4), periodic=False),
+        ),
+        ("annular_cell_3d", ("--h", 0.4, "--height", 0.3, "--order", 1), dict(h=0.4, height=0.3, order=1)),
+    ],
+)
+def test_scripts_write_the_package_geometries(tmp_path, name, args, params):
+    """Each meshes/ script is the command line of a package builder: the same .msh, byte for byte."""
+    from granular_fem.fem import geometries
+    from granular_fem.fem.meshes import write_msh
+
+    assert name in geometries.MESH_SCRIPTS
+    run_script(name, *args, "-o", tmp_path / "script.msh")
+    builder = getattr(geometries, f"{name}_model")
+    write_msh(builder, tmp_path / "package.msh", **params)
+    assert (tmp_path / "script.msh").read_bytes() == (tmp_path / "package.msh").read_bytes()
+
+
+def test_geometries_need_no_repository(tmp_path):
+    """The package alone (a copy without the repository's meshes/ beside it) builds every geometry."""
+    import shutil
+
+    from mpi4py import MPI
+
+    from granular_fem.fem import meshes
+
+    shutil.copytree(
+        REPO / "granular_fem", tmp_path / "granular_fem", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    (tmp_path / "build.py").write_text(
+        "from mpi4py import MPI\n"
+        "from granular_fem.fem import meshes as m\n"
+        f"assert m.__file__.startswith({str(tmp_path)!r}), m.__file__\n"
+        "c = MPI.COMM_SELF\n"
+        "domains = m.annulus(c, h=0.4), m.obstacle_channel(c, h=0.4), m.annular_cell_3d(c, h=0.4, order=1)\n"
+        "for d in domains:\n"
+        "    print(d.mesh.topology.index_map(d.dim).size_local)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    env.pop("GRANULAR_FEM_MESHES", None)
+    run = subprocess.run(
+        [sys.executable, "build.py"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    comm = MPI.COMM_SELF
+    here = (
+        meshes.annulus(comm, h=0.4),
+        meshes.obstacle_channel(comm, h=0.4),
+        meshes.annular_cell_3d(comm, h=0.4, order=1),
+    )
+    assert run.stdout.split() == [str(d.mesh.topology.index_map(d.dim).size_local) for d in here]
 
 
 @pytest.mark.mpi
@@ -247,38 +314,24 @@ def test_msh_from_script_round_trip(mpi_tmp_path):
             assert length[name] == pytest.approx(expected[1][name], rel=1e-12)
 
 
-def test_annulus_defaults_are_the_demos():
-    """meshes/annulus.py's command line and builders, and meshes.annulus, take one set of defaults
+def test_annulus_defaults_are_the_demos(tmp_path):
+    """meshes/annulus.py's command line, the builder and meshes.annulus take one set of defaults
     (demos/custom_geometry.py imports the same constants)."""
-    import argparse
     import inspect
-    import runpy
 
-    from granular_fem.fem import meshes
-    from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, import_mesh_script
+    from granular_fem.fem import geometries, meshes
+    from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, write_msh
 
-    script = import_mesh_script("annulus")
-    for function in (meshes.annulus, script.model, script.build):
+    for function in (meshes.annulus, geometries.annulus_model):
         defaults = inspect.signature(function).parameters
         assert (defaults["R_i"].default, defaults["R_o"].default, defaults["h"].default) == (
             ANNULUS_R_I,
             ANNULUS_R_O,
             ANNULUS_H,
         ), function
-    parsed = {}
-
-    def capture(self, args=None, namespace=None):  # the script's parser, without running it
-        parsed.update(vars(argparse.ArgumentParser.parse_known_args(self, [], namespace)[0]))
-        raise SystemExit(0)
-
-    argv, parse = sys.argv, argparse.ArgumentParser.parse_args
-    sys.argv, argparse.ArgumentParser.parse_args = [str(script.__file__)], capture
-    try:
-        with pytest.raises(SystemExit):
-            runpy.run_path(script.__file__, run_name="__main__")
-    finally:
-        sys.argv, argparse.ArgumentParser.parse_args = argv, parse
-    assert (parsed["R_i"], parsed["R_o"], parsed["h"]) == (ANNULUS_R_I, ANNULUS_R_O, ANNULUS_H)
+    run_script("annulus", "-o", tmp_path / "script.msh")  # no options: the script's defaults
+    write_msh(geometries.annulus_model, tmp_path / "cell.msh", R_i=ANNULUS_R_I, R_o=ANNULUS_R_O, h=ANNULUS_H)
+    assert (tmp_path / "script.msh").read_bytes() == (tmp_path / "cell.msh").read_bytes()
 
 
 def meshio_copy(source, target, keep_facets=True, keep_tags=True):

@@ -1,14 +1,13 @@
-"""Meshes with named boundaries from gmsh-Python geometry scripts and from files.
+"""Domains with named boundaries from gmsh-Python builders and from mesh files.
 
 Three ways to a :class:`~granular_fem.fem.domain.Domain` beyond the built-in
 rectangle and box:
 
-* the repository's geometries, the gmsh-Python scripts of ``meshes/``
-  (:func:`annulus`, :func:`obstacle_channel`, :func:`annular_cell_3d`, or any
-  script through :func:`import_mesh_script`). Each script defines
-  ``model(h=..., ...)``, which builds a gmsh model in the current gmsh session
-  with *named* physical groups, and ``build(comm, h=..., ...)``, which runs it
-  through :func:`gmsh_domain`;
+* the repository's geometries, :func:`annulus`, :func:`obstacle_channel` and
+  :func:`annular_cell_3d`: the gmsh builders of
+  :mod:`granular_fem.fem.geometries` run through :func:`gmsh_domain`
+  (:func:`write_msh` writes them as ``.msh`` files; the repository's
+  ``meshes/`` scripts are its command line);
 * :func:`gmsh_domain` for a builder of one's own: the model is built on one
   rank only, checked there (every boundary physical group named, a mesh of
   the right dimension), and converted with
@@ -25,30 +24,28 @@ dolfinx sees it (:mod:`granular_fem.fem.mesh_checks`: duplicate nodes,
 degenerate, inverted and folded cells, facets off the cells, missing
 physical groups, cell types dolfinx does not read); the verdict is raised on
 every rank.
-
-Curved boundaries: the scripts mesh with second-order geometry by default
-(``order=2``: gmsh places the edge mid-nodes on the true curve, dolfinx reads
-the P2 cells), so the geometric error O(h³) does not limit a P2 velocity.
-
-The scripts live in the repository's ``meshes/`` folder, not in the
-installed package; :func:`import_mesh_script` looks there (or in the folder
-named by the environment variable ``GRANULAR_FEM_MESHES``).
 """
 
 from __future__ import annotations
 
-import importlib.util
-import os
 import pathlib
-import sys
 from collections.abc import Callable, Mapping
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 from mpi4py import MPI
 
 from .domain import Domain, _gmsh_start, from_gmsh_model
+from .geometries import (
+    ANNULUS_H,
+    ANNULUS_R_I,
+    ANNULUS_R_O,
+    MESH_SCRIPTS,
+    annular_cell_3d_model,
+    annulus_model,
+    mesh_options,
+    obstacle_channel_model,
+)
 from .mesh_checks import MeshFaultError, check_mesh, gmsh_mesh_arrays
 
 __all__ = [
@@ -56,8 +53,6 @@ __all__ = [
     "ANNULUS_R_I",
     "ANNULUS_R_O",
     "ANNULUS_H",
-    "mesh_directory",
-    "import_mesh_script",
     "gmsh_domain",
     "mesh_options",
     "write_msh",
@@ -67,14 +62,6 @@ __all__ = [
     "load_mesh",
     "read_gmsh",
 ]
-
-#: The geometries of the repository's ``meshes/`` folder (script names).
-MESH_SCRIPTS = ("annulus", "obstacle_channel", "annular_cell_3d")
-
-#: The annular shear cell's default radii and mesh size (m): one source for :func:`annulus`,
-#: ``meshes/annulus.py`` (its functions and command line) and ``demos/custom_geometry.py``,
-#: so that a mesh written by the script with its defaults is the demo's own cell.
-ANNULUS_R_I, ANNULUS_R_O, ANNULUS_H = 1.0, 1.5, 0.1
 
 # exception types that cross ranks with their own class (others become RuntimeError)
 _SHARED_ERRORS = {
@@ -99,77 +86,7 @@ _TAG_FIELDS = ("gmsh:physical", "facet_tags", "boundaries", "boundary", "tags", 
 _FACET_WORD = {2: "line cells", 3: "triangle or quadrilateral cells"}
 
 
-# -- the repository's scripts ---------------------------------------------------
-def mesh_directory() -> pathlib.Path:
-    """The folder of the gmsh geometry scripts.
-
-    ``$GRANULAR_FEM_MESHES`` if set, else the repository's ``meshes/`` beside
-    the package (an editable install or a clone).
-    """
-    env = os.environ.get("GRANULAR_FEM_MESHES")
-    path = pathlib.Path(env) if env else pathlib.Path(__file__).resolve().parents[2] / "meshes"
-    if not path.is_dir():
-        raise FileNotFoundError(
-            f"the gmsh geometry scripts are not at {str(path)!r}: they live in the repository's meshes/ "
-            "folder (use a clone or an editable install), or set GRANULAR_FEM_MESHES to their folder"
-        )
-    return path
-
-
-def import_mesh_script(name: str) -> ModuleType:
-    """The geometry script ``meshes/<name>.py`` as a module (``model``, ``build``, ...).
-
-    Args:
-        name: script name without ``.py``, e.g. "annulus".
-    """
-    folder = mesh_directory()
-    path = folder / f"{name}.py"
-    if not path.is_file():
-        found = sorted(p.stem for p in folder.glob("*.py") if not p.stem.startswith("_"))
-        raise FileNotFoundError(f"no geometry script {name!r} in {str(folder)!r}; the scripts are {found}")
-    key = f"granular_fem_meshes_{name}"
-    module = sys.modules.get(key)
-    if module is not None and getattr(module, "__file__", None) == str(path):
-        return module
-    spec = importlib.util.spec_from_file_location(key, path)
-    assert spec is not None and spec.loader is not None  # a .py file that exists
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[key] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 # -- gmsh builders on one rank ----------------------------------------------------
-def mesh_options(h: float, order: int = 2, h_min: float | None = None) -> None:
-    """The gmsh options the geometry scripts share: size h, fixed algorithm and seed.
-
-    Sizes come from h alone (not from points or curvature), so the mesh is a
-    function of the parameters: the same on every run and every machine.
-    Call it in a builder after ``gmsh.model.add``; it sets global gmsh options.
-
-    Args:
-        h: mesh size (m).
-        order: geometry order the builder will ``setOrder`` to (checked here): 1 or 2.
-        h_min: smallest size a size field may ask for (default h: uniform size).
-    """
-    import gmsh
-
-    if not (np.isfinite(h) and h > 0):
-        raise ValueError(f"mesh size h = {h!r} must be positive")
-    if order not in (1, 2):
-        raise ValueError(f"geometry order = {order!r}; use 1 (straight edges) or 2 (curved)")
-    gmsh.option.setNumber("Mesh.MeshSizeMin", h if h_min is None else h_min)
-    gmsh.option.setNumber("Mesh.MeshSizeMax", h)
-    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-    gmsh.option.setNumber("Mesh.Algorithm", 6)  # Frontal-Delaunay (2-D)
-    gmsh.option.setNumber("Mesh.Algorithm3D", 1)  # Delaunay (3-D)
-    gmsh.option.setNumber("Mesh.RandomSeed", 1)
-    gmsh.option.setNumber("General.NumThreads", 1)
-    gmsh.option.setNumber("Mesh.ElementOrder", 1)  # setOrder raises it after meshing
-
-
 def _check_model(gmsh, gdim: int) -> None:
     """Raise unless the current model has named facet groups and a mesh of dimension gdim."""
     model = gmsh.model
@@ -226,7 +143,7 @@ def gmsh_domain(
     a failure: :class:`_GmshSession`).
 
     Args:
-        model: the builder (e.g. ``meshes/annulus.py``'s ``model``).
+        model: the builder (e.g. :func:`~granular_fem.fem.geometries.annulus_model`).
         comm: MPI communicator of the mesh.
         gdim: geometric (= topological) dimension, 2 or 3.
         rank: the rank that runs gmsh.
@@ -331,7 +248,7 @@ class _GmshSession:
 
 
 def _describe(model) -> str:
-    """'annulus.py: model' for a builder defined in meshes/annulus.py."""
+    """'gmsh builder geometries.py: annulus_model' for a builder defined in geometries.py."""
     code = getattr(model, "__code__", None)
     where = f"{pathlib.Path(code.co_filename).name}: " if code is not None else ""
     return f"gmsh builder {where}{getattr(model, '__name__', 'model')}"
@@ -360,7 +277,7 @@ def write_msh(model: Callable[..., object], path: str | pathlib.Path, **params: 
     return path
 
 
-# -- the repository's geometries ---------------------------------------------------
+# -- the repository's geometries (builders: geometries.py) -----------------------
 def annulus(
     comm: MPI.Comm = MPI.COMM_WORLD,
     R_i: float = ANNULUS_R_I,
@@ -368,7 +285,7 @@ def annulus(
     h: float = ANNULUS_H,
     order: int = 2,
 ) -> Domain:
-    """The 2-D annular Couette cell R_i < r < R_o (``meshes/annulus.py``).
+    """The 2-D annular Couette cell R_i < r < R_o (:func:`~granular_fem.fem.geometries.annulus_model`).
 
     Boundaries "inner" (r = R_i) and "outer" (r = R_o); cells "granular".
 
@@ -379,7 +296,7 @@ def annulus(
         h: mesh size (m).
         order: geometry order (1 straight edges, 2 curved).
     """
-    return import_mesh_script("annulus").build(comm, h=h, R_i=R_i, R_o=R_o, order=order)
+    return gmsh_domain(annulus_model, comm, gdim=2, h=h, R_i=R_i, R_o=R_o, order=order)
 
 
 def obstacle_channel(
@@ -393,7 +310,7 @@ def obstacle_channel(
     order: int = 2,
     periodic: bool = True,
 ) -> Domain:
-    """The channel [0, length] x [0, height] around a cylinder (``meshes/obstacle_channel.py``).
+    """The channel [0, length] x [0, height] around a cylinder (:func:`~.geometries.obstacle_channel_model`).
 
     Boundaries "bottom", "top", "left", "right", "obstacle". With
     ``periodic`` (the default) "left" and "right" are meshed periodically
@@ -413,17 +330,10 @@ def obstacle_channel(
         order: geometry order.
         periodic: mesh "right" as the image of "left" (False: independently, for inflow/outflow).
     """
-    return import_mesh_script("obstacle_channel").build(
-        comm,
-        h=h,
-        length=length,
-        height=height,
-        centre=centre,
-        radius=radius,
-        h_obstacle=h_obstacle,
-        order=order,
-        periodic=periodic,
+    shape: dict[str, Any] = dict(
+        h=h, length=length, height=height, centre=centre, radius=radius, h_obstacle=h_obstacle
     )
+    return gmsh_domain(obstacle_channel_model, comm, gdim=2, **shape, order=order, periodic=periodic)
 
 
 def annular_cell_3d(
@@ -434,14 +344,12 @@ def annular_cell_3d(
     h: float = 0.2,
     order: int = 2,
 ) -> Domain:
-    """The 3-D annular shear cell R_i < r < R_o, 0 < z < height (``meshes/annular_cell_3d.py``).
+    """The 3-D annular shear cell R_i < r < R_o, 0 < z < height (:func:`~.geometries.annular_cell_3d_model`).
 
     Boundaries "inner", "outer" (the cylinder walls), "bottom" (z = 0) and
     "top" (z = height); cells "granular".
     """
-    return import_mesh_script("annular_cell_3d").build(
-        comm, h=h, R_i=R_i, R_o=R_o, height=height, order=order
-    )
+    return gmsh_domain(annular_cell_3d_model, comm, gdim=3, h=h, R_i=R_i, R_o=R_o, height=height, order=order)
 
 
 # -- files through meshio -------------------------------------------------------------
@@ -577,6 +485,14 @@ def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> int:
     return gdim
 
 
+def _require_file(path: pathlib.Path, loader: str) -> None:
+    """Raise unless ``path`` is a file with content (``loader`` names the caller in the message)."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{loader}: no mesh file at {str(path)!r}")
+    if path.stat().st_size == 0:
+        raise MeshFaultError(f"{loader}: {str(path)!r} is empty (0 bytes)")
+
+
 def load_mesh(
     path: str | pathlib.Path,
     comm: MPI.Comm = MPI.COMM_WORLD,
@@ -614,10 +530,7 @@ def load_mesh(
     path = pathlib.Path(path)
 
     def build() -> int:
-        if not path.is_file():
-            raise FileNotFoundError(f"load_mesh: no mesh file at {str(path)!r}")
-        if path.stat().st_size == 0:
-            raise MeshFaultError(f"load_mesh: {str(path)!r} is empty (0 bytes)")
+        _require_file(path, "load_mesh")
         return _meshio_to_gmsh(gmsh, path, gdim, tag_field, names)
 
     return _domain_on_rank(comm, 0, build, f"load_mesh: {str(path)!r}", numbering="file", tag_offset=1)
@@ -636,10 +549,7 @@ def read_gmsh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD, gdim: i
     path = pathlib.Path(path)
 
     def build() -> int:
-        if not path.is_file():
-            raise FileNotFoundError(f"load_gmsh: no mesh file at {str(path)!r}")
-        if path.stat().st_size == 0:
-            raise MeshFaultError(f"load_gmsh: {str(path)!r} is empty (0 bytes)")
+        _require_file(path, "load_gmsh")
         try:
             gmsh.open(str(path))
             if path.suffix == ".geo":
