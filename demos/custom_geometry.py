@@ -106,11 +106,11 @@ def say(*words) -> None:
 # ## 1. The mesh and its boundary names
 #
 # A :class:`Domain` is a dolfinx mesh plus a map boundary name -> facet tag.
-# The repository's geometries are gmsh-Python scripts in `meshes/`
+# The repository's geometries are gmsh builders in `granular_fem.fem.geometries`
 # (`annulus`, `obstacle_channel`, `annular_cell_3d`), each callable from
 # `granular_fem.fem.meshes`; they mesh on rank 0, with second-order (curved)
 # cells, and name their boundaries by gmsh physical groups. For your own
-# geometry write such a script (copy `meshes/annulus.py`), or load a file:
+# geometry write such a builder (like `annulus_model`), or load a file:
 # `load_gmsh` keeps the physical-group names as boundary names, `load_mesh`
 # reads any meshio format with tagged facets (pass `names={"inner": 1, ...}`
 # if the file has tags but no names). `domain.require` fails early, naming
