@@ -187,20 +187,22 @@ class SteadyFlow(FlowProblem):
         result.fabric_change = result.pseudo_time.fabric_change
         self._solve_momentum(result)
 
-    def _solve_local(self, result: SteadyResult) -> None:
-        """The local-equilibrium fixed point A = A_ss(L), stopped early where it diverges."""
-        comm = self.domain.comm
+    def update_local_fabric(self) -> float:
+        """One local-equilibrium update, A ← A_ss(L(v)) at every node; returns max |ΔA| over all ranks."""
         fabric, model = self.fabric, self.fabric_model
         assert fabric is not None and model is not None  # called only for problems with fabric
+        A_old = fabric.values()
+        A_new = np.asarray(model.steady(fabric.velocity_gradient()))
+        change = float(np.max(np.abs(A_new - A_old)[: fabric.num_owned], initial=0.0))
+        fabric.set(A_new)
+        return self.domain.comm.allreduce(change, op=MPI.MAX)
+
+    def _solve_local(self, result: SteadyResult) -> None:
+        """The local-equilibrium fixed point A = A_ss(L), stopped early where it diverges."""
         changes: list[float] = []
         for it in range(1, self.options.fabric_max_it + 1):
             self._solve_momentum(result)
-            A_old = fabric.values()
-            A_new = np.asarray(model.steady(fabric.velocity_gradient()))
-            n_own = fabric.num_owned
-            change = float(np.max(np.abs(A_new - A_old)[:n_own], initial=0.0))
-            change = comm.allreduce(change, op=MPI.MAX)
-            fabric.set(A_new)
+            change = self.update_local_fabric()
             changes.append(change)
             result.fabric_iterations, result.fabric_change = it, change
             if change < self.options.fabric_tol:
