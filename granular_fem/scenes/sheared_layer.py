@@ -22,7 +22,8 @@ from mpi4py import MPI
 
 from .. import _compat as C
 from ..fem import FreeSlip, NormalStress, SolverOptions, SteadyFlow, Velocity, box, rectangle
-from ..fem.domain import BoxCell, RectangleCell
+from ..fem.domain import BoxCell, Domain, RectangleCell
+from ..material import Material
 from ..options import check_choice
 from ..shape import GrainShape
 from ..stress import StressLaw
@@ -70,18 +71,19 @@ class ShearedLayer:
 
 def build_sheared_layer(
     config: ShearedLayer,
-    law: StressLaw,
+    law: StressLaw | Material,
     shape: GrainShape | None = None,
     options: SolverOptions | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
+    domain: Domain | None = None,
 ) -> SteadyFlow:
-    """The steady problem of the sheared layer (call ``.solve()`` on it)."""
+    """The steady problem of the sheared layer (call ``.solve()`` on it); ``domain`` replaces the mesh."""
     H, Lx, g, n = config.height, config.length, config.gamma_dot, config.n
     nx = max(1, round(n * Lx / H))
-    if config.dim == 2:
+    if domain is None and config.dim == 2:
         cell2: RectangleCell = "triangle" if config.cell == "simplex" else "quadrilateral"
         domain = rectangle(comm, Lx, H, nx, n, cell=cell2)
-    else:
+    elif domain is None:
         cell3: BoxCell = "tetrahedron" if config.cell == "simplex" else "hexahedron"
         domain = box(comm, (Lx, H, Lx), (nx, n, nx), cell=cell3)
     d = config.dim
