@@ -39,7 +39,8 @@ import time
 from mpi4py import MPI
 
 from granular_fem.fem import abort_on_error
-from granular_fem.scenes.calibration_box import CalibrationBox, plot_calibration, run_calibration_box
+from granular_fem.plots import plot_calibration
+from granular_fem.scenes.calibration_box import CalibrationBox, run_calibration_box
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 

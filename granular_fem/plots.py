@@ -1,4 +1,4 @@
-"""Charts of histories (matplotlib, off-screen): the channel's Figures 3.5-3.10 and more.
+"""Charts (matplotlib, off-screen): the channel's Figures 3.5-3.10, the calibration's 2.1-2.4, histories.
 
 Figures are ``matplotlib.figure.Figure`` objects drawn straight to PNG, outside
 pyplot: no backend is selected and no global state changes, so the charts work
@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import pathlib
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-__all__ = ["channel_figure", "work_precision", "history_chart", "save_figure"]
+if TYPE_CHECKING:
+    from .scenes.calibration_box import CalibrationBoxResult
+
+__all__ = ["channel_figure", "plot_calibration", "work_precision", "history_chart", "save_figure"]
 
 _COLOURS = {0.0: "tab:gray", 0.2: "tab:blue", 0.5: "tab:red"}
 _STYLES = {"unit": "-", "rate": "--"}
@@ -138,3 +141,61 @@ def history_chart(
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def plot_calibration(result: CalibrationBoxResult, out_dir: str | pathlib.Path) -> list[pathlib.Path]:
+    """The thesis's Figures 2.1-2.4: T12, T11, T33 (data and model) and φ, η against r_g, as PNGs.
+
+    Args:
+        result: what :func:`~granular_fem.scenes.calibration_box.run_calibration_box` returned.
+        out_dir: folder of the PNGs (fig2_1_T12.png ... fig2_4_phi_eta.png).
+    """
+    from matplotlib import colormaps
+
+    from .scenes.calibration_fit import inertial_number
+    from .stress import ETA_MIN
+
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    r = np.array(sorted(result.shapes))
+    Is = sorted({inertial_number(st) for s in result.shapes.values() for st in s.states})
+    colours = colormaps["viridis"](np.linspace(0.1, 0.85, len(Is)))
+    tag = f"{result.source['kind']} data ({pathlib.Path(result.source['file']).name})"
+    paths = []
+    for fig_no, (comp, (i, j)) in enumerate((("T12", (0, 1)), ("T11", (0, 0)), ("T33", (2, 2))), start=1):
+        fig = _figure(figsize=(6.2, 4.4))
+        ax = fig.subplots()
+        for I, col in zip(Is, colours, strict=True):
+            pick = [
+                (s.r_g, st, T)
+                for s in result.shapes.values()
+                for st, T in zip(s.states, s.model, strict=True)
+                if st.I == I
+            ]
+            rg = [x[0] for x in pick]
+            ax.plot(rg, [getattr(x[1], comp) for x in pick], "o", color=col, label=f"data, I = {I:g}")
+            ax.plot(rg, [x[2][i, j] for x in pick], "-", color=col, label=f"model, I = {I:g}")
+        for c in result.cases:
+            first = c is result.cases[0]
+            ax.plot(c.r_g, c.T_fe[i, j], "x", color="k", ms=7, label="FE box" if first else None)
+        title = f"{comp} against r_g (thesis Fig. 2.{fig_no})\n{tag}"
+        ax.set(xlabel="r_g", ylabel=f"{comp} / |T22|", title=title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+        paths.append(save_figure(fig, out_dir / f"fig2_{fig_no}_{comp}.png"))
+    fig = _figure(figsize=(6.2, 4.4))
+    ax = fig.subplots()
+    ax.plot(r, [result.shapes[x].law.phi for x in r], "o-", label="φ (library, = φ_thesis/√2)")
+    ax.plot(r, [result.shapes[x].law.eta for x in r], "s-", label="η")
+    unconstrained = {
+        x: u for x in r if result.shapes[x].identifiable and (u := result.shapes[x].unconstrained) is not None
+    }
+    free = list(unconstrained)
+    if free and any(unconstrained[x] is not result.shapes[x].fit for x in free):
+        ax.plot(free, [unconstrained[x].eta for x in free], "s--", mfc="none", label="η unconstrained")
+    ax.axhline(ETA_MIN[3], color="k", lw=0.8, ls="--", label="η = -3/4 (exact dissipation bound)")
+    ax.set(xlabel="r_g", ylabel="parameter", title=f"fitted φ and η (thesis Fig. 2.4)\n{tag}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    paths.append(save_figure(fig, out_dir / "fig2_4_phi_eta.png"))
+    return paths
