@@ -438,8 +438,6 @@ def solve_box(
     """Solve the sheared box at the DEM state's I with ``law``; compare with the 0-D stress and fabric."""
     from mpi4py import MPI
 
-    from .sheared_layer import mean_stress
-
     comm = MPI.COMM_WORLD if comm is None else comm
     t0 = time.perf_counter()
     material = Material.of_shape(law, GrainShape(state.r_g))
@@ -452,7 +450,7 @@ def solve_box(
     else:
         fixed = box_fixed_point(problem)
         newton, fabric_its = fixed.newton_iterations, fixed.iterations
-    T_fe = mean_stress(problem) / config.P_wall
+    T_fe = problem.mean_stress() / config.P_wall
     fabric_diff = None
     A0 = _steady_fabric(material, gamma_w)
     if problem.fabric is not None and A0 is not None:
