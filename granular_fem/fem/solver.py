@@ -2,7 +2,8 @@
 
 One options prefix per problem; a default options dict merged with the
 user's; the converged reason checked after every solve. A failed solve raises
-:class:`SolveError` (with the reason, the iteration count and the residual);
+:class:`SolveError` (with the reason, the iteration count, the residual and,
+for a failed linear solve, its cause: :mod:`granular_fem.fem.linear_failure`);
 the callers decide on a documented recovery (continuation in δ, smaller
 steps), never a silent pass.
 """
@@ -23,6 +24,13 @@ from petsc4py import PETSc
 
 from .. import _compat as C
 from . import forms
+from .linear_failure import (
+    MUMPS_WORKSPACE_ERRORS,
+    linear_failure,
+    mumps_infog,
+    reason_name,
+    workspace_grown,
+)
 
 __all__ = [
     "SolveError",
@@ -238,38 +246,10 @@ def _near_nullspace(modes: np.ndarray, comm) -> PETSc.NullSpace:
     return PETSc.NullSpace().create(vectors=vecs, comm=comm)
 
 
-_REASONS = {
-    getattr(PETSc.SNES.ConvergedReason, k): k
-    for k in dir(PETSc.SNES.ConvergedReason)
-    if not k.startswith("_") and isinstance(getattr(PETSc.SNES.ConvergedReason, k), int)
-}
-_KSP_REASONS = {
-    getattr(PETSc.KSP.ConvergedReason, k): k
-    for k in dir(PETSc.KSP.ConvergedReason)
-    if k.startswith(("CONVERGED", "DIVERGED")) and isinstance(getattr(PETSc.KSP.ConvergedReason, k), int)
-}
 _counter = itertools.count()
 
-#: MUMPS INFOG(1) codes of a workspace that was too small (MUMPS users' guide, "Error diagnostics"):
-#: the remedy is a larger ICNTL(14), the percentage added to the estimated workspace.
-MUMPS_WORKSPACE_ERRORS = (-8, -9, -11, -12, -14, -15, -17, -20)
 #: The largest ICNTL(14) (%) the automatic workspace growth goes to (doubling from the option's value).
 MUMPS_WORKSPACE_MAX = 3200
-_MUMPS_REMEDIES = {
-    -5: "out of memory in the analysis: a coarser mesh, more ranks, or linear_solver='iterative'",
-    -6: "the matrix is structurally singular: check that the conditions restrain every rigid motion",
-    -7: "out of memory in the analysis: a coarser mesh, more ranks, or linear_solver='iterative'",
-    -10: (
-        "the Jacobian is numerically singular: check the pressure datum and the rigid motions the "
-        "conditions leave free, and that the grains are confined (p > 0: the μ(I) stress vanishes with p)"
-    ),
-    -13: "out of memory in the factorization: a coarser mesh, more ranks, or linear_solver='iterative'",
-}
-
-
-def reason_name(reason: int) -> str:
-    """PETSc's name for a SNES converged reason (e.g. DIVERGED_LINE_SEARCH)."""
-    return _REASONS.get(reason, str(reason))
 
 
 class SolveError(RuntimeError):
@@ -526,9 +506,7 @@ class NonlinearSolver:
             old, code = grown_from
             new = self.options["mat_mumps_icntl_14"]
             warnings.warn(
-                f"MUMPS's workspace was too small (INFOG(1) = {code}): ICNTL(14) was raised from {old} to "
-                f"{new} % and the solve retried; pass petsc_options={{'mat_mumps_icntl_14': {new}}} to "
-                "start there",
+                workspace_grown(code, old, new),
                 RuntimeWarning,
                 stacklevel=3,
             )
@@ -536,9 +514,9 @@ class NonlinearSolver:
         norm = self.history[-1] if self.history else float("nan")
         if reason <= 0 or not np.isfinite(norm):
             self._restore(start)
-            linear = (
-                self._linear_failure() if reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE else ""
-            )
+            linear = ""
+            if reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE:
+                linear = linear_failure(self.snes.getKSP(), self.options.get("mat_mumps_icntl_14"))
             raise SolveError(
                 f"Newton did not converge ({reason_name(reason)}) after {its} iterations, "
                 f"residual {norm:.3e} (options prefix {self.prefix!r}){linear}",
@@ -552,17 +530,6 @@ class NonlinearSolver:
             raise SolveError("Newton converged to a non-finite solution", reason, its, norm)
         return its
 
-    def _mumps_infog(self) -> tuple[int, int] | None:
-        """MUMPS's INFOG(1), INFOG(2) after the last factorization, or None if the PC is not MUMPS LU."""
-        pc = self.snes.getKSP().getPC()
-        try:
-            if pc.getType() not in ("lu", "cholesky") or pc.getFactorSolverType() != "mumps":
-                return None
-            F = pc.getFactorMatrix()
-            return int(F.getMumpsInfog(1)), int(F.getMumpsInfog(2))
-        except PETSc.Error:
-            return None
-
     def _grow_mumps_workspace(self) -> tuple[int, int] | None:
         """After a MUMPS workspace error, double ICNTL(14) up to the cap: (old value, INFOG(1)), or None.
 
@@ -570,7 +537,7 @@ class NonlinearSolver:
         re-analyses with the new option; INFOG is the same on every rank, so
         every rank takes the same decision.
         """
-        infog = self._mumps_infog()
+        infog = mumps_infog(self.snes.getKSP().getPC())
         if infog is None or infog[0] not in MUMPS_WORKSPACE_ERRORS:
             return None
         old = int(float(str(self.options.get("mat_mumps_icntl_14", 20))))
@@ -582,34 +549,6 @@ class NonlinearSolver:
         pc.reset()
         pc.setFromOptions()  # newer PETSc reads the MUMPS controls here, not at the next factorization
         return old, infog[0]
-
-    def _linear_failure(self) -> str:
-        """What made the linear solve fail, and the remedy, for a SolveError message."""
-        ksp = self.snes.getKSP()
-        kreason = ksp.getConvergedReason()
-        text = f"; the linear solver failed: KSP {_KSP_REASONS.get(kreason, kreason)}"
-        infog = self._mumps_infog()
-        if infog is not None and infog[0] < 0:
-            code, extra = infog
-            if code in MUMPS_WORKSPACE_ERRORS:
-                icntl = self.options.get("mat_mumps_icntl_14")
-                remedy = (
-                    f"the workspace is too small even at ICNTL(14) = {icntl} %: a coarser mesh, more "
-                    "ranks, or linear_solver='iterative'"
-                )
-            else:
-                remedy = _MUMPS_REMEDIES.get(code, "see the MUMPS users' guide, section 'Error diagnostics'")
-            return f"{text}, MUMPS INFOG(1) = {code}, INFOG(2) = {extra}: {remedy}"
-        if kreason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT:
-            return (
-                f"{text} after {ksp.getIterationNumber()} iterations: raise ksp_max_it in petsc_options, or "
-                "use linear_solver='direct' on a problem of this size"
-            )
-        if kreason in (PETSc.KSP.ConvergedReason.DIVERGED_DTOL, PETSc.KSP.ConvergedReason.DIVERGED_NANORINF):
-            return (
-                f"{text}: the Jacobian has NaN/Inf or the preconditioner diverges; try linear_solver='direct'"
-            )
-        return text
 
     def _restore(self, values: np.ndarray) -> None:
         self.u.x.array[:] = values
