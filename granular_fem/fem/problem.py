@@ -12,10 +12,11 @@ diagnostic integrals.
 Subclasses say only what differs: :class:`~granular_fem.fem.steady.SteadyFlow`
 (the fabric fixed point, continuation in δ) and
 :class:`~granular_fem.fem.transient.TransientFlow` (the BDF history, the
-coupled step, ``run()``), through three hooks: :meth:`FlowProblem._history`
-(extra states), :meth:`FlowProblem._fabric_rate_velocity` (the velocity whose
-gradient drives the fabric) and :meth:`FlowProblem._extra_terms` (inertia,
-convection).
+coupled step, ``run()``), through four hooks: :meth:`FlowProblem._history`
+(extra states), :meth:`FlowProblem._history_states` (those that
+:meth:`FlowProblem.set_initial` sets with w), :meth:`FlowProblem._fabric_rate_velocity`
+(the velocity whose gradient drives the fabric) and :meth:`FlowProblem._extra_terms`
+(inertia, convection).
 """
 
 from __future__ import annotations
@@ -203,6 +204,10 @@ class FlowProblem:
     def _history(self) -> None:
         """Create the states besides w that the residual needs (none in a steady problem)."""
 
+    def _history_states(self) -> tuple[fem.Function, ...]:
+        """The states that :meth:`set_initial` sets equal to w (none in a steady problem)."""
+        return ()
+
     def _fabric_rate_velocity(self, v):
         """The velocity whose gradient drives the fabric (v itself in a steady problem)."""
         return v
@@ -256,7 +261,7 @@ class FlowProblem:
         pressure: float | Callable | None = None,
         fabric: np.ndarray | None = None,
     ) -> None:
-        """Set the initial state (the initial guess of a steady problem).
+        """Set the initial state: a steady problem's initial guess, a transient one's BDF history too.
 
         Args:
             velocity: callable x -> (d, n) array.
@@ -293,6 +298,8 @@ class FlowProblem:
             self.fabric.set(A)
         if not np.all(np.isfinite(self.w.x.array)):
             raise ValueError("set_initial: the initial velocity/pressure has NaN or Inf entries")
+        for state in self._history_states():
+            state.x.array[:] = self.w.x.array
 
     # -- fields ------------------------------------------------------------------
     def velocity(self) -> fem.Function:

@@ -138,6 +138,10 @@ class TransientFlow(FlowProblem):
         self.dt = fem.Constant(msh, C.ScalarType(self.stepping.dt))
         self.a = [fem.Constant(msh, C.ScalarType(c)) for c in bdf_coefficients(1)]
 
+    def _history_states(self) -> tuple[fem.Function, ...]:
+        """The BDF history w_n, w_{n-1}: an initial state is also the state before it."""
+        return (self.w_n, self.w_nm1)
+
     def _fabric_rate_velocity(self, v):
         """The midpoint velocity (v + v_n)/2: its gradient advances A over the step."""
         v_n, _ = ufl.split(self.w_n)
@@ -152,22 +156,11 @@ class TransientFlow(FlowProblem):
             terms["convection"] = forms.convection(self.rho, v, w_test, self.dx)
         return terms
 
-    # -- initial state -------------------------------------------------------
-    def set_initial(
-        self,
-        velocity: Callable | None = None,
-        pressure: float | Callable | None = None,
-        fabric: np.ndarray | None = None,
-    ) -> None:
-        """Set the initial state (and the BDF history to it); see FlowProblem.set_initial."""
-        super().set_initial(velocity=velocity, pressure=pressure, fabric=fabric)
-        for dst in (self.w_n, self.w_nm1):
-            dst.x.array[:] = self.w.x.array
-
+    # -- the state -----------------------------------------------------------
     def scale_velocity(self, factor: float) -> None:
         """Multiply the velocity and its BDF history by ``factor`` (e.g. -1: a kinematic reversal)."""
         _, vmap = C.collapse(self.W.sub(0))
-        for f in (self.w, self.w_n, self.w_nm1):
+        for f in (self.w, *self._history_states()):
             f.x.array[vmap] *= factor
             f.x.scatter_forward()
 
