@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 
 def test_every_public_name_resolves():
     import granular_fem
@@ -24,3 +26,15 @@ def test_mesh_free_modules_import_no_dolfinx_or_petsc():
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_fe_layer_exports_its_public_names():
+    pytest.importorskip("dolfinx")
+    import granular_fem.fem as fe
+    from granular_fem.fem import probes
+
+    for name in fe.__all__:
+        assert getattr(fe, name) is not None, name
+    wanted = {"SteadyFlow", "TransientFlow", "TimeStepping", "XDMFSeries", "SolverOptions", "fields"}
+    wanted |= {"boundary_force", "boundary_torque", "diagnostics", "nodal_values", "sample"}
+    assert wanted | set(probes.__all__) <= set(fe.__all__)

@@ -9,7 +9,7 @@ import sys as _sys
 
 from mpi4py import MPI  # first: the PyPI wheel loads libmpi through mpi4py.MPI
 
-from . import fields
+from . import fields, probes
 from .boundary import FreeSlip, NormalStress, Traction, Velocity
 from .domain import Domain, box, load_gmsh, rectangle
 from .fabric_field import FabricField
@@ -17,7 +17,7 @@ from .fields import boundary_force, boundary_torque, diagnostics, nodal_values, 
 from .meshes import load_mesh
 from .output import ProgressLine, XDMFSeries, output_fields
 from .periodic import PeriodicConstraint
-from .probes import BoundaryMean, MeanFabric, Probe, VolumeMean, WallForce, WallTraction, recorder
+from .probes import *  # noqa: F403 (the names of probes.__all__, listed once there)
 from .problem import FlowProblem, SolverOptions
 from .pseudo_time import PseudoTime
 from .solver import NonlinearSolver, SolveError
@@ -58,15 +58,10 @@ __all__ = [
     "diagnostics",
     "nodal_values",
     "sample",
-    "Probe",
-    "WallTraction",
-    "WallForce",
-    "BoundaryMean",
-    "VolumeMean",
-    "MeanFabric",
-    "recorder",
+    "probes",
     "abort_on_error",
 ]
+__all__ += probes.__all__
 
 
 def abort_on_error(comm: MPI.Comm | None = None) -> None:

@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Probe",
+    "BoundaryProbe",
     "WallTraction",
     "WallForce",
     "BoundaryMean",
@@ -74,14 +75,19 @@ class Probe(ABC):
 
 
 @dataclass
-class WallTraction(Probe):
-    """Mean traction T n over a boundary (Pa), from the stress field.
+class BoundaryProbe(Probe):
+    """A probe of a quantity on one boundary.
 
     Attributes:
         boundary: the boundary's name.
     """
 
     boundary: str = ""
+
+
+@dataclass
+class WallTraction(BoundaryProbe):
+    """Mean traction T n over a boundary (Pa), from the stress field."""
 
     def evaluate(self, flow: FlowProblem) -> np.ndarray:
         """Mean T n over the boundary (d,)."""
@@ -89,14 +95,8 @@ class WallTraction(Probe):
 
 
 @dataclass
-class WallForce(Probe):
-    """Force of a wall on the grains, ∫_Γ T n ds (N/m in 2-D), by :func:`fields.boundary_force`.
-
-    Attributes:
-        boundary: the boundary's name.
-    """
-
-    boundary: str = ""
+class WallForce(BoundaryProbe):
+    """Force of a wall on the grains, ∫_Γ T n ds (N/m in 2-D), by :func:`fields.boundary_force`."""
 
     def evaluate(self, flow: FlowProblem) -> np.ndarray:
         """The force (d,)."""
@@ -104,15 +104,13 @@ class WallForce(Probe):
 
 
 @dataclass
-class BoundaryMean(Probe):
+class BoundaryMean(BoundaryProbe):
     """Mean of a scalar UFL expression over a boundary.
 
     Attributes:
-        boundary: the boundary's name.
         expression: a callable flow -> scalar UFL expression of the flow's state.
     """
 
-    boundary: str = ""
     expression: Callable | None = None
 
     def evaluate(self, flow: FlowProblem) -> float:
