@@ -5,7 +5,9 @@ transient problem: the dissipation density T:D (thesis 3.14, MODEL.md 3),
 the fraction of flowing nodes where the law is ill-posed (N : ∂τ/∂γ̇ < 0 at
 fixed A and p, MODEL.md 7), the grid-scale roughness of the velocity
 gradient (docs/stability.md 9d) and the largest principal deviatoric stress
-over p (loss of confinement, docs/stability.md 9a).
+over p (loss of confinement, docs/stability.md 9a). The messages a transient
+run warns, stops or fails with are written here, each short, naming the cause
+and the fix and pointing to the section of the docs that explains it.
 """
 
 from __future__ import annotations
@@ -37,6 +39,10 @@ __all__ = [
     "grid_scale_growth",
     "ill_posed",
     "ill_posed_growth",
+    "rate_independent_notice",
+    "PERIODIC_ADVECTION",
+    "step_failed",
+    "coupling_failed",
 ]
 
 #: Roughness above which, where the law is ill-posed, the growth is called grid-scale.
@@ -94,6 +100,36 @@ def ill_posed_growth(t: float, r_min: float, rough: float, frac: float) -> str:
         f"grid-scale growth at t = {t:.4g}: roughness {r_min:.2e} -> {rough:.2e} while the law is "
         f"ill-posed at {100 * frac:.0f} % of the flowing nodes (dτ/dγ̇ < 0, MODEL.md 7); the solution is "
         "no longer meaningful and was not continued"
+    )
+
+
+def rate_independent_notice(law: StressLaw, dim: int) -> str:
+    """The notice of a rate-independent μ in 2-D or 3-D (ill-posed for short oblique waves)."""
+    return (
+        f"TransientFlow: friction law {type(law.friction).__name__} is rate-independent: in "
+        f"{dim}-D it is ill-posed for short oblique waves, so fields may not converge under "
+        "refinement; use a rate-dependent μ(I) (Jop, power law, Barker-Gray) to avoid it "
+        "(docs/stability.md 8). Shown once."
+    )
+
+
+#: Why a transient problem refuses fabric advection with periodic sides, and what to do.
+PERIODIC_ADVECTION = (
+    "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
+    "be fed the inflow fabric); switch advect_fabric off where (v·grad)A = 0, as in plane shear"
+)
+
+
+def step_failed(t: float, halvings: int, dt: float, error: Exception) -> str:
+    """The message of a time step that failed at every step size it tried."""
+    return f"time step from t = {t:.6g} failed after {halvings} halvings (last dt = {dt:.3g}): {error}"
+
+
+def coupling_failed(passes: int, change: float, tol: float) -> str:
+    """The message of a momentum-fabric fixed point that did not converge within a step."""
+    return (
+        f"the momentum-fabric coupling did not converge in {passes} passes "
+        f"(max |dA| = {change:.2e} > coupling_tol = {tol:g})"
     )
 
 

@@ -15,9 +15,8 @@ Coupling of momentum and fabric (per step, t_n -> t_{n+1} = t_n + Δt):
   and ``A^{n+1} = Φ_Δt(A^n; L^{n+1/2})`` with ``L^{n+1/2} = grad (v^n + v^{n+1})/2``
   and Φ the exponential integrator (exact for frozen L, so second order with
   the midpoint gradient), iterated until max |ΔA| < ``coupling_tol``: the
-  scheme has the order of the BDF formula on smooth solutions. Initial data
-  out of balance launch a stiff initial layer that the fabric keeps as an
-  error until Δt resolves it (measured orders: docs/benchmarks.md section 3).
+  scheme has the order of the BDF formula on smooth solutions
+  (docs/benchmarks.md section 3).
 * ``"lagged"``: one pass (the stress uses A^n, then A is advanced with the new
   L): a first-order splitting, one momentum solve per step.
 
@@ -26,7 +25,8 @@ PSD cone makes the step retry with Δt/2, at most ``max_halvings`` times, then
 :class:`TransientError` says what failed, at which time. Where the law is
 ill-posed for the state reached (∂τ/∂γ̇ < 0 while flowing: the "rate" weight
 with ν < 0, MODEL.md section 7), the run stops with that diagnosis unless
-``on_ill_posed="warn"``.
+``on_ill_posed="warn"``. The diagnostics and their messages are in
+:mod:`granular_fem.fem.monitors`.
 """
 
 from __future__ import annotations
@@ -89,10 +89,7 @@ class TransientFlow(FlowProblem):
         **kwargs: Any,
     ):
         if stepping.advect_fabric and kwargs.get("periodic") is not None:
-            raise ValueError(
-                "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
-                "be fed the inflow fabric); switch advect_fabric off where (v·grad)A = 0, as in plane shear"
-            )
+            raise ValueError(monitors.PERIODIC_ADVECTION)
         self.stepping = stepping
         super().__init__(domain, law, conditions, **kwargs)
         v, p = ufl.split(self.w)
@@ -121,10 +118,7 @@ class TransientFlow(FlowProblem):
         if domain.dim >= 2 and rate_independent(self.law) and "rate-independent" not in _SHOWN:
             _SHOWN.add("rate-independent")
             warnings.warn(
-                f"TransientFlow: friction law {type(self.law.friction).__name__} is rate-independent: in "
-                f"{domain.dim}-D it is ill-posed for short oblique waves, so fields may not converge under "
-                "refinement; use a rate-dependent μ(I) (Jop, power law, Barker-Gray) to avoid it "
-                "(docs/stability.md 8). Shown once.",
+                monitors.rate_independent_notice(self.law, domain.dim),
                 RuntimeWarning,
                 stacklevel=2,
             )
@@ -225,10 +219,7 @@ class TransientFlow(FlowProblem):
             self.fabric.set(A_new)
             if st.coupling == "lagged" or change < st.coupling_tol:
                 return newton, it
-        raise SolveError(
-            f"the momentum-fabric coupling did not converge in {passes} passes "
-            f"(max |dA| = {change:.2e} > coupling_tol = {st.coupling_tol:g})"
-        )
+        raise SolveError(monitors.coupling_failed(passes, change, st.coupling_tol))
 
     def step(self, dt: float | None = None) -> StepInfo:
         """Advance one step (halving on failure); return its diagnostics."""
@@ -236,23 +227,20 @@ class TransientFlow(FlowProblem):
         dt = self.stepping.dt if dt is None else dt
         w_saved = self.w.x.array.copy()
         A_n = self.fabric.values() if self.fabric is not None else None
-        halvings, last_error = 0, None
+        halvings = 0
         while True:
             try:
                 newton, passes = self._attempt(dt, A_n)
                 break
             except (SolveError, FabricError) as exc:
-                last_error = exc
                 self.w.x.array[:] = w_saved
                 self.w.x.scatter_forward()
                 if A_n is not None:
                     assert self.fabric is not None  # A_n is its saved state
                     self.fabric.set(A_n)
                 if halvings >= self.stepping.max_halvings:
-                    message = (
-                        f"time step from t = {self.t:.6g} failed after {halvings} halvings "
-                        f"(last dt = {dt:.3g}): {last_error}"
-                    ) + self._diag.confinement_note()
+                    message = monitors.step_failed(self.t, halvings, dt, exc)
+                    message += self._diag.confinement_note()
                     if self._ill_posed_message:
                         raise IllPosedError(
                             f"{message}; the likely cause: {self._ill_posed_message}"
