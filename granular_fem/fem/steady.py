@@ -1,49 +1,38 @@
 """Steady incompressible flow with the anisotropic μ(I) stress, on any mesh.
 
-Unknowns: velocity v (Lagrange degree k, vector) and pressure p (degree
-k - 1): Taylor-Hood P2/P1 by default. The residual is the explicit sum of the
-terms of :mod:`granular_fem.fem.forms`, the Jacobian ``ufl.derivative`` of it,
-solved by PETSc SNES (Newton with backtracking line search).
+The core (:class:`~granular_fem.fem.problem.FlowProblem`) owns the
+Taylor-Hood space, the residual as the sum of the terms of
+:mod:`granular_fem.fem.forms` and the SNES solver (Newton with backtracking
+line search); :class:`SteadyFlow` adds the steady fabric and the
+continuation in δ.
 
-Fabric in steady problems is the *local-equilibrium* fabric: at every node
-of a DG tensor space, A = A_ss(L), the steady solution of Nadler's equation
-for the local velocity gradient (the core's direct solve). It is coupled to
-the momentum solve by a fixed point (Picard) iteration: solve momentum with
-A frozen, recompute A_ss from the new L, repeat until A changes by less than
-``fabric_tol``. Why a fixed point rather than Newton on the coupled system:
-A_ss(L) is the root of a pointwise nonlinear system, not a UFL expression,
-so a consistent Jacobian would need dA_ss/dL by the implicit-function
-theorem at every node; the stress depends on A only through bounded,
-rate-independent terms, so in homogeneous plane shear the fixed point
-converges in two updates. Every momentum solve after a fabric update takes
-at least one Newton step (SNES force iteration): a fabric change whose
-residual is below ``snes_atol`` would otherwise pass unseen and the fixed
-point would "converge" without testing its stability.
+Fabric in steady problems is by default the *local-equilibrium* fabric: at
+every node of a DG tensor space, A = A_ss(L), the steady solution of the
+fabric model for the local velocity gradient (``FabricModel.steady``). It is
+coupled to the momentum solve by a fixed point (Picard) iteration: solve
+momentum with A frozen, recompute A_ss from the new L, repeat until A
+changes by less than ``fabric_tol``. A fixed point rather than Newton on the
+coupled system, because A_ss(L) is the root of a pointwise nonlinear system,
+not a UFL expression (a consistent Jacobian would need dA_ss/dL at every
+node), and the stress depends on A only through bounded, rate-independent
+terms, so in homogeneous plane shear the fixed point converges in two
+updates. Every momentum solve after a fabric update takes at least one Newton
+step (SNES force iteration): a fabric change whose residual is below
+``snes_atol`` would otherwise pass unseen and the fixed point would
+"converge" without testing its stability.
 
-Where the local-equilibrium fabric is the steady fabric, and where it is not:
-A_ss(L) solves Nadler's equation with the material derivative replaced by
-∂A/∂t = 0, i.e. it drops the transport (v·∇)A. That is exact in rectilinear
+A_ss(L) drops the transport (v·∇)A. It is the steady fabric in rectilinear
 flows (plane shear, the sheared layer and box, Bagnold and Poiseuille-type
-flows), where A is constant along streamlines. In curved steady flows it is
-not: in annular Couette flow the Cartesian components of the fabric rotate
-along the circular streamlines, (v·∇)A ≠ 0, and A_ss(L) attributes the flow's
-rotation to spin that transport would cancel; the fixed point then does not
-settle (observed in the annular cell: max |ΔA| oscillating between 0.2 and
-0.8). Use ``SolverOptions(fabric_solver="pseudo_time")`` there (below), or
-:class:`~granular_fem.fem.transient.TransientFlow` with
-``TimeStepping(advect_fabric=True)`` run to steady state (the obstacle
-channel scene does so).
-
-Where the local-equilibrium fixed point diverges also in rectilinear flow:
-A_ss(L) depends only on the direction of L, so where |D| → 0 (a free surface,
-a plug, a stagnant corner) the spurious transverse gradients of the
-discretisation set it (the inclined layer on triangles and quadrilaterals:
-max |ΔA| growing from the surface down). The fixed point stops as soon as
-max |ΔA| has grown over ``GROWTH_ITERATIONS`` successive iterations and says
-so. ``SolverOptions(fabric_solver="pseudo_time")`` is the formulation
-defined everywhere: the coupled transient problem marched to steady state
-(:mod:`granular_fem.fem.pseudo_time`), with the fabric transported where the
-mesh has inflow and outflow; rigid zones keep the fabric they have.
+flows), where A is constant along streamlines; it is not where streamlines
+curve (annular Couette: the fixed point does not settle), and it is not
+defined where |D| → 0 (a free surface, a plug, a stagnant corner), where the
+discretisation's spurious gradients set the direction of L and the fixed
+point diverges: it stops as soon as max |ΔA| has grown over
+``GROWTH_ITERATIONS`` successive iterations. ``SolverOptions(fabric_solver=
+"pseudo_time")`` is the formulation defined everywhere: the coupled transient
+problem marched to steady state (:mod:`granular_fem.fem.pseudo_time`), with
+the fabric transported where the mesh has inflow and outflow; rigid zones keep
+the fabric they have. Where each applies: docs/stability.md, "Steady fabric".
 
 Continuation in δ: if Newton fails at the target δ, it is solved for a
 sequence δ_0 > δ_1 > ... > δ (factor ``continuation_factor``), each from the
@@ -218,18 +207,14 @@ class SteadyFlow(FlowProblem):
                 b > a for a, b in zip(recent, recent[1:], strict=False)
             ):
                 raise SolveError(
-                    f"the local-equilibrium fabric fixed point diverges: max |dA| grew over "
-                    f"{GROWTH_ITERATIONS} successive iterations ({', '.join(f'{c:.2e}' for c in recent)}); "
-                    "A_ss(L) depends only on the direction of L, which spurious gradients set where |D| -> 0 "
-                    "(free surface, plug, stagnant corner): use SolverOptions(fabric_solver='pseudo_time') "
-                    "(docs/stability.md, 'Steady fabric')"
+                    "the local-equilibrium fabric fixed point diverges: max |dA| grew over "
+                    f"{GROWTH_ITERATIONS} successive iterations ({', '.join(f'{c:.2e}' for c in recent)}): "
+                    "use SolverOptions(fabric_solver='pseudo_time') (docs/stability.md, 'Steady fabric')"
                 )
         raise SolveError(
-            f"the fabric fixed point did not converge in {self.options.fabric_max_it} iterations "
-            f"(last max |dA| = {change:.3e} > fabric_tol = {self.options.fabric_tol:g}); if the "
-            "streamlines are curved, the local-equilibrium fabric A_ss(L) is not the steady fabric "
-            "(it drops the transport (v·grad)A): use SolverOptions(fabric_solver='pseudo_time') "
-            "(see this module's docstring)"
+            f"the fabric fixed point did not converge in {self.options.fabric_max_it} iterations (last max "
+            f"|dA| = {change:.3e} > fabric_tol = {self.options.fabric_tol:g}); on curved streamlines use "
+            "SolverOptions(fabric_solver='pseudo_time') (docs/stability.md, 'Steady fabric')"
         )
 
     def check_pressure(self, result: SteadyResult, rtol: float = 1e-3) -> float:
