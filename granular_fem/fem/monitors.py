@@ -103,16 +103,6 @@ def ill_posed_growth(t: float, r_min: float, rough: float, frac: float) -> str:
     )
 
 
-def rate_independent_notice(law: StressLaw, dim: int) -> str:
-    """The notice of a rate-independent μ in 2-D or 3-D (ill-posed for short oblique waves)."""
-    return (
-        f"TransientFlow: friction law {type(law.friction).__name__} is rate-independent: in "
-        f"{dim}-D it is ill-posed for short oblique waves, so fields may not converge under "
-        "refinement; use a rate-dependent μ(I) (Jop, power law, Barker-Gray) to avoid it "
-        "(docs/stability.md 8). Shown once."
-    )
-
-
 #: Why a transient problem refuses fabric advection with periodic sides, and what to do.
 PERIODIC_ADVECTION = (
     "TransientFlow: fabric advection does not support periodic sides (the periodic inlet would "
@@ -265,6 +255,16 @@ def rate_independent(law: StressLaw) -> bool:
     """Whether the law's μ(I) is the same at every inertial number (dμ/dI = 0)."""
     I = np.array([1e-4, 1e-2, 1.0])
     return bool(np.all(np.asarray(law.friction.dmu_dI(I), dtype=float) == 0.0))
+
+
+def rate_independent_notice(law: StressLaw, dim: int) -> str:
+    """The notice of a rate-independent μ in 2-D or 3-D (ill-posed for short oblique waves)."""
+    return (
+        f"TransientFlow: friction law {type(law.friction).__name__} is rate-independent: in "
+        f"{dim}-D it is ill-posed for short oblique waves, so fields may not converge under "
+        "refinement; use a rate-dependent μ(I) (Jop, power law, Barker-Gray) to avoid it "
+        "(docs/stability.md 8). Shown once."
+    )
 
 
 def _comm_sum(comm, value):
