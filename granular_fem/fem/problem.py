@@ -165,6 +165,8 @@ class FlowProblem:
             raise ValueError(f"{self.kind}: density = {rho_value!r} must be positive")
         self.domain, self.law, self.shape, self.options = domain, law, shape, options
         self.conditions = tuple(conditions)
+        #: the arguments a twin of this problem is built with (the pseudo-time march's)
+        self.body_force, self.density, self.periodic = body_force, density, periodic
         msh, d, k = domain.mesh, domain.dim, options.degree
         self.W = C.functionspace(
             msh, C.mixed_element([C.element("Lagrange", msh, k, (d,)), C.element("Lagrange", msh, k - 1)])

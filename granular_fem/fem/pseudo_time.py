@@ -141,8 +141,7 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
     from .transient import TransientFlow
 
     comm = steady.domain.comm
-    periodic = steady._init_kwargs.get("periodic")
-    advect = (periodic is None) if settings.advect is None else settings.advect
+    advect = (steady.periodic is None) if settings.advect is None else settings.advect
     options = steady.options
     if options.prefix is not None:
         options = dataclasses.replace(options, prefix=options.prefix + "pseudo_time_")
@@ -150,15 +149,16 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
     # first order: the steady state is all that matters) damps the period-2 flip that the
     # default SDIRK2 transport left at the outflow corner of the inclined layer (max |ΔA| 3e-4)
     stepping = TimeStepping(dt=1.0, t_end=1.0, scheme="bdf1", advect_fabric=advect, advection_scheme="bdf1")
-    kwargs = dict(steady._init_kwargs)
-    kwargs["options"] = options
     twin = TransientFlow(
         steady.domain,
         steady.material,
         steady.conditions,
         stepping,
         inflow_fabric=settings.inflow_fabric if advect else None,
-        **kwargs,
+        body_force=steady.body_force,
+        density=steady.density,
+        options=options,
+        periodic=steady.periodic,
     )
     twin.w.x.array[:] = steady.w.x.array
     twin.w.x.scatter_forward()

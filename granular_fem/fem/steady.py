@@ -41,7 +41,9 @@ previous solution, and the failure is raised only if that fails too.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from dolfinx import fem
@@ -50,6 +52,11 @@ from mpi4py import MPI
 from .problem import FlowProblem, SolverOptions, collapsed
 from .pseudo_time import PseudoTime, PseudoTimeResult, march_to_steady
 from .solver import SolveError
+
+if TYPE_CHECKING:
+    from ..material import Material
+    from ..stress import StressLaw
+    from .domain import Domain
 
 __all__ = ["PseudoTime", "SolverOptions", "SteadyFlow", "SteadyResult"]
 
@@ -92,10 +99,17 @@ class SteadyFlow(FlowProblem):
 
     kind = "SteadyFlow"
 
-    def __init__(self, domain, law, conditions, *, pseudo_time: PseudoTime | None = None, **kwargs):
+    def __init__(
+        self,
+        domain: Domain,
+        law: StressLaw | Material,
+        conditions: Sequence,
+        *,
+        pseudo_time: PseudoTime | None = None,
+        **kwargs: Any,
+    ):
         super().__init__(domain, law, conditions, **kwargs)
         self.pseudo_time = pseudo_time or PseudoTime()
-        self._init_kwargs = {k: kwargs[k] for k in ("body_force", "density", "periodic") if k in kwargs}
         if self.has_fabric:
             # at least one Newton step after each fabric update: otherwise a fabric change whose
             # residual is below snes_atol passes unseen and the fixed point "converges" at once
