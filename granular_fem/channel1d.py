@@ -63,33 +63,9 @@ The stiffness is real: at rest the regularised law is a viscous fluid of
 viscosity ~ c p μ φ (1 + η)/(2δ), and a μ(I) law adds the rate diffusion
 κ = ∂T12/∂γ̇ whose grid eigenvalues grow like 4κ/(ρh²).
 
-Starts: ``"linear"`` (v1 = V_bottom + (V_top - V_bottom) y/H, the thesis's; the
-flow is then homogeneous and equals the 0-D model) or ``"rest"`` (v1 = 0 inside,
-an impulsive start of the walls). Shear reversal at ``t_reversal``: the wall
-velocities change sign (``reversal_mode="walls"``, the physical experiment) or
-the whole velocity field does (``"field"``: a homogeneous flow stays
-homogeneous, the 0-D model's reversal).
-
-What the equations do (measured with this module; ``tests/test_channel1d.py``):
-
-* linear start: the flow stays homogeneous and equals the 0-D model
-  (:mod:`granular_fem.homogeneous`) to the integrator's tolerance;
-* constant μ, start from rest: τ12 is rate-independent while flowing, so the
-  problem is degenerate. The wall velocity jump stays in the wall cell (one
-  cell per wall, a band of width 2h that shrinks with the grid), the interior
-  stays at rest up to a creep set by δ, and any monotone profile with the same
-  fabric is a steady state: the velocity field is not unique and does not
-  converge under refinement; the wall stress does (it is the yield value);
-* the "rate" weight with ν = η < 0 (``MODEL.md`` 7): at fixed -T22 the law has
-  ∂τ12/∂γ̇ < 0 for strains between about 0.3 and 2.2 of the homogeneous path,
-  so grid-scale noise grows (backward diffusion), and the confined pressure
-  ``p = P_wall/(1 - μ S22)`` ceases to exist above the shear rate where
-  ``μ c φ |ν| (|γ̇|/(sqrt(2) γ̇_ref)) (1/2 - A22) = 1`` (≈ 10.4 γ̇_ref at the
-  steady fabric of r_g = 0.5): a start from rest breaks down in the wall cell
-  (:class:`ChannelBreakdownError`);
-* the "unit" weight with constant μ: fabric softening (strains 0 to ~0.86 at
-  r_g = 0.5) with a rate-independent τ12 makes layered perturbations grow at
-  a rate ∝ their wavenumber: on fine grids round-off-sized noise becomes visible.
+Starts, reversal and walls: :class:`granular_fem.channel_setup.ChannelSetup`. What
+these equations do in the degenerate and the ill-posed cases (measured with this
+module): ``docs/validation.md``, "What the 1-D channel equations do".
 
 No dolfinx: this module is the mesh-free reference the FE solver is checked against.
 """
@@ -105,20 +81,21 @@ import numpy as np
 from scipy import sparse
 from scipy.integrate import solve_ivp
 
+from .channel_setup import REVERSAL_MODES, STARTS, ChannelSetup, thesis_channel_law
 from .confinement import confining_pressure as wall_pressure
 from .confinement import unit_friction_law
 from .fabric import FabricModel
-from .friction import ConstantFriction, FrictionLaw
-from .options import NuWeight
+from .friction import ConstantFriction
+from .options import check_choice, choices
 from .parameters import THESIS_ETA, THESIS_MU_S, THESIS_PHI, channel_parameters
-from .shape import GrainShape
 from .stress import (
     StressLaw,
     deviatoric_stress,
     dissipation_density,
     inertial_number_of,
 )
-from .validate import finite, integer, positive
+from .validate import fabric as fabric_tensor
+from .validate import instance_of, integer, positive
 
 __all__ = [
     "STARTS",
@@ -128,6 +105,7 @@ __all__ = [
     "THESIS_ETA",
     "THESIS_MU_S",
     "channel_parameters",
+    "Integrator",
     "ChannelConfig",
     "ChannelResult",
     "ChannelBreakdownError",
@@ -138,42 +116,8 @@ __all__ = [
     "band_width",
 ]
 
-Start = Literal["linear", "rest"]
-ReversalMode = Literal["walls", "field"]
 Integrator = Literal["LSODA", "Radau", "BDF"]
-STARTS = ("linear", "rest")
-REVERSAL_MODES = ("walls", "field")
-INTEGRATORS = ("LSODA", "Radau", "BDF")
-
-
-def thesis_channel_law(
-    r_g: float,
-    nu_weight: NuWeight = "unit",
-    friction: FrictionLaw | None = None,
-    **kw,
-) -> tuple[StressLaw, GrainShape]:
-    """Stress law and grain shape of the thesis's channel runs (chapter 3) for a shape ratio.
-
-    r_g = 0: the isotropic μ(I) law (φ = 1, η = ν = 0). r_g ≠ 0: the thesis's 2-D
-    law (eq. 3.12, ν = η) with φ, η from :func:`channel_parameters` (the
-    thesis's Table 3.2 at r_g = 0.5, a stated stand-in at other r_g).
-
-    Args:
-        r_g: shape ratio.
-        nu_weight: ``"unit"`` or ``"rate"`` (:class:`~granular_fem.stress.StressLaw`).
-        friction: μ(I); default ``ConstantFriction(0.4)`` (thesis 3.16).
-        **kw: further :class:`~granular_fem.stress.StressLaw` fields (delta, d_g, rho_s, ...).
-
-    Returns:
-        (law, shape).
-    """
-    shape = GrainShape(r_g)
-    friction = ConstantFriction(THESIS_MU_S) if friction is None else friction
-    if r_g == 0.0:
-        return StressLaw.isotropic(friction, nu_weight=nu_weight, **kw), shape
-    phi, eta = channel_parameters(r_g)
-    law = StressLaw.thesis_2d(friction, phi, eta, nu_weight=nu_weight, **kw)
-    return law, shape
+INTEGRATORS = choices(Integrator)
 
 
 # ---------------------------------------------------------------------------
@@ -182,8 +126,13 @@ def thesis_channel_law(
 
 
 @dataclass(frozen=True)
-class ChannelConfig:
+class ChannelConfig(ChannelSetup):
     """Settings of one 1-D channel run (``MODEL.md`` 6.2). Units: any consistent set.
+
+    The walls, confinement, density, start and reversal are the keyword-only fields
+    of :class:`~granular_fem.channel_setup.ChannelSetup` (``height``, ``v_bottom``,
+    ``v_top``, ``p_wall``, ``rho``, ``start``, ``t_reversal``, ``reversal_mode``
+    (default ``"walls"``), ``perturbation``).
 
     Attributes:
         law: the stress law (:class:`~granular_fem.stress.StressLaw`).
@@ -191,19 +140,7 @@ class ChannelConfig:
             ``shape.fabric_model()`` for Nadler's equation with the shape's λ, ψ.
         t_end: final time, > 0 (strain = |V_top - V_bottom| t/H).
         n_cells: number of cells N, ≥ 2 (velocity at N + 1 nodes, fabric at N centres).
-        height: channel height H, > 0.
-        v_bottom: velocity of the wall y = 0 (default +1).
-        v_top: velocity of the wall y = H (default -1).
-        p_wall: confining normal stress P_wall > 0 (e2·T e2 = -P_wall), Pa.
-        rho: bulk density ρ > 0 (default 1).
-        start: ``"linear"`` (v1 = V_bottom + (V_top - V_bottom) y/H) or ``"rest"`` (v1 = 0 inside).
         A0: initial fabric, a (2, 2) array with tr = 1 (default: isotropic 1/2).
-        t_reversal: time of the shear reversal, in (0, t_end), or None (no reversal).
-        reversal_mode: ``"walls"`` (only the wall velocities change sign) or
-            ``"field"`` (the whole velocity field does).
-        perturbation: amplitude of a deterministic velocity perturbation added to the
-            start (pseudo-random node values, seed 0, times this number), ≥ 0; for
-            instability studies; default 0.
         n_output: number of equally spaced output times in [0, t_end] (≥ 2); the
             reversal time is added.
         method: stiff integrator: ``"LSODA"`` (default; switches between Adams and
@@ -218,16 +155,7 @@ class ChannelConfig:
     fabric: FabricModel
     t_end: float
     n_cells: int = 200
-    height: float = 1.0
-    v_bottom: float = 1.0
-    v_top: float = -1.0
-    p_wall: float = 0.1
-    rho: float = 1.0
-    start: Start = "linear"
     A0: np.ndarray | None = field(default=None, compare=False)
-    t_reversal: float | None = None
-    reversal_mode: ReversalMode = "walls"
-    perturbation: float = 0.0
     n_output: int = 301
     method: Integrator = "LSODA"
     rtol: float = 1e-8
@@ -236,50 +164,19 @@ class ChannelConfig:
 
     def __post_init__(self) -> None:
         owner = "ChannelConfig"
-        if not isinstance(self.law, StressLaw):
-            raise ValueError(f"{owner}: law = {self.law!r} must be a granular_fem.stress.StressLaw")
-        if not isinstance(self.fabric, FabricModel):
-            raise ValueError(
-                f"{owner}: fabric = {self.fabric!r} must be a granular_fem.fabric.FabricModel "
-                "(e.g. GrainShape(r_g).fabric_model())"
-            )
-        for name in ("t_end", "height", "p_wall", "rho", "rtol", "atol"):
+        instance_of(owner, "law", self.law, StressLaw)
+        instance_of(owner, "fabric", self.fabric, FabricModel, "e.g. GrainShape(r_g).fabric_model()")
+        for name in ("t_end", "rtol", "atol"):
             object.__setattr__(self, name, positive(owner, name, getattr(self, name)))
         object.__setattr__(self, "max_step", positive(owner, "max_step", self.max_step, allow_inf=True))
-        for name in ("v_bottom", "v_top"):
-            object.__setattr__(self, name, finite(owner, name, getattr(self, name)))
         for name in ("n_cells", "n_output"):
             object.__setattr__(self, name, integer(owner, name, getattr(self, name), 2))
-        if self.start not in STARTS:
-            raise ValueError(
-                f"{owner}: start = {self.start!r} is unknown; valid: {', '.join(map(repr, STARTS))}"
-            )
-        if self.reversal_mode not in REVERSAL_MODES:
-            raise ValueError(
-                f"{owner}: reversal_mode = {self.reversal_mode!r} is unknown; "
-                f"valid: {', '.join(map(repr, REVERSAL_MODES))}"
-            )
-        if self.method not in INTEGRATORS:
-            raise ValueError(
-                f"{owner}: method = {self.method!r} is unknown; valid: {', '.join(map(repr, INTEGRATORS))}"
-            )
-        if self.t_reversal is not None:
-            tr = positive(owner, "t_reversal", self.t_reversal)
-            if not tr < self.t_end:
-                raise ValueError(f"{owner}: t_reversal = {tr!r} must lie in (0, t_end = {self.t_end!r})")
-            object.__setattr__(self, "t_reversal", tr)
-        pert = finite(owner, "perturbation", self.perturbation)
-        if pert < 0.0:
-            raise ValueError(f"{owner}: perturbation = {pert!r} must be >= 0")
-        object.__setattr__(self, "perturbation", pert)
+        self._check_setup(owner, self.t_end)
+        check_choice(owner, "method", self.method, Integrator)
         if self.A0 is not None:
-            A0 = np.array(self.A0, dtype=float)
-            if A0.shape != (2, 2) or not np.all(np.isfinite(A0)):
-                raise ValueError(f"{owner}: A0 must be a finite (2, 2) array, got shape {A0.shape}")
-            if abs(A0[0, 1] - A0[1, 0]) > 1e-12 or abs(np.trace(A0) - 1.0) > 1e-12:
-                raise ValueError(f"{owner}: A0 must be symmetric with tr A0 = 1")
-            if np.linalg.eigvalsh(A0)[0] < -1e-12:
-                raise ValueError(f"{owner}: A0 must be positive semi-definite")
+            A0 = fabric_tensor(owner, np.array(self.A0, dtype=float), 2, tol=1e-12)
+            if A0.shape != (2, 2):
+                raise ValueError(f"{owner}: A0 must be a (2, 2) array, got shape {A0.shape}")
             A0.setflags(write=False)
             object.__setattr__(self, "A0", A0)
 
@@ -287,11 +184,6 @@ class ChannelConfig:
     def h(self) -> float:
         """Cell width H/N."""
         return self.height / self.n_cells
-
-    @property
-    def strain_rate(self) -> float:
-        """Nominal shear rate (V_top - V_bottom)/H (negative for the thesis's walls)."""
-        return (self.v_top - self.v_bottom) / self.height
 
 
 class ChannelBreakdownError(RuntimeError):
@@ -357,17 +249,22 @@ class _Semidiscrete:
         y[0::3], y[1::3], y[2::3] = a11, a12, v_inner
         return y
 
-    def fields(self, y: np.ndarray):
-        """Node velocities (with the walls), gradients and fabrics at the centres."""
-        v = np.empty(self.N + 1)
-        v[0], v[-1] = self.walls
-        v[1:-1] = y[2::3]
-        L = np.zeros((self.N, 2, 2))
-        L[:, 0, 1] = np.diff(v) / self.h
-        A = np.empty((self.N, 2, 2))
-        A[:, 0, 0] = y[0::3]
-        A[:, 1, 1] = 1.0 - y[0::3]
-        A[:, 0, 1] = A[:, 1, 0] = y[1::3]
+    def fields(self, y: np.ndarray, walls=None):
+        """Node velocities (walls included), gradients and fabrics at the centres of states y (..., size).
+
+        ``walls``: the wall velocities, (..., 2) (default: the current ones).
+        """
+        walls = np.asarray(self.walls if walls is None else walls)
+        lead = y.shape[:-1]
+        v = np.empty(lead + (self.N + 1,))
+        v[..., 0], v[..., -1] = walls[..., 0], walls[..., 1]
+        v[..., 1:-1] = y[..., 2::3]
+        L = np.zeros(lead + (self.N, 2, 2))
+        L[..., 0, 1] = np.diff(v, axis=-1) / self.h
+        A = np.empty(lead + (self.N, 2, 2))
+        A[..., 0, 0] = y[..., 0::3]
+        A[..., 1, 1] = 1.0 - y[..., 0::3]
+        A[..., 0, 1] = A[..., 1, 0] = y[..., 1::3]
         return v, L, A
 
     def stress(self, L: np.ndarray, A: np.ndarray):
@@ -550,15 +447,8 @@ def band_width(result: ChannelResult, index: int = -1, threshold: float = 0.1) -
 
 def _initial_state(cfg: ChannelConfig, model: _Semidiscrete, y_nodes: np.ndarray) -> np.ndarray:
     N = cfg.n_cells
-    if cfg.start == "linear":
-        v = cfg.v_bottom + (cfg.v_top - cfg.v_bottom) * y_nodes / cfg.height
-    else:
-        v = np.zeros(N + 1)
-    vi = v[1:-1].copy()
-    if cfg.perturbation > 0.0:
-        vi += cfg.perturbation * np.random.default_rng(0).uniform(-1.0, 1.0, N - 1)
     A0 = np.eye(2) / 2 if cfg.A0 is None else cfg.A0
-    return model.pack(vi, np.full(N, A0[0, 0]), np.full(N, A0[0, 1]))
+    return model.pack(cfg.initial_velocity(y_nodes)[1:-1], np.full(N, A0[0, 0]), np.full(N, A0[0, 1]))
 
 
 def run_channel(cfg: ChannelConfig) -> ChannelResult:
@@ -573,9 +463,9 @@ def run_channel(cfg: ChannelConfig) -> ChannelResult:
     Raises:
         ChannelBreakdownError: the integrator failed (its message is included), or
             the confined pressure does not exist somewhere (e.g. the thesis's "rate"
-            weight at shear rates above the critical one, see the module docstring).
+            weight at shear rates above the critical one, docs/validation.md).
     """
-    N, h = cfg.n_cells, cfg.h
+    N = cfg.n_cells
     y_nodes = np.linspace(0.0, cfg.height, N + 1)
     y_cells = 0.5 * (y_nodes[1:] + y_nodes[:-1])
     model = _Semidiscrete(cfg)
@@ -627,20 +517,10 @@ def run_channel(cfg: ChannelConfig) -> ChannelResult:
         y0 = sol.y[:, -1]
     wall_time = time.perf_counter() - clock
 
-    Y = np.concatenate(states)
     t = np.concatenate(times)
-    walls = np.concatenate(wall_sets)
     nt = t.size
-    v = np.empty((nt, N + 1))
-    v[:, 0], v[:, -1] = walls[:, 0], walls[:, 1]
-    v[:, 1:-1] = Y[:, 2::3]
-    L = np.zeros((nt * N, 2, 2))
-    L[:, 0, 1] = (np.diff(v, axis=1) / h).ravel()
-    A = np.empty((nt, N, 2, 2))
-    A[..., 0, 0] = Y[:, 0::3]
-    A[..., 1, 1] = 1.0 - A[..., 0, 0]
-    A[..., 0, 1] = A[..., 1, 0] = Y[:, 1::3]
-    Af = A.reshape(nt * N, 2, 2)
+    v, L, A = model.fields(np.concatenate(states), np.concatenate(wall_sets))
+    L, Af = L.reshape(nt * N, 2, 2), A.reshape(nt * N, 2, 2)
     p_flat, T12_flat = channel_stress(cfg.law, L, Af, cfg.p_wall)
     p = p_flat.reshape(nt, N)
     T12 = T12_flat.reshape(nt, N)

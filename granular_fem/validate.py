@@ -23,6 +23,7 @@ __all__ = [
     "finite_vector",
     "fabric",
     "positive_fields",
+    "instance_of",
 ]
 
 #: Tolerance of :func:`fabric` on symmetry, trace and eigenvalues (absolute; |A| <= 1).
@@ -141,3 +142,10 @@ def positive_fields(obj, names: Iterable[str]) -> None:
     owner = type(obj).__name__
     for name in names:
         positive(owner, name, getattr(obj, name))
+
+
+def instance_of(owner: str, name: str, value, cls: type, hint: str = "") -> None:
+    """Raise ValueError unless ``value`` is an instance of ``cls``; ``hint`` suggests a valid value."""
+    if not isinstance(value, cls):
+        suggestion = f" ({hint})" if hint else ""
+        raise ValueError(f"{owner}: {name} = {value!r} must be a {cls.__name__}{suggestion}")

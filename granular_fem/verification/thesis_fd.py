@@ -69,20 +69,20 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
+from ..channel_setup import STARTS, ChannelSetup, ReversalMode
 from ..friction import ConstantFriction
+from ..options import check_choice, choices
 from ..shape import GrainShape
 from ..stress import StressLaw
-from ..validate import integer, positive
-
-if TYPE_CHECKING:
-    from ..channel1d import ReversalMode, Start
+from ..validate import instance_of, integer, positive
 
 __all__ = [
     "FLUX_FORMS",
+    "STARTS",
     "FDConfig",
     "FDResult",
     "first_derivative",
@@ -96,13 +96,16 @@ __all__ = [
 
 SQRT2 = math.sqrt(2.0)
 FluxForm = Literal["product", "conservative"]
-FLUX_FORMS = ("product", "conservative")
-STARTS = ("linear", "rest")
+FLUX_FORMS = choices(FluxForm)
 
 
 @dataclass(frozen=True)
-class FDConfig:
+class FDConfig(ChannelSetup):
     """Settings of one run of the thesis's explicit scheme (units as in :mod:`granular_fem.channel1d`).
+
+    The walls, confinement, density, start and reversal are the keyword-only fields
+    of :class:`~granular_fem.channel_setup.ChannelSetup`; here the reversal
+    (rounded to a step) defaults to ``reversal_mode="field"``.
 
     Attributes:
         law: the stress law.
@@ -110,16 +113,7 @@ class FDConfig:
         n_intervals: N, number of grid intervals (N + 1 nodes), ≥ 4.
         dt: time step Δt > 0 (the last step is shortened to end at t_end).
         t_end: final time > 0.
-        height: H > 0.
-        v_bottom: wall velocity at y = 0.
-        v_top: wall velocity at y = H.
-        p_wall: P_wall > 0.
-        rho: ρ > 0.
-        start: ``"linear"`` or ``"rest"``.
-        t_reversal: time of the shear reversal (rounded to a step), or None.
-        reversal_mode: ``"field"`` (v → -v everywhere) or ``"walls"``.
         flux_form: ``"product"`` (thesis 3.31) or ``"conservative"``.
-        perturbation: amplitude of a pseudo-random (seed 0) velocity perturbation of the start, ≥ 0.
         record_every: record the wall stress every this many steps (≥ 1).
         check_every: test for blow-up (non-finite, |v| too large, A not PSD) every
             this many steps (≥ 1; default every step, which costs about 10 %).
@@ -132,38 +126,22 @@ class FDConfig:
     n_intervals: int
     dt: float
     t_end: float
-    height: float = 1.0
-    v_bottom: float = 1.0
-    v_top: float = -1.0
-    p_wall: float = 0.1
-    rho: float = 1.0
-    start: Start = "linear"
-    t_reversal: float | None = None
-    reversal_mode: ReversalMode = "field"
+    reversal_mode: ReversalMode = field(default="field", kw_only=True)
     flux_form: FluxForm = "product"
-    perturbation: float = 0.0
     record_every: int = 1
     check_every: int = 1
     blowup_factor: float = 1.5
 
     def __post_init__(self) -> None:
         owner = "FDConfig"
-        if not isinstance(self.law, StressLaw) or not isinstance(self.shape, GrainShape):
-            raise ValueError(f"{owner}: law must be a StressLaw and shape a GrainShape")
-        for name in ("dt", "t_end", "height", "p_wall", "rho"):
+        instance_of(owner, "law", self.law, StressLaw)
+        instance_of(owner, "shape", self.shape, GrainShape)
+        for name in ("dt", "t_end"):
             object.__setattr__(self, name, positive(owner, name, getattr(self, name)))
         for name, low in (("n_intervals", 4), ("record_every", 1), ("check_every", 1)):
             integer(owner, name, getattr(self, name), low)
-        if self.start not in STARTS:
-            raise ValueError(f"{owner}: start = {self.start!r}; valid: {STARTS}")
-        if self.flux_form not in FLUX_FORMS:
-            raise ValueError(f"{owner}: flux_form = {self.flux_form!r}; valid: {FLUX_FORMS}")
-        if self.reversal_mode not in ("field", "walls"):
-            raise ValueError(f"{owner}: reversal_mode = {self.reversal_mode!r}; valid: 'field', 'walls'")
-        if self.t_reversal is not None and not 0.0 < self.t_reversal < self.t_end:
-            raise ValueError(f"{owner}: t_reversal = {self.t_reversal!r} must lie in (0, t_end)")
-        if not (math.isfinite(self.perturbation) and self.perturbation >= 0.0):
-            raise ValueError(f"{owner}: perturbation = {self.perturbation!r} must be >= 0")
+        self._check_setup(owner, self.t_end)
+        check_choice(owner, "flux_form", self.flux_form, FluxForm)
         if not self.blowup_factor > 1.0:
             raise ValueError(f"{owner}: blowup_factor = {self.blowup_factor!r} must be > 1")
 
@@ -313,11 +291,8 @@ def run_thesis_fd(cfg: FDConfig) -> FDResult:
     mu_of = law.friction.mu
     constant_mu = isinstance(law.friction, ConstantFriction)
     y = np.linspace(0.0, cfg.height, N + 1)
-    v_lin = cfg.v_bottom + (cfg.v_top - cfg.v_bottom) * y / cfg.height
-    v = v_lin.copy() if cfg.start == "linear" else np.zeros(N + 1)
-    if cfg.perturbation > 0.0:
-        v[1:-1] += cfg.perturbation * np.random.default_rng(0).uniform(-1.0, 1.0, N - 1)
-    v[0], v[-1] = cfg.v_bottom, cfg.v_top
+    v_lin = cfg.linear_velocity(y)
+    v = cfg.initial_velocity(y)
     A11 = np.full(N + 1, 0.5)
     A22 = np.full(N + 1, 0.5)
     A12 = np.zeros(N + 1)
