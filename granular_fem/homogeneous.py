@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -58,7 +58,7 @@ from .stress import (
     dissipation_density,
     inertial_number_of,
 )
-from .validate import finite, integer, positive
+from .validate import finite, instance_of, integer, positive
 
 __all__ = [
     "VelocityGradientHistory",
@@ -97,8 +97,37 @@ def _check_dim(owner: str, dim) -> None:
         raise ValueError(f"{owner}: dim = {dim!r}; the dimension must be 2 or 3")
 
 
+class _ConstantFlow:
+    """A flow with a constant ``L = rate · Σ sign e_i⊗e_j`` over the class's ``_entries`` (i, j, sign).
+
+    ``_rate`` names the dataclass field that holds the rate.
+    """
+
+    dim: int
+    _rate: ClassVar[str]
+    _entries: ClassVar[tuple[tuple[int, int, float], ...]]
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        finite(owner, self._rate, getattr(self, self._rate))
+        _check_dim(owner, self.dim)
+
+    def L(self, t: float) -> np.ndarray:
+        """The constant velocity gradient (the class docstring's L)."""
+        L = np.zeros((self.dim, self.dim))
+        rate = getattr(self, self._rate)
+        for i, j, sign in self._entries:
+            L[i, j] = sign * rate
+        return L
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """None: L is constant."""
+        return ()
+
+
 @dataclass(frozen=True)
-class SimpleShear:
+class SimpleShear(_ConstantFlow):
     """Simple shear ``v = γ̇ x2 e1``: ``L = γ̇ e1⊗e2`` (γ̇ < 0 shears the other way).
 
     Attributes:
@@ -108,21 +137,8 @@ class SimpleShear:
 
     gamma_dot: float = 1.0
     dim: int = 2
-
-    def __post_init__(self) -> None:
-        finite("SimpleShear", "gamma_dot", self.gamma_dot)
-        _check_dim("SimpleShear", self.dim)
-
-    def L(self, t: float) -> np.ndarray:
-        """``γ̇ e1⊗e2``."""
-        L = np.zeros((self.dim, self.dim))
-        L[0, 1] = self.gamma_dot
-        return L
-
-    @property
-    def breakpoints(self) -> tuple[float, ...]:
-        """None: L is constant."""
-        return ()
+    _rate = "gamma_dot"
+    _entries = ((0, 1, 1.0),)
 
 
 @dataclass(frozen=True)
@@ -175,7 +191,7 @@ class ShearReversal:
 
 
 @dataclass(frozen=True)
-class PlanarExtension:
+class PlanarExtension(_ConstantFlow):
     """Planar extension ``v = ε̇ (x1 e1 - x2 e2)``: ``L = ε̇ (e1⊗e1 - e2⊗e2)``.
 
     Attributes:
@@ -185,25 +201,12 @@ class PlanarExtension:
 
     rate: float = 1.0
     dim: int = 2
-
-    def __post_init__(self) -> None:
-        finite("PlanarExtension", "rate", self.rate)
-        _check_dim("PlanarExtension", self.dim)
-
-    def L(self, t: float) -> np.ndarray:
-        """``ε̇ (e1⊗e1 - e2⊗e2)``."""
-        L = np.zeros((self.dim, self.dim))
-        L[0, 0], L[1, 1] = self.rate, -self.rate
-        return L
-
-    @property
-    def breakpoints(self) -> tuple[float, ...]:
-        """None: L is constant."""
-        return ()
+    _rate = "rate"
+    _entries = ((0, 0, 1.0), (1, 1, -1.0))
 
 
 @dataclass(frozen=True)
-class RigidRotation:
+class RigidRotation(_ConstantFlow):
     """Rigid rotation ``v = ω (-x2 e1 + x1 e2)``: ``L = ω (e2⊗e1 - e1⊗e2)``, D = 0.
 
     Attributes:
@@ -213,21 +216,8 @@ class RigidRotation:
 
     omega: float = 1.0
     dim: int = 2
-
-    def __post_init__(self) -> None:
-        finite("RigidRotation", "omega", self.omega)
-        _check_dim("RigidRotation", self.dim)
-
-    def L(self, t: float) -> np.ndarray:
-        """``ω (e2⊗e1 - e1⊗e2)``."""
-        L = np.zeros((self.dim, self.dim))
-        L[1, 0], L[0, 1] = self.omega, -self.omega
-        return L
-
-    @property
-    def breakpoints(self) -> tuple[float, ...]:
-        """None: L is constant."""
-        return ()
+    _rate = "omega"
+    _entries = ((1, 0, 1.0), (0, 1, -1.0))
 
 
 @dataclass(frozen=True)
@@ -301,13 +291,9 @@ class HomogeneousConfig:
     substeps: int = 1
 
     def __post_init__(self) -> None:
-        if not isinstance(self.law, StressLaw):
-            raise ValueError(f"HomogeneousConfig: law = {self.law!r} must be a StressLaw")
-        if not isinstance(self.fabric, FabricModel):
-            raise ValueError(
-                f"HomogeneousConfig: fabric = {self.fabric!r} must be a FabricModel "
-                "(e.g. GrainShape(r_g).fabric_model())"
-            )
+        owner = "HomogeneousConfig"
+        instance_of(owner, "law", self.law, StressLaw)
+        instance_of(owner, "fabric", self.fabric, FabricModel, "e.g. GrainShape(r_g).fabric_model()")
         dim = getattr(self.flow, "dim", None)
         if not (callable(getattr(self.flow, "L", None)) and dim in (2, 3)):
             raise ValueError(f"HomogeneousConfig: flow = {self.flow!r} has no L(t) or a dim other than 2, 3")
