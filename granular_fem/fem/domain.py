@@ -33,7 +33,9 @@ __all__ = [
 ]
 
 RectangleCell = Literal["triangle", "quadrilateral"]
+"""Cells of :func:`rectangle`."""
 BoxCell = Literal["tetrahedron", "hexahedron"]
+"""Cells of :func:`box`."""
 Diagonal = Literal["crossed", "right", "left", "left_right", "right_left"]
 """dolfinx's DiagonalType names: the triangles' diagonal in a rectangle."""
 

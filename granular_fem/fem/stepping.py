@@ -11,11 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
-
 from ..fabric.advance import FabricMethod
 from ..options import check_choice
-from ..validate import is_real
+from ..validate import positive, positive_int
 
 __all__ = [
     "TimeStepping",
@@ -29,11 +27,6 @@ __all__ = [
     "AdvectionScheme",
 ]
 
-Scheme = Literal["bdf1", "bdf2"]
-Coupling = Literal["implicit", "lagged"]
-OnIllPosed = Literal["stop", "warn"]
-AdvectionScheme = Literal["sdirk2", "cn", "bdf1"]
-
 
 class TransientError(RuntimeError):
     """A time step that failed even after the allowed step halvings."""
@@ -41,6 +34,16 @@ class TransientError(RuntimeError):
 
 class IllPosedError(TransientError):
     """The law is ill-posed for the state reached (backward diffusion in shear)."""
+
+
+Scheme = Literal["bdf1", "bdf2"]
+"""BDF order of the inertia term (:func:`bdf_coefficients`)."""
+Coupling = Literal["implicit", "lagged"]
+"""Velocity-fabric coupling of a step: fixed point to a tolerance, or the fabric one step behind."""
+OnIllPosed = Literal["stop", "warn"]
+"""What a step does when the law is ill-posed for the state reached."""
+AdvectionScheme = Literal["sdirk2", "cn", "bdf1"]
+"""Time scheme of the fabric's advection (:mod:`granular_fem.fem.advection`)."""
 
 
 @dataclass(frozen=True)
@@ -82,18 +85,14 @@ class TimeStepping:
 
     def __post_init__(self) -> None:
         for name in ("dt", "t_end", "coupling_tol"):
-            v = getattr(self, name)
-            if not is_real(v) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"TimeStepping: {name} = {v!r} must be a positive number")
+            positive("TimeStepping", name, getattr(self, name))
         check_choice("TimeStepping", "scheme", self.scheme, Scheme)
         check_choice("TimeStepping", "fabric_method", self.fabric_method, FabricMethod)
         check_choice("TimeStepping", "coupling", self.coupling, Coupling)
         check_choice("TimeStepping", "advection_scheme", self.advection_scheme, AdvectionScheme)
         check_choice("TimeStepping", "on_ill_posed", self.on_ill_posed, OnIllPosed)
         for name in ("fabric_substeps", "coupling_max_it"):
-            v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"TimeStepping: {name} = {v!r} must be a positive integer")
+            positive_int("TimeStepping", name, getattr(self, name))
         if int(self.max_halvings) != self.max_halvings or self.max_halvings < 0:
             raise ValueError("TimeStepping: max_halvings must be a non-negative integer")
 
