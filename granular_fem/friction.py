@@ -31,6 +31,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -76,24 +77,54 @@ def _quiet(xp):
     return contextlib.nullcontext()
 
 
-def _validate(law: FrictionLaw, rules: dict[str, tuple[str, Callable[[float], bool]]]) -> None:
-    """Check each field against (range description, predicate) and store it as a float."""
+def bisect_log(
+    f: Callable[[float], Any], a: float, b: float, iterations: int = 100, tol: float = 1e-14
+) -> float:
+    """Root of f on [a, b] (0 < a < b, f changes sign), bisected in ln I to a bracket below ``tol``."""
+    la, lb = math.log(a), math.log(b)
+    fa = f(a) > 0.0
+    for _ in range(iterations):
+        m = 0.5 * (la + lb)
+        if (f(math.exp(m)) > 0.0) == fa:
+            la = m
+        else:
+            lb = m
+        if lb - la < tol:
+            break
+    return math.exp(0.5 * (la + lb))
+
+
+#: The lower bounds a parameter may have, with their tests (value, law) -> bool.
+_BOUND_TESTS: dict[str, Callable[[float, FrictionLaw], bool]] = {
+    ">= 0": lambda v, law: v >= 0.0,
+    "> 0": lambda v, law: v > 0.0,
+    ">= mu_s": lambda v, law: v >= law.mu_s,
+}
+
+
+def _validate(law: FrictionLaw) -> None:
+    """Check each parameter of ``law._bounds`` (in order) against its bound and store it as a float."""
     owner = type(law).__name__
-    for name, (valid, ok) in rules.items():
+    for name, bound in law._bounds:
         value = finite(owner, name, getattr(law, name))
-        if not ok(value):
+        if not _BOUND_TESTS[bound](value, law):
+            valid = f"{name} {bound}" + (f" = {law.mu_s}" if bound == ">= mu_s" else "")
             raise ValueError(f"{owner}: {name} = {value!r} is out of range; valid: {valid}")
         object.__setattr__(law, name, value)
 
 
-_NONNEG = ("mu_s >= 0", lambda v: v >= 0.0)
-_POSITIVE = ("> 0", lambda v: v > 0.0)
-
-
 class FrictionLaw(ABC):
-    """Interface of a friction law μ(I); subclasses are frozen dataclasses with a field ``mu_s``."""
+    """Interface of a friction law μ(I); subclasses are frozen dataclasses with a field ``mu_s``.
+
+    A subclass lists its parameters' bounds in ``_bounds``, (name, ``">= 0"``,
+    ``"> 0"`` or ``">= mu_s"``) pairs checked in order on construction.
+    """
 
     mu_s: float
+    _bounds: ClassVar[tuple[tuple[str, str], ...]] = (("mu_s", ">= 0"),)
+
+    def __post_init__(self) -> None:
+        _validate(self)
 
     @abstractmethod
     def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
@@ -125,9 +156,6 @@ class ConstantFriction(FrictionLaw):
 
     mu_s: float
 
-    def __post_init__(self) -> None:
-        _validate(self, {"mu_s": _NONNEG})
-
     def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ(I) = μ_s (broadcast to the shape of I)."""
         return self.mu_s + 0.0 * I
@@ -154,9 +182,7 @@ class JopFriction(FrictionLaw):
     mu_2: float
     I_0: float
 
-    def __post_init__(self) -> None:
-        _validate(self, {"mu_s": _NONNEG, "I_0": ("I_0 > 0", _POSITIVE[1])})
-        _validate(self, {"mu_2": (f"mu_2 >= mu_s = {self.mu_s}", lambda v: v >= self.mu_s)})
+    _bounds = (("mu_s", ">= 0"), ("I_0", "> 0"), ("mu_2", ">= mu_s"))
 
     def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ_s + (μ_2 - μ_s) I/(I_0 + I)."""
@@ -183,15 +209,7 @@ class PowerLawFriction(FrictionLaw):
     mu_1: float
     alpha: float
 
-    def __post_init__(self) -> None:
-        _validate(
-            self,
-            {
-                "mu_s": _NONNEG,
-                "mu_1": ("mu_1 >= 0", lambda v: v >= 0.0),
-                "alpha": ("alpha > 0", _POSITIVE[1]),
-            },
-        )
+    _bounds = (("mu_s", ">= 0"), ("mu_1", ">= 0"), ("alpha", "> 0"))
 
     def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ_s + μ_1 I^α."""
@@ -221,16 +239,7 @@ class TrulssonFriction(FrictionLaw):
     I_0: float
     beta: float
 
-    def __post_init__(self) -> None:
-        _validate(
-            self,
-            {
-                "mu_s": _NONNEG,
-                "c_mu": ("c_mu >= 0", lambda v: v >= 0.0),
-                "I_0": ("I_0 > 0", _POSITIVE[1]),
-                "beta": ("beta > 0", _POSITIVE[1]),
-            },
-        )
+    _bounds = (("mu_s", ">= 0"), ("c_mu", ">= 0"), ("I_0", "> 0"), ("beta", "> 0"))
 
     def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ_s + c_μ I^β/(I^β + I_0^β)."""
@@ -281,17 +290,10 @@ class BarkerGrayFriction(FrictionLaw):
     I_1N: float = field(init=False, compare=False)
     A_minus: float = field(init=False, compare=False)
 
+    _bounds = (("mu_s", ">= 0"), ("mu_inf", ">= 0"), ("alpha", "> 0"), ("I_0", "> 0"), ("mu_2", ">= mu_s"))
+
     def __post_init__(self) -> None:
-        _validate(
-            self,
-            {
-                "mu_s": _NONNEG,
-                "mu_inf": ("mu_inf >= 0", lambda v: v >= 0.0),
-                "alpha": ("alpha > 0", _POSITIVE[1]),
-                "I_0": ("I_0 > 0", _POSITIVE[1]),
-            },
-        )
-        _validate(self, {"mu_2": (f"mu_2 >= mu_s = {self.mu_s}", lambda v: v >= self.mu_s)})
+        super().__post_init__()
         I1 = self._lower_root()
         n1 = self.mu_s * self.I_0 + self.mu_2 * I1 + self.mu_inf * I1 * I1
         A_minus = I1 * math.exp(self.alpha * (self.I_0 + I1) ** 2 / n1**2)
@@ -306,7 +308,7 @@ class BarkerGrayFriction(FrictionLaw):
         n = self.mu_s * self.I_0 + self.mu_2 * I + self.mu_inf * I * I
         return ((self.mu_2 + 2.0 * self.mu_inf * I) * (self.I_0 + I) - n) / (self.I_0 + I) ** 2
 
-    def _C_upper(self, I: np.ndarray) -> np.ndarray:
+    def _C_upper(self, I):
         mu = self._mu_upper(I)
         return illposedness_coefficient(mu, I * self._dmu_upper(I) / mu)
 
@@ -326,16 +328,7 @@ class BarkerGrayFriction(FrictionLaw):
                 f"BarkerGrayFriction: the unregularised law is already well-posed at I = {I_lo:g}; "
                 "no lower well-posedness bound I_1^N was found"
             )
-        a, b = math.log(I[k - 1]), math.log(I[k])  # C(e^a) > 0 >= C(e^b)
-        for _ in range(200):
-            m = 0.5 * (a + b)
-            if self._C_upper(np.exp(m)) > 0.0:
-                a = m
-            else:
-                b = m
-            if b - a < 1e-15:
-                break
-        return math.exp(0.5 * (a + b))
+        return bisect_log(self._C_upper, float(I[k - 1]), float(I[k]), iterations=200, tol=1e-15)
 
     def mu(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """μ(I), piecewise: sqrt(α/ln(A_-/I)) below I_1^N, the rational law above."""

@@ -54,7 +54,7 @@ from typing import Literal
 import numpy as np
 
 from .confinement import confining_pressure
-from .friction import FrictionLaw, illposedness_coefficient
+from .friction import FrictionLaw, bisect_log, illposedness_coefficient
 from .kinematics import regularised_norm, simple_shear_gradient, strain_rate
 from .stress import StressLaw, deviatoric_stress
 from .validate import positive
@@ -105,21 +105,6 @@ def is_well_posed(friction: FrictionLaw, I) -> np.ndarray:
     return barker_coefficient(friction, I) <= 0.0
 
 
-def _bisect_log(f, a: float, b: float, iterations: int = 100) -> float:
-    """Root of f on [a, b] (a < b, sign change), bisected in log I to round-off."""
-    la, lb = math.log(a), math.log(b)
-    fa = f(a) > 0.0
-    for _ in range(iterations):
-        m = 0.5 * (la + lb)
-        if (f(math.exp(m)) > 0.0) == fa:
-            la = m
-        else:
-            lb = m
-        if lb - la < 1e-14:
-            break
-    return math.exp(0.5 * (la + lb))
-
-
 def well_posed_intervals(
     friction: FrictionLaw, I_min: float = 1e-8, I_max: float = 1e3, n: int = 2001
 ) -> list[tuple[float, float]]:
@@ -151,8 +136,8 @@ def well_posed_intervals(
         j = k
         while j + 1 < n and ok[j + 1]:
             j += 1
-        lo = I_min if k == 0 else _bisect_log(C, I[k - 1], I[k])
-        hi = I_max if j == n - 1 else _bisect_log(C, I[j], I[j + 1])
+        lo = I_min if k == 0 else bisect_log(C, I[k - 1], I[k])
+        hi = I_max if j == n - 1 else bisect_log(C, I[j], I[j + 1])
         intervals.append((lo, hi))
         k = j + 1
     return intervals
