@@ -383,3 +383,32 @@ def test_config_validation():
             replace(good, **bad)
     with pytest.raises(ValueError):
         thesis_fd.FDConfig(law, shape, 2, 0.1, 1.0)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"start": "resting"},
+        {"t_reversal": 1.5},
+        {"reversal_mode": "wall"},
+        {"p_wall": -0.1},
+        {"height": 0.0},
+        {"v_top": math.nan},
+        {"perturbation": -1.0},
+    ],
+)
+def test_both_references_refuse_the_same_channel_settings(bad):
+    law, shape = thesis_channel_law(0.5)
+    (name,) = bad
+    for good in (
+        ChannelConfig(law, shape.fabric_model(), t_end=1.0),
+        thesis_fd.FDConfig(law, shape, 8, 0.1, 1.0),
+    ):
+        with pytest.raises(ValueError, match=f"{type(good).__name__}: {name}"):
+            replace(good, **bad)
+
+
+def test_reversal_defaults_differ_by_reference():
+    law, shape = thesis_channel_law(0.5)
+    assert ChannelConfig(law, shape.fabric_model(), t_end=1.0).reversal_mode == "walls"
+    assert thesis_fd.FDConfig(law, shape, 8, 0.1, 1.0).reversal_mode == "field"

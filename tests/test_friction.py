@@ -16,6 +16,7 @@ from granular_fem.friction import (
     JopFriction,
     PowerLawFriction,
     TrulssonFriction,
+    bisect_log,
     friction_law,
     illposedness_coefficient,
 )
@@ -208,3 +209,9 @@ def test_factory_rejects_unknown_names_and_parameters():
         friction_law("jop", mu_s=0.4, mu_2=0.6)
     with pytest.raises(ValueError, match="I_1N"):  # derived, not a parameter
         friction_law("barker_gray", I_1N=0.1, **BG)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_bisect_log_finds_a_root_to_round_off(sign):
+    root = bisect_log(lambda x: sign * (x * x - 2e-6), 1e-5, 1.0)
+    assert root == pytest.approx(math.sqrt(2e-6), rel=1e-13)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from granular_fem.validate import finite, integer, positive, positive_int
+from granular_fem.validate import finite, instance_of, integer, positive, positive_int
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, True, "1", None])
@@ -47,3 +47,9 @@ def test_integer_refuses(bad):
 def test_integer_accepts_numpy_integers():
     assert integer("Owner", "n", np.int64(4), 2) == 4 and type(integer("Owner", "n", np.int64(4))) is int
     assert integer("Owner", "n", 1) == 1
+
+
+def test_instance_of_names_the_class_and_the_hint():
+    instance_of("Owner", "x", 2.0, float)
+    with pytest.raises(ValueError, match=r"Owner: x = 'a' must be a float \(e\.g\. 1\.0\)"):
+        instance_of("Owner", "x", "a", float, "e.g. 1.0")
