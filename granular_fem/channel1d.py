@@ -525,11 +525,10 @@ def run_channel(cfg: ChannelConfig) -> ChannelResult:
     p = p_flat.reshape(nt, N)
     T12 = T12_flat.reshape(nt, N)
     dmin = dissipation_density(cfg.law, L, Af, p_flat).reshape(nt, N).min(axis=1)
-    strain = abs(cfg.v_top - cfg.v_bottom) / cfg.height * t
     return ChannelResult(
         config=cfg,
         t=t,
-        strain=strain,
+        strain=cfg.strain(t),
         y_nodes=y_nodes,
         y_cells=y_cells,
         v=v,

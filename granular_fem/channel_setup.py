@@ -87,6 +87,10 @@ class ChannelSetup:
         """Nominal shear rate (V_top - V_bottom)/H (negative for the thesis's walls)."""
         return (self.v_top - self.v_bottom) / self.height
 
+    def strain(self, t: np.ndarray) -> np.ndarray:
+        """Accumulated strain |V_top - V_bottom| t/H at the times t (a reversal keeps |ΔV|)."""
+        return abs(self.v_top - self.v_bottom) / self.height * t
+
     def linear_velocity(self, y: np.ndarray) -> np.ndarray:
         """The homogeneous profile V_bottom + (V_top - V_bottom) y/H at the positions y."""
         return self.v_bottom + (self.v_top - self.v_bottom) * y / self.height

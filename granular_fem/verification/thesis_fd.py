@@ -300,7 +300,6 @@ def run_thesis_fd(cfg: FDConfig) -> FDResult:
     n_steps = max(1, math.ceil(cfg.t_end / dt - 1e-9))
     n_rev = None if cfg.t_reversal is None else int(round(cfg.t_reversal / dt))
     vmax = cfg.blowup_factor * max(abs(cfg.v_bottom), abs(cfg.v_top))
-    rate = abs(cfg.v_top - cfg.v_bottom) / cfg.height
     product = cfg.flux_form == "product"
     n_rec = n_steps // cfg.record_every + 2
     t_rec = np.empty(n_rec)
@@ -365,7 +364,7 @@ def run_thesis_fd(cfg: FDConfig) -> FDResult:
     return FDResult(
         config=cfg,
         t=t_rec,
-        strain=rate * t_rec,
+        strain=cfg.strain(t_rec),
         T12_bottom=Tb[:k_rec].copy(),
         T12_top=Tt[:k_rec].copy(),
         T12_wall=0.5 * (Tb[:k_rec] + Tt[:k_rec]),
