@@ -525,10 +525,11 @@ def run_channel(cfg: ChannelConfig) -> ChannelResult:
     p = p_flat.reshape(nt, N)
     T12 = T12_flat.reshape(nt, N)
     dmin = dissipation_density(cfg.law, L, Af, p_flat).reshape(nt, N).min(axis=1)
+    strain = cfg.strain(t)
     return ChannelResult(
         config=cfg,
         t=t,
-        strain=cfg.strain(t),
+        strain=strain,
         y_nodes=y_nodes,
         y_cells=y_cells,
         v=v,
