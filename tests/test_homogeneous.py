@@ -243,51 +243,25 @@ def test_dissipation_equals_T_colon_D_for_isochoric_flow():
     np.testing.assert_allclose(res.dissipation, np.einsum("nij,nij->n", res.T, D), rtol=1e-6)
 
 
-def test_config_validation():
-    with pytest.raises(ValueError, match="exactly one of pressure"):
-        HomogeneousConfig(
-            law=THESIS_2D["unit"], fabric=R05.fabric_model(), flow=SimpleShear(), t_end=1.0, dt=0.1
-        )
-    with pytest.raises(ValueError, match="exactly one of pressure"):
-        HomogeneousConfig(
-            law=THESIS_2D["unit"],
-            fabric=R05.fabric_model(),
-            flow=SimpleShear(),
-            t_end=1.0,
-            dt=0.1,
-            pressure=1.0,
-            wall_pressure=1.0,
-        )
-    with pytest.raises(ValueError, match="dt"):
-        HomogeneousConfig(
-            law=THESIS_2D["unit"],
-            fabric=R05.fabric_model(),
-            flow=SimpleShear(),
-            t_end=1.0,
-            dt=0.0,
-            pressure=1.0,
-        )
-    with pytest.raises(ValueError, match="method"):
-        HomogeneousConfig(
-            law=THESIS_2D["unit"],
-            fabric=R05.fabric_model(),
-            flow=SimpleShear(),
-            t_end=1.0,
-            dt=0.1,
-            pressure=1.0,
-            method="rk45",
-        )
+@pytest.mark.parametrize(
+    "settings, match",
+    [
+        ({}, "exactly one of pressure"),
+        ({"pressure": 1.0, "wall_pressure": 1.0}, "exactly one of pressure"),
+        ({"pressure": 1.0, "dt": 0.0}, "dt"),
+        ({"pressure": 1.0, "method": "rk45"}, "method"),
+        ({"pressure": 1.0, "A0": np.eye(2)}, None),
+    ],
+    ids=["no-pressure", "two-pressures", "dt", "method", "A0-not-fabric"],
+)
+def test_config_validation(settings, match):
+    valid = dict(law=THESIS_2D["unit"], fabric=R05.fabric_model(), flow=SimpleShear(), t_end=1.0, dt=0.1)
+    with pytest.raises(ValueError, match=match):
+        HomogeneousConfig(**{**valid, **settings})
+
+
+def test_flow_validation():
     with pytest.raises(ValueError, match="exactly one of reversal_strain"):
         ShearReversal(1.0)
     with pytest.raises(ValueError, match="dim"):
         SimpleShear(1.0, dim=4)
-    with pytest.raises(ValueError):
-        HomogeneousConfig(
-            law=THESIS_2D["unit"],
-            fabric=R05.fabric_model(),
-            flow=SimpleShear(),
-            t_end=1.0,
-            dt=0.1,
-            pressure=1.0,
-            A0=np.eye(2),
-        )
