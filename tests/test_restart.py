@@ -84,93 +84,83 @@ def _unchanged(flow, before) -> bool:
     )
 
 
-def test_pieces_from_different_steps_are_refused(mpi_tmp_path):
-    """A kill between the ranks' writes used to leave rank files of two steps, loaded as one state."""
+def _saved(path, steps: int = 1, length: float = 0.25):
+    """A small channel advanced ``steps`` steps and checkpointed to ``path``."""
+    flow = _small_flow(length)
+    for _ in range(steps):
+        flow.step()
+    flow.save_checkpoint(path)
+    return flow
+
+
+def _on_rank_0(damage) -> None:
+    """Run ``damage()`` on rank 0 alone, every rank waiting before and after."""
     from mpi4py import MPI
 
-    flow = _small_flow()
-    flow.step()
-    flow.save_checkpoint(mpi_tmp_path / "step1")
+    MPI.COMM_WORLD.barrier()
+    if MPI.COMM_WORLD.rank == 0:
+        damage()
+    MPI.COMM_WORLD.barrier()
+
+
+def _assert_refused(path, error, match: str, reader=None) -> None:
+    """Loading ``path`` into ``reader`` (default: a new small channel) raises and changes nothing."""
+    fresh = _small_flow() if reader is None else reader
+    before = _state(fresh)
+    with pytest.raises(error, match=match):
+        fresh.load_checkpoint(path)
+    assert _unchanged(fresh, before)
+
+
+def test_pieces_from_different_steps_are_refused(mpi_tmp_path):
+    """A kill between the ranks' writes used to leave rank files of two steps, loaded as one state."""
+    flow = _saved(mpi_tmp_path / "step1")
     flow.step()
     flow.save_checkpoint(mpi_tmp_path / "step2")
-    MPI.COMM_WORLD.barrier()
-    if MPI.COMM_WORLD.rank == 0:  # the last rank's piece of step 2 replaced by its piece of step 1
-        _piece_of_last_rank(mpi_tmp_path / "step2").write_bytes(
+    # the last rank's piece of step 2 replaced by its piece of step 1
+    _on_rank_0(
+        lambda: _piece_of_last_rank(mpi_tmp_path / "step2").write_bytes(
             _piece_of_last_rank(mpi_tmp_path / "step1").read_bytes()
         )
-    MPI.COMM_WORLD.barrier()
-    fresh = _small_flow()
-    before = _state(fresh)
-    with pytest.raises(RuntimeError, match="from step 1 .*not 2.*different saves"):
-        fresh.load_checkpoint(mpi_tmp_path / "step2")
-    assert _unchanged(fresh, before)
+    )
+    _assert_refused(mpi_tmp_path / "step2", RuntimeError, "from step 1 .*not 2.*different saves")
 
 
 def test_a_truncated_piece_is_refused(mpi_tmp_path):
     """A truncated piece used to raise a raw BadZipFile."""
-    from mpi4py import MPI
+    _saved(mpi_tmp_path / "ck")
 
-    flow = _small_flow()
-    flow.step()
-    flow.save_checkpoint(mpi_tmp_path / "ck")
-    MPI.COMM_WORLD.barrier()
-    if MPI.COMM_WORLD.rank == 0:
+    def truncate():
         piece = _piece_of_last_rank(mpi_tmp_path / "ck")
         piece.write_bytes(piece.read_bytes()[: piece.stat().st_size // 2])
-    MPI.COMM_WORLD.barrier()
-    fresh = _small_flow()
-    before = _state(fresh)
-    with pytest.raises(RuntimeError, match="truncated or damaged"):
-        fresh.load_checkpoint(mpi_tmp_path / "ck")
-    assert _unchanged(fresh, before)
+
+    _on_rank_0(truncate)
+    _assert_refused(mpi_tmp_path / "ck", RuntimeError, "truncated or damaged")
 
 
 def test_a_missing_piece_is_refused(mpi_tmp_path):
-    from mpi4py import MPI
-
-    flow = _small_flow()
-    flow.save_checkpoint(mpi_tmp_path / "ck")
-    MPI.COMM_WORLD.barrier()
-    if MPI.COMM_WORLD.rank == 0:
-        _piece_of_last_rank(mpi_tmp_path / "ck").unlink()
-    MPI.COMM_WORLD.barrier()
-    with pytest.raises(RuntimeError, match="is missing its piece of rank"):
-        _small_flow().load_checkpoint(mpi_tmp_path / "ck")
+    _saved(mpi_tmp_path / "ck", steps=0)
+    _on_rank_0(lambda: _piece_of_last_rank(mpi_tmp_path / "ck").unlink())
+    _assert_refused(mpi_tmp_path / "ck", RuntimeError, "is missing its piece of rank")
 
 
 def test_pieces_without_their_manifest_are_no_checkpoint(mpi_tmp_path):
     """A writer killed before its first manifest leaves pieces that must not be read."""
-    from mpi4py import MPI
-
-    flow = _small_flow()
-    flow.step()
-    flow.save_checkpoint(mpi_tmp_path / "ck")
-    MPI.COMM_WORLD.barrier()
-    if MPI.COMM_WORLD.rank == 0:
-        (mpi_tmp_path / "ck" / "manifest.json").unlink(missing_ok=True)
-    MPI.COMM_WORLD.barrier()
-    with pytest.raises(FileNotFoundError, match="no complete checkpoint.*writer was interrupted"):
-        _small_flow().load_checkpoint(mpi_tmp_path / "ck")
+    _saved(mpi_tmp_path / "ck")
+    _on_rank_0(lambda: (mpi_tmp_path / "ck" / "manifest.json").unlink(missing_ok=True))
+    _assert_refused(mpi_tmp_path / "ck", FileNotFoundError, "no complete checkpoint.*writer was interrupted")
 
 
 def test_a_foreign_mesh_is_refused(mpi_tmp_path):
     """Same cell and dof counts, other coordinates: used to load silently."""
-    flow = _small_flow(length=0.25)
-    flow.step()
-    flow.save_checkpoint(mpi_tmp_path / "ck")
-    other = _small_flow(length=0.3)
-    before = _state(other)
-    with pytest.raises(RuntimeError, match="written for another mesh"):
-        other.load_checkpoint(mpi_tmp_path / "ck")
-    assert _unchanged(other, before)
+    _saved(mpi_tmp_path / "ck", length=0.25)
+    _assert_refused(mpi_tmp_path / "ck", RuntimeError, "written for another mesh", _small_flow(length=0.3))
 
 
 def test_a_new_save_replaces_the_last_and_removes_its_files(mpi_tmp_path):
     from mpi4py import MPI
 
-    flow = _small_flow()
-    flow.step()
-    flow.save_checkpoint(mpi_tmp_path / "ck")
+    flow = _saved(mpi_tmp_path / "ck")
     flow.step()
     flow.save_checkpoint(mpi_tmp_path / "ck")
     names = sorted(p.name for p in (mpi_tmp_path / "ck").iterdir())
@@ -188,14 +178,10 @@ def test_another_dof_order_within_cells_is_refused(mpi_tmp_path):
     import io
     import json
 
-    from mpi4py import MPI
+    ck = mpi_tmp_path / "ck"
+    _saved(ck)
 
-    flow = _small_flow()
-    flow.step()
-    flow.save_checkpoint(mpi_tmp_path / "ck")
-    MPI.COMM_WORLD.barrier()
-    if MPI.COMM_WORLD.rank == 0:  # swap the first and last dof of every cell's w row, checksums kept right
-        ck = mpi_tmp_path / "ck"
+    def swap_first_and_last_dof():  # of every cell's w row, the checksums kept right
         manifest = json.loads((ck / "manifest.json").read_text())
         for entry in manifest["pieces"]:
             with np.load(ck / entry[0]) as z:
@@ -207,9 +193,6 @@ def test_another_dof_order_within_cells_is_refused(mpi_tmp_path):
             (ck / entry[0]).write_bytes(data)
             entry[1:] = [len(data), hashlib.sha256(data).hexdigest()]
         (ck / "manifest.json").write_text(json.dumps(manifest))
-    MPI.COMM_WORLD.barrier()
-    fresh = _small_flow()
-    before = _state(fresh)
-    with pytest.raises(RuntimeError, match="one dof two values"):
-        fresh.load_checkpoint(mpi_tmp_path / "ck")
-    assert _unchanged(fresh, before)
+
+    _on_rank_0(swap_first_and_last_dof)
+    _assert_refused(ck, RuntimeError, "one dof two values")
