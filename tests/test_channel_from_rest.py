@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import counter_sheared_strip
 
 pytestmark = pytest.mark.fem
 
@@ -46,26 +47,10 @@ def reference():
 
 
 def _fe(ny, dt):
-    from mpi4py import MPI
-
-    from granular_fem.fem import NormalStress, Velocity, rectangle
-    from granular_fem.fem.transient import TimeStepping, TransientFlow
+    from granular_fem.fem.transient import TimeStepping
 
     law, shape = _law()
-    dom = rectangle(MPI.COMM_WORLD, 0.1, 1.0, 1, ny)
-    flow = TransientFlow(
-        dom,
-        law,
-        [
-            Velocity("bottom", (1.0,), (0,)),
-            Velocity("top", (-1.0,), (0,)),
-            NormalStress("bottom", 0.1),
-            NormalStress("top", 0.1),
-        ],
-        TimeStepping(dt=dt, t_end=T_END),
-        shape=shape,
-        periodic=("right", "left", (-0.1, 0.0)),
-    )
+    flow = counter_sheared_strip(law, shape, TimeStepping(dt=dt, t_end=T_END), width=0.1, height=1.0, ny=ny)
     wall = np.isclose
     flow.set_initial(
         velocity=lambda x: np.vstack(

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import counter_sheared_strip
 
 from granular_fem.verification.smooth_start import smooth_start, states_at
 
@@ -251,10 +252,7 @@ def test_negative_dissipation_is_reported_with_its_location():
     """A law with eta < -1/2 (allowed explicitly) dissipates negatively: the run says so."""
     import warnings
 
-    from mpi4py import MPI
-
-    from granular_fem.fem import NormalStress, Velocity, rectangle
-    from granular_fem.fem.transient import TimeStepping, TransientFlow
+    from granular_fem.fem.transient import TimeStepping
     from granular_fem.friction import ConstantFriction
     from granular_fem.shape import GrainShape
     from granular_fem.stress import StressLaw
@@ -262,20 +260,8 @@ def test_negative_dissipation_is_reported_with_its_location():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         law = StressLaw.thesis_2d(ConstantFriction(0.4), 1.0, -0.9, delta=1e-3, allow_non_dissipative=True)
-    dom = rectangle(MPI.COMM_WORLD, 0.25, 2.0, 1, 4)
-    flow = TransientFlow(
-        dom,
-        law,
-        [
-            Velocity("bottom", (1.0,), (0,)),
-            Velocity("top", (-1.0,), (0,)),
-            NormalStress("bottom", 0.1),
-            NormalStress("top", 0.1),
-        ],
-        TimeStepping(dt=0.2, t_end=3.0),
-        shape=GrainShape(0.5),
-        periodic=("right", "left", (-0.25, 0.0)),
-    )
+    stepping = TimeStepping(dt=0.2, t_end=3.0)
+    flow = counter_sheared_strip(law, GrainShape(0.5), stepping, width=0.25, height=2.0, ny=4)
     flow.set_initial(velocity=lambda x: np.vstack([1 - x[1], 0 * x[0]]), pressure=0.1)
     with pytest.warns(RuntimeWarning, match="negative dissipation"):
         flow.run()
