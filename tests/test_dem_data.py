@@ -288,17 +288,23 @@ NO_YADE = pytest.mark.skipif(
 )
 
 
-@NO_YADE
-def test_contact_law_is_consistent_across_the_sheared_periodic_boundary():
-    """The production law (Mindlin) gives one force inside and across the boundary (ViscEl does not)."""
+def _yade_check(script: str) -> subprocess.CompletedProcess:
+    """Run ``benchmarks/dem/<script>`` in batch yade (one thread, low priority); it must exit 0."""
     out = subprocess.run(
-        ["nice", "-n", "19", "yade", "-n", "-j1", "-x", str(DEM_DIR / "check_periodic_law.py")],
+        ["nice", "-n", "19", "yade", "-n", "-j1", "-x", str(DEM_DIR / script)],
         capture_output=True,
         text=True,
         timeout=300,
         stdin=subprocess.DEVNULL,
     )
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    return out
+
+
+@NO_YADE
+def test_contact_law_is_consistent_across_the_sheared_periodic_boundary():
+    """The production law (Mindlin) gives one force inside and across the boundary (ViscEl does not)."""
+    out = _yade_check("check_periodic_law.py")
     lines = {
         ln.split(":")[0].split()[-1]: ln for ln in out.stdout.splitlines() if ln.startswith("[check_periodic")
     }
@@ -308,14 +314,7 @@ def test_contact_law_is_consistent_across_the_sheared_periodic_boundary():
 @NO_YADE
 def test_contact_survives_yades_flip_of_a_flat_sheared_cell():
     """flipCell of a cell with H11 < 0.866 Lx leaves the upright basis; the contact force is unchanged."""
-    out = subprocess.run(
-        ["nice", "-n", "19", "yade", "-n", "-j1", "-x", str(DEM_DIR / "check_flip.py")],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        stdin=subprocess.DEVNULL,
-    )
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    out = _yade_check("check_flip.py")
     assert "(rotated: True)" in out.stdout
 
 
