@@ -31,16 +31,22 @@ warnings.warn("probe warning", UserWarning)
 """
 
 
-def _run(script: str, tmp_path: pathlib.Path) -> str:
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
-    proc = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(script)],
+def _process(argv: list[str], tmp_path: pathlib.Path, **env: str) -> subprocess.CompletedProcess:
+    """Run ``argv`` in ``tmp_path`` with this tree first on the path, one thread, and ``env`` added."""
+    return subprocess.run(
+        argv,
         cwd=tmp_path,
-        env=env,
+        env=dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1", **env),
         capture_output=True,
         text=True,
         timeout=300,
         check=False,
+    )
+
+
+def _run(script: str, tmp_path: pathlib.Path) -> str:
+    proc = _process(
+        [sys.executable, "-c", textwrap.dedent(script)], tmp_path, XDG_CACHE_HOME=str(tmp_path / "cache")
     )
     assert proc.returncode == 0, proc.stderr
     assert list((tmp_path / "cache").glob("**/*.so")), "the forms were not compiled afresh"
@@ -111,22 +117,12 @@ def test_importing_and_plotting_change_no_process_state(tmp_path):
             """
         )
     )
-    env = dict(
-        os.environ,
+    proc = _process(
+        [mpiexec, "-n", "2", sys.executable, str(script)],  # the launchers pass the environment on
+        tmp_path,
         OMPI_ALLOW_RUN_AS_ROOT="1",
         OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
         OMPI_MCA_rmaps_base_oversubscribe="1",
-        PYTHONPATH=str(ROOT),
-        OMP_NUM_THREADS="1",
-    )
-    proc = subprocess.run(
-        [mpiexec, "-n", "2", sys.executable, str(script)],  # the launchers pass the environment on
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.count("unchanged") == 2
