@@ -157,23 +157,6 @@ def chart(
     return f"figures/{name}.png"
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    return obj
-
-
 def save_json(name: str, data: dict) -> Path:
     """Write results/benchmarks/<name>.json without ``data``, and with it results/raw/<name>.json.
 
@@ -181,7 +164,7 @@ def save_json(name: str, data: dict) -> Path:
     what docs/benchmarks.md quotes (``results_io.dumps``); the item's ``data`` (its
     series and tables) go on one line to the ignored folder results/raw.
     """
-    data = _jsonable(data)
+    data = results_io.jsonable(data)
     if "data" in data:
         results_io.write_raw(RAW / f"{name}.json", data)
         data = {k: v for k, v in data.items() if k != "data"}
@@ -222,6 +205,47 @@ def log_slope(x, y) -> float:
     if ok.sum() < 2:
         return math.nan
     return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
+
+
+#: PETSc log events every solver benchmark reports, as (name in the result, event)
+SOLVE_PHASES = (
+    ("residual", "SNESFunctionEval"),
+    ("jacobian", "SNESJacobianEval"),
+    ("pc_setup", "PCSetUp"),
+    ("ksp_solve", "KSPSolve"),
+)
+
+
+def count_krylov(solver, newton: list[int] | None = None) -> list[int]:
+    """Wrap ``solver.solve`` so that each solve appends its Krylov iterations to the list returned.
+
+    With ``newton`` given, each solve's return value (its Newton iterations) is appended there too.
+    """
+    krylov, inner = [], solver.solve
+
+    def counted():
+        try:
+            its = inner()
+            if newton is not None:
+                newton.append(its)
+            return its
+        finally:
+            krylov.append(solver.snes.getLinearSolveIterations())
+
+    solver.solve = counted
+    return krylov
+
+
+def iteration_totals(newton: list[int], krylov: list[int]) -> dict:
+    """The Newton total and the Krylov iterations per solve and in total, for a result record."""
+    return {"newton_total": int(sum(newton)), "krylov_per_solve": krylov, "krylov_total": int(sum(krylov))}
+
+
+def petsc_phases(extra: tuple[tuple[str, str], ...] = ()) -> dict:
+    """PETSc's performance record of the :data:`SOLVE_PHASES` (and ``extra``) events on this rank."""
+    from petsc4py import PETSc
+
+    return {name: PETSc.Log.Event(event).getPerfInfo() for name, event in SOLVE_PHASES + extra}
 
 
 def say(*args) -> None:

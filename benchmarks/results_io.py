@@ -15,13 +15,41 @@ and the caller checks that the generator gives the same text from it.
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 import string
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TEMPLATES = ROOT / "docs" / "templates"
+
+
+def jsonable(obj: Any, nan: str | None = "nan") -> Any:
+    """``obj`` in JSON's types: NumPy arrays and scalars as Python values, keys as strings.
+
+    The writers refuse NaN and Infinity (``allow_nan=False``), so ±inf (a legitimate
+    value: no confined pressure, an unbounded growth rate) becomes "inf"/"-inf" and NaN
+    becomes ``nan`` (the string "nan", or ``None`` where a NaN only marks an undefined number).
+    """
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v, nan) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v, nan) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist(), nan)
+    if isinstance(obj, (np.floating, float)):
+        x = float(obj)
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return nan if math.isnan(x) else x
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
 
 
 def _scalar(x: Any) -> bool:

@@ -50,22 +50,8 @@ def finite_or_none(x):
 
 
 def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        x = float(obj)
-        if math.isinf(x):  # a legitimate infinity (no confined pressure, unbounded growth): a string
-            return "inf" if x > 0 else "-inf"
-        return None if math.isnan(x) else x  # NaN only where a quantity is undefined (e.g. no fit)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    return obj
+    """``obj`` for JSON: NumPy values converted, ±inf as "inf"/"-inf", NaN as ``None``."""
+    return results_io.jsonable(obj, nan=None)
 
 
 def write_json(name: str, data: dict, quick: bool, raw: bool = False) -> pathlib.Path:
