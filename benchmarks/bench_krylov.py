@@ -38,7 +38,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_common import load_average  # noqa: E402
+from bench_common import count_krylov, iteration_totals, load_average, petsc_phases  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 BOX_LADDER = (4, 8, 16, 22)
@@ -72,18 +72,8 @@ def run_channel(spec: dict) -> dict:
         SolverOptions(linear_solver=spec.get("solver", "iterative"), petsc_options=spec.get("petsc_options")),
         comm=comm,
     )
-    solver, krylov, newton = flow.solver, [], []
-    inner = solver.solve
-
-    def counted():
-        try:
-            its = inner()
-            newton.append(its)
-            return its
-        finally:
-            krylov.append(solver.snes.getLinearSolveIterations())
-
-    solver.solve = counted
+    solver, newton = flow.solver, []
+    krylov = count_krylov(solver, newton)
     comm.barrier()
     t1 = time.perf_counter()
     status = "ok"
@@ -107,20 +97,10 @@ def run_channel(spec: dict) -> dict:
         "build_s": t1 - t0,
         "solve_s": t2 - t1,
         "newton": newton,
-        "newton_total": int(sum(newton)),
-        "krylov_per_solve": krylov,
-        "krylov_total": int(sum(krylov)),
+        **iteration_totals(newton, krylov),
         "krylov_per_newton": sum(krylov) / max(sum(newton), 1),
         "ksp_type": solver.snes.getKSP().getType(),
-        "phases": {
-            name: PETSc.Log.Event(event).getPerfInfo()
-            for name, event in (
-                ("residual", "SNESFunctionEval"),
-                ("jacobian", "SNESJacobianEval"),
-                ("pc_setup", "PCSetUp"),
-                ("ksp_solve", "KSPSolve"),
-            )
-        },
+        "phases": petsc_phases(),
     }
     if comm.rank == 0:
         out["maxrss_sum_MB"] = float(sum(rss))

@@ -160,6 +160,7 @@ def run_case(spec: dict) -> dict:
     import resource
 
     import numpy as np
+    from bench_common import count_krylov, iteration_totals, petsc_phases
     from mpi4py import MPI
     from petsc4py import PETSc
 
@@ -205,17 +206,8 @@ def run_case(spec: dict) -> dict:
         )
     else:
         problem.set_initial(velocity=lambda x: 0 * x)
-    krylov = []
     solver = problem.solver
-    inner = solver.solve
-
-    def counted():
-        try:
-            return inner()
-        finally:
-            krylov.append(solver.snes.getLinearSolveIterations())
-
-    solver.solve = counted
+    krylov = count_krylov(solver)
     comm.barrier()
     t1 = time.perf_counter()
     status, newton, path = "ok", [], []
@@ -239,26 +231,15 @@ def run_case(spec: dict) -> dict:
         "solve_s": t2 - t1,
         "total_s": t2 - t0,
         "newton": [int(i) for i in newton],
-        "newton_total": int(sum(newton)),
-        "krylov_per_solve": krylov,
-        "krylov_total": int(sum(krylov)),
+        **iteration_totals(newton, krylov),
         "krylov_per_newton": (sum(krylov) / max(sum(newton), 1)) if spec["solver"] == "iterative" else None,
         "delta_path": path,
         "stress": stress,
     }
     # per-rank cost of each phase (PETSc's log, rank 0; seconds, messages, reductions)
-    out["phases"] = {
-        name: PETSc.Log.Event(event).getPerfInfo()
-        for name, event in (
-            ("residual", "SNESFunctionEval"),
-            ("jacobian", "SNESJacobianEval"),
-            ("pc_setup", "PCSetUp"),
-            ("ksp_solve", "KSPSolve"),
-            ("pc_apply", "PCApply"),
-            ("mat_mult", "MatMult"),
-            ("orthogonalisation", "KSPGMRESOrthog"),
-        )
-    }
+    out["phases"] = petsc_phases(
+        (("pc_apply", "PCApply"), ("mat_mult", "MatMult"), ("orthogonalisation", "KSPGMRESOrthog"))
+    )
     out["phases"]["fabric"] = {"time": fabric_s[0]}
     if comm.rank == 0:
         out["maxrss_sum_MB"] = float(sum(rss))
