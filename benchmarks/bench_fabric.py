@@ -40,7 +40,7 @@ def _scipy_point(A0, Lp, d, rtol, method):
 
 
 def run(quick: bool = False) -> dict:
-    from fabric_throughput import SHAPE, gradients, largest_strain_steps
+    from fabric_throughput import SHAPE, gradients, largest_strain_steps, step_rows
 
     from granular_fem.fabric import (
         FABRIC_METHODS,
@@ -274,16 +274,7 @@ def run(quick: bool = False) -> dict:
                 "steady-state error there",
                 "a-priori PSD-safe step",
             ],
-            [
-                [
-                    r["integrator"],
-                    r["dim"],
-                    r["largest_accepted_strain_step"],
-                    r["steady_state_error_at_that_step"],
-                    r["a_priori_psd_safe_strain_step"],
-                ]
-                for r in steps
-            ],
+            step_rows(steps),
         ),
         "",
     ]

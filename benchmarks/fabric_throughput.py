@@ -243,6 +243,18 @@ def largest_strain_steps(eps_min: float = 0.01) -> list[dict]:
     return out
 
 
+def step_rows(steps: list[dict]) -> list[list]:
+    """The rows of the largest-step table: integrator, dim, largest accepted step, its error, the bound."""
+    keys = (
+        "integrator",
+        "dim",
+        "largest_accepted_strain_step",
+        "steady_state_error_at_that_step",
+        "a_priori_psd_safe_strain_step",
+    )
+    return [[r[k] for k in keys] for r in steps]
+
+
 def table(header: list[str], rows: list[list]) -> None:
     """Print rows under a header, numbers in 3 significant digits."""
 
@@ -367,16 +379,7 @@ def main() -> None:
     print("\nlargest accepted strain step, simple shear r_g = 0.5, from isotropy to strain 40")
     table(
         ["integrator", "dim", "accepted <=", "steady err", "a-priori bound"],
-        [
-            [
-                r["integrator"],
-                r["dim"],
-                r["largest_accepted_strain_step"],
-                r["steady_state_error_at_that_step"],
-                r["a_priori_psd_safe_strain_step"],
-            ]
-            for r in steps
-        ],
+        step_rows(steps),
     )
     t = result["targets"]
     print(
