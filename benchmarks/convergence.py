@@ -304,36 +304,27 @@ if __name__ == "__main__":
     parser.add_argument("--phi_obstacle", type=float, default=None)
     parser.add_argument("--out", default=None, help="write the ladder's rows to this JSON file")
     args = parser.parse_args()
-    if args.what == "obstacle":
+    ladders = {
+        "obstacle": lambda h: run_obstacle(
+            h,
+            0.3 * h,
+            args.dt,
+            args.t_end,
+            friction=FRICTIONS[args.friction],
+            **({"phi": args.phi_obstacle} if args.phi_obstacle else {}),
+        ),
+        "annulus": lambda h: run_annulus(
+            h,
+            rods_material(args.phi, args.eta, delta=args.delta, friction=FRICTIONS[args.friction]),
+            args.tau,
+            args.dt,
+            args.t_end,
+        ),
+    }
+    if args.what in ladders:
         rows = []
         for h in args.hs:
-            rows.append(
-                run_obstacle(
-                    h,
-                    0.3 * h,
-                    args.dt,
-                    args.t_end,
-                    friction=FRICTIONS[args.friction],
-                    **({"phi": args.phi_obstacle} if args.phi_obstacle else {}),
-                )
-            )
-            if MPI.COMM_WORLD.rank == 0:
-                print(json.dumps(rows[-1], default=float), flush=True)
-                if args.out:
-                    with open(args.out, "w") as fh:
-                        json.dump({"args": vars(args), "rows": rows}, fh, indent=1, default=float)
-    if args.what == "annulus":
-        rows = []
-        for h in args.hs:
-            rows.append(
-                run_annulus(
-                    h,
-                    rods_material(args.phi, args.eta, delta=args.delta, friction=FRICTIONS[args.friction]),
-                    args.tau,
-                    args.dt,
-                    args.t_end,
-                )
-            )
+            rows.append(ladders[args.what](h))
             if MPI.COMM_WORLD.rank == 0:
                 print(json.dumps(rows[-1], default=float), flush=True)
                 if args.out:
