@@ -39,9 +39,9 @@ from granular_fem import channel1d as c1
 from granular_fem.fabric import advance_fabric, fabric_rhs, isotropic_fabric
 
 try:
-    from stab_common import FIGURES, growth_rate, plt
+    from stab_common import FIGURES, growth_rate, plt, save_figure
 except ImportError:
-    from .stab_common import FIGURES, growth_rate, plt
+    from .stab_common import FIGURES, growth_rate, plt, save_figure
 
 H_CH, V_WALL, GAMMA_DOT = 2.0, 1.0, -1.0  # the FE scene's channel: H = 2, V = ±1, so ∂v1/∂y = -1
 _FD = 1e-6
@@ -164,12 +164,11 @@ def analytic_part(quick: bool) -> dict:
     return out
 
 
-def _mode_run(law, shape, m: int, N: int, rho: float, P: float, strain_end: float, eps: float) -> dict:
-    """channel1d's semi-discrete equations from the linear start plus eps sin(mπy/H); mode amplitude."""
-    cfg = c1.ChannelConfig(
+def _channel(law, shape, N: int, rho: float, P: float, **settings) -> c1.ChannelConfig:
+    """channel1d's configuration of the FE scene's channel (H, ±V) on N cells, solved to rtol 1e-9."""
+    return c1.ChannelConfig(
         law,
         shape.fabric_model(),
-        t_end=strain_end,
         n_cells=N,
         height=H_CH,
         v_bottom=V_WALL,
@@ -178,7 +177,13 @@ def _mode_run(law, shape, m: int, N: int, rho: float, P: float, strain_end: floa
         rho=rho,
         rtol=1e-9,
         atol=1e-15,
+        **settings,
     )
+
+
+def _mode_run(law, shape, m: int, N: int, rho: float, P: float, strain_end: float, eps: float) -> dict:
+    """channel1d's semi-discrete equations from the linear start plus eps sin(mπy/H); mode amplitude."""
+    cfg = _channel(law, shape, N, rho, P, t_end=strain_end)
     model = c1._Semidiscrete(cfg)  # the other engineer's right-hand side (private API, used as is)
     y = np.linspace(0.0, H_CH, N + 1)
     yc = 0.5 * (y[1:] + y[:-1])
@@ -321,21 +326,7 @@ def grid_noise_part(quick: bool) -> dict:
     for name, (rho, P) in cases.items():
         rows = {}
         for N in Ns:
-            cfg = c1.ChannelConfig(
-                law,
-                shape.fabric_model(),
-                t_end=1.0,
-                n_cells=N,
-                height=H_CH,
-                v_bottom=V_WALL,
-                v_top=-V_WALL,
-                p_wall=P,
-                rho=rho,
-                perturbation=1e-10,
-                n_output=41,
-                rtol=1e-9,
-                atol=1e-15,
-            )
+            cfg = _channel(law, shape, N, rho, P, t_end=1.0, perturbation=1e-10, n_output=41)
             res = c1.run_channel(cfg)
             dev = np.abs(res.v - (V_WALL - 2 * V_WALL * res.y_nodes / H_CH)).max(axis=1)
             h = H_CH / N
@@ -470,9 +461,7 @@ def figure(an: dict, ch: dict, path, noise: dict | None = None) -> None:
         ax[3].legend(fontsize=7)
     for a in ax:
         a.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    pyplot.close(fig)
+    save_figure(fig, path)
 
 
 def run(quick: bool, figures=FIGURES) -> dict:
