@@ -76,6 +76,16 @@ def plt():
     return pyplot
 
 
+def save_figure(fig, path, axes=(), grid: str = "both") -> None:
+    """Lay out, write (100 dpi) and close a chart; each of ``axes`` first gets its legend and a grid."""
+    for a in axes:
+        a.legend(fontsize=7)
+        a.grid(alpha=0.3, which=grid)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt().close(fig)
+
+
 class Timer:
     """Wall-clock timer of a named part, with the load average (the machine is shared)."""
 

@@ -23,9 +23,9 @@ import time
 import numpy as np
 
 try:
-    from stab_common import growth_rate, plt, quiet
+    from stab_common import growth_rate, plt, quiet, save_figure
 except ImportError:
-    from .stab_common import growth_rate, plt, quiet
+    from .stab_common import growth_rate, plt, quiet, save_figure
 
 
 class _Stop(Exception):
@@ -344,12 +344,7 @@ def figures(res: dict, folder) -> None:
         ylabel="roughness R",
         title="'rate' weight, linear start (warn): grid-scale growth",
     )
-    for a in ax:
-        a.legend(fontsize=7)
-        a.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(folder / "stab_rate_weight.png", dpi=100)
-    pyplot.close(fig)
+    save_figure(fig, folder / "stab_rate_weight.png", ax)
 
     labels = list(res["C"])
     fig, ax = pyplot.subplots(2, len(labels), figsize=(5.5 * len(labels), 8), squeeze=False)
@@ -363,12 +358,7 @@ def figures(res: dict, folder) -> None:
         ax[1, j].set(
             xlabel="v1 at the last step", ylabel="y", title="velocity profile (band = |γ̇| ≥ 0.1 max)"
         )
-        for a in ax[:, j]:
-            a.legend(fontsize=7)
-            a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(folder / "stab_unit_rest.png", dpi=100)
-    pyplot.close(fig)
+    save_figure(fig, folder / "stab_unit_rest.png", ax.flat, grid="major")
 
     fig, ax = pyplot.subplots(1, 2, figsize=(12, 4.6))
     for key, r in {**res["D"]["vs_nx"], **res["D"]["vs_ny"]}.items():
@@ -395,12 +385,7 @@ def figures(res: dict, folder) -> None:
     ax[1].set(
         xlabel="strain", ylabel="velocity mode amplitude / ε", title="layered mode sin(mπy/H), linear start"
     )
-    for a in ax:
-        a.legend(fontsize=7)
-        a.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(folder / "stab_unit_linear.png", dpi=100)
-    pyplot.close(fig)
+    save_figure(fig, folder / "stab_unit_linear.png", ax)
 
 
 def run(quick: bool) -> dict:
