@@ -406,6 +406,11 @@ def _line(r: dict) -> str:
     )
 
 
+def _iterative(n: int, delta: float, start: str) -> dict:
+    """The part of a case's spec that names the iterative solver, the mesh n, δ and the start."""
+    return {"solver": "iterative", "n": n, "delta": delta, "start": start}
+
+
 def delta_study(ranks, ns, say) -> list[dict]:
     runs = []
     for start in ("perturbed", "rest"):
@@ -414,14 +419,7 @@ def delta_study(ranks, ns, say) -> list[dict]:
                 for cont in (None, 1e-2):
                     if cont is not None and (start == "perturbed" or delta >= cont):
                         continue
-                    spec = {
-                        "study": "delta",
-                        "solver": "iterative",
-                        "n": n,
-                        "delta": delta,
-                        "start": start,
-                        "continuation_start": cont,
-                    }
+                    spec = {"study": "delta", **_iterative(n, delta, start), "continuation_start": cont}
                     rec = launch(spec, ranks, timeout=1200)
                     runs.append(rec)
                     say(f"[delta {delta:g} start {start} cont {cont}] " + _line(rec))
@@ -437,10 +435,7 @@ def options_study(ranks, ns, say, variants=None) -> list[dict]:
             spec = {
                 "study": "options",
                 "variant": name,
-                "solver": "iterative",
-                "n": n,
-                "delta": 1e-6,
-                "start": "perturbed",
+                **_iterative(n, 1e-6, "perturbed"),
                 "petsc_options": opts,
                 "schur_sign": sign,
             }
