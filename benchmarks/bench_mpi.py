@@ -24,6 +24,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve()
@@ -46,15 +47,23 @@ EVENTS = (
 )
 
 
-def worker(
-    n: int,
-    length_ratio: int,
-    repeats: int,
-    out: str,
-    solver: str = "direct",
-    periodic: bool = True,
-    petsc: dict | None = None,
-) -> None:
+@dataclass(frozen=True)
+class Case:
+    """One timed job: the 2-D layer of ``n`` cells across and ``length_ratio`` heights long.
+
+    ``repeats`` timed solves after an untimed one, with the ``solver`` ("direct" or
+    "iterative"), periodic x-faces or the exact velocity there, and extra PETSc options.
+    """
+
+    n: int
+    length_ratio: int
+    repeats: int
+    solver: str = "direct"
+    periodic: bool = True
+    petsc: dict | None = None
+
+
+def worker(case: Case, out: str) -> None:
     """Build the layer, solve once untimed, then ``repeats`` timed solves; write the JSON (rank 0).
 
     Besides the totals, every rank records where its time went (medians over the
@@ -85,18 +94,26 @@ def worker(
     # (docs/stability.md 11); the timing measures the same work on a problem that converges
     law = StressLaw.thesis_2d(PowerLawFriction(0.4, 0.6, 0.5), 1.0 / (1.0 + THESIS_ETA), THESIS_ETA, d_g=0.05)
     cfg = ShearedLayer(
-        dim=2, gamma_dot=1.0, P_wall=0.1, height=1.0, length=float(length_ratio), n=n, periodic=periodic
+        dim=2,
+        gamma_dot=1.0,
+        P_wall=0.1,
+        height=1.0,
+        length=float(case.length_ratio),
+        n=case.n,
+        periodic=case.periodic,
     )
     problem = build_sheared_layer(
         cfg,
         law,
         shape=GrainShape(0.5),
-        options=SolverOptions(linear_solver=solver, petsc_options=petsc or None),
+        options=SolverOptions(linear_solver=case.solver, petsc_options=case.petsc or None),
     )
 
     def start(x):
         v = np.zeros((2, x.shape[1]))
-        v[0] = x[1] + AMPLITUDE * np.sin(np.pi * x[1]) * (1 + 0.3 * np.cos(2 * np.pi * x[0] / length_ratio))
+        v[0] = x[1] + AMPLITUDE * np.sin(np.pi * x[1]) * (
+            1 + 0.3 * np.cos(2 * np.pi * x[0] / case.length_ratio)
+        )
         return v
 
     problem.set_initial(velocity=start, pressure=cfg.P_wall)
@@ -140,7 +157,7 @@ def worker(
         problem.fabric.set(A0)
 
     walls, cpus, newton, fabric_its, krylov, profiles = [], [], [], [], [], []
-    for k in range(repeats + 1):
+    for k in range(case.repeats + 1):
         reset()
         cpu.clear()
         lin_its[0] = 0
@@ -179,9 +196,9 @@ def worker(
             json.dumps(
                 {
                     "ranks": comm.size,
-                    "n": n,
-                    "solver": solver,
-                    "periodic": periodic,
+                    "n": case.n,
+                    "solver": case.solver,
+                    "periodic": case.periodic,
                     "dofs": dofs,
                     "setup_wall": setup,
                     "warmup_wall": warm,
@@ -200,18 +217,9 @@ def worker(
         )
 
 
-def _launch(
-    ranks: int,
-    n: int,
-    length_ratio: int,
-    repeats: int,
-    tmp: Path,
-    solver: str = "direct",
-    periodic: bool = True,
-    petsc: dict | None = None,
-) -> dict:
-    tag = "_".join(f"{k}-{v}" for k, v in (petsc or {}).items())
-    out = tmp / f"mpi_{solver}_{'periodic' if periodic else 'walls'}_{tag}_{ranks}.json"
+def _launch(ranks: int, case: Case, tmp: Path) -> dict:
+    tag = "_".join(f"{k}-{v}" for k, v in (case.petsc or {}).items())
+    out = tmp / f"mpi_{case.solver}_{'periodic' if case.periodic else 'walls'}_{tag}_{ranks}.json"
     env = dict(os.environ)
     env.update(
         OMPI_ALLOW_RUN_AS_ROOT="1",
@@ -227,18 +235,18 @@ def _launch(
         str(HERE),
         "--worker",
         "--n",
-        str(n),
+        str(case.n),
         "--length",
-        str(length_ratio),
+        str(case.length_ratio),
         "--repeats",
-        str(repeats),
+        str(case.repeats),
         "--out",
         str(out),
         "--solver",
-        solver,
+        case.solver,
     ]
-    cmd += [] if periodic else ["--no-periodic"]
-    cmd += ["--petsc", *(f"{k}={v}" for k, v in petsc.items())] if petsc else []
+    cmd += [] if case.periodic else ["--no-periodic"]
+    cmd += ["--petsc", *(f"{k}={v}" for k, v in case.petsc.items())] if case.petsc else []
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0 or not out.exists():
@@ -331,7 +339,7 @@ def _iterative_check(n: int, ratio: int, tmp: Path) -> dict:
         ("LU velocity block", {"fieldsplit_u_pc_type": "lu", "ksp_converged_reason": ""}),
     ):
         try:
-            r = _launch(1, n, ratio, 1, tmp, solver="iterative", periodic=False, petsc=petsc)
+            r = _launch(1, Case(n, ratio, 1, "iterative", periodic=False, petsc=petsc), tmp)
             out[label] = {"status": "ok", "dofs": r["dofs"], "wall": r["wall"], "krylov": r["krylov"]}
         except RuntimeError as exc:
             text = str(exc)
@@ -394,7 +402,7 @@ def run(quick: bool = False) -> dict:
     runs = {}
     for ranks in (1, 2):
         say(f"  mpi: {ranks} rank(s), n = {n}")
-        runs[ranks] = _launch(ranks, n, ratio, repeats, tmp)
+        runs[ranks] = _launch(ranks, Case(n, ratio, repeats), tmp)
     load1 = load_average()
     r1, r2 = runs[1], runs[2]
     speed_wall = r1["wall"] / r2["wall"]
@@ -545,6 +553,6 @@ if __name__ == "__main__":
     sys.path.insert(0, str(HERE.parent))
     if a.worker:
         extra = dict(kv.split("=", 1) for kv in a.petsc)
-        worker(a.n, a.length, a.repeats, a.out, a.solver, not a.no_periodic, extra)
+        worker(Case(a.n, a.length, a.repeats, a.solver, not a.no_periodic, extra), a.out)
     else:
         print(json.dumps(run(quick=True)["data"], indent=1))
