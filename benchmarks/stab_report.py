@@ -29,6 +29,10 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
     add = L.append
     blocks: dict[str, str] = {}
 
+    def span(interval) -> str:
+        """A strain interval (a, b) as "a–b"."""
+        return f"{f(interval[0])}–{f(interval[1])}"
+
     def cut(name: str) -> None:
         """The lines added since the last cut become the template field ``name``."""
         blocks[name] = "\n".join(L)
@@ -284,16 +288,8 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
                 continue
             mk = st["max_real_sigma_at_k"]
             rows.append(
-                [
-                    name,
-                    st["kind"],
-                    f"{f(st['strain'][0])}–{f(st['strain'][1])}",
-                    f(st["H_extreme"]),
-                    f(mk["10"]),
-                    f(mk["100"]),
-                    f(mk["1000"]),
-                    f(mk["10000"]),
-                ]
+                [name, st["kind"], span(st["strain"]), f(st["H_extreme"])]
+                + [f(mk[k]) for k in ("10", "100", "1000", "10000")]
             )
     add(
         table(
@@ -313,10 +309,7 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
     rows = []
     for name in an:
         for x in summary["interior_stretches"][name]:
-            rows.append(
-                [name, x["kind"], f"{f(x['strain'][0])}–{f(x['strain'][1])}"]
-                + [f(v_) for v_ in x["max_real_sigma"]]
-            )
+            rows.append([name, x["kind"], span(x["strain"])] + [f(v_) for v_ in x["max_real_sigma"]])
     cut("item9_5")  # the fixed text that follows is in the template
     add(table(["ρ, P_wall", "stretch", "strain", "max Re σ, k≈10", "k≈100", "k≈1000", "k≈10⁴"], rows))
     c0 = an["rho1_P0.1"]
@@ -342,22 +335,19 @@ def body(res, summary, fig, f, table, ranges_text) -> str:  # noqa: C901 - a rep
         "staggered grid):\n"
     )
     rows = []
+    mode_keys = (
+        "k",
+        "growth_measured",
+        "growth_linearised",
+        "mean_max_real_sigma_in_window",
+        "max_relative_difference_A12",
+    )
     for name, case in ch["cases"].items():
         for mm, r in case["modes"].items():
             if "k" not in r:
                 rows.append([name, mm, r.get("status"), "", "", "", ""])
                 continue
-            rows.append(
-                [
-                    name,
-                    mm,
-                    f(r["k"]),
-                    f(r["growth_measured"]),
-                    f(r["growth_linearised"]),
-                    f(r["mean_max_real_sigma_in_window"]),
-                    f(r["max_relative_difference_A12"]),
-                ]
-            )
+            rows.append([name, mm] + [f(r[k]) for k in mode_keys])
     add(
         table(
             [
