@@ -160,6 +160,7 @@ def run_case(spec: dict) -> dict:
     import resource
 
     import numpy as np
+    from bench_common import count_krylov, iteration_totals, petsc_phases
     from mpi4py import MPI
     from petsc4py import PETSc
 
@@ -205,17 +206,8 @@ def run_case(spec: dict) -> dict:
         )
     else:
         problem.set_initial(velocity=lambda x: 0 * x)
-    krylov = []
     solver = problem.solver
-    inner = solver.solve
-
-    def counted():
-        try:
-            return inner()
-        finally:
-            krylov.append(solver.snes.getLinearSolveIterations())
-
-    solver.solve = counted
+    krylov = count_krylov(solver)
     comm.barrier()
     t1 = time.perf_counter()
     status, newton, path = "ok", [], []
@@ -239,26 +231,15 @@ def run_case(spec: dict) -> dict:
         "solve_s": t2 - t1,
         "total_s": t2 - t0,
         "newton": [int(i) for i in newton],
-        "newton_total": int(sum(newton)),
-        "krylov_per_solve": krylov,
-        "krylov_total": int(sum(krylov)),
+        **iteration_totals(newton, krylov),
         "krylov_per_newton": (sum(krylov) / max(sum(newton), 1)) if spec["solver"] == "iterative" else None,
         "delta_path": path,
         "stress": stress,
     }
     # per-rank cost of each phase (PETSc's log, rank 0; seconds, messages, reductions)
-    out["phases"] = {
-        name: PETSc.Log.Event(event).getPerfInfo()
-        for name, event in (
-            ("residual", "SNESFunctionEval"),
-            ("jacobian", "SNESJacobianEval"),
-            ("pc_setup", "PCSetUp"),
-            ("ksp_solve", "KSPSolve"),
-            ("pc_apply", "PCApply"),
-            ("mat_mult", "MatMult"),
-            ("orthogonalisation", "KSPGMRESOrthog"),
-        )
-    }
+    out["phases"] = petsc_phases(
+        (("pc_apply", "PCApply"), ("mat_mult", "MatMult"), ("orthogonalisation", "KSPGMRESOrthog"))
+    )
     out["phases"]["fabric"] = {"time": fabric_s[0]}
     if comm.rank == 0:
         out["maxrss_sum_MB"] = float(sum(rss))
@@ -425,6 +406,11 @@ def _line(r: dict) -> str:
     )
 
 
+def _iterative(n: int, delta: float, start: str) -> dict:
+    """The part of a case's spec that names the iterative solver, the mesh n, δ and the start."""
+    return {"solver": "iterative", "n": n, "delta": delta, "start": start}
+
+
 def delta_study(ranks, ns, say) -> list[dict]:
     runs = []
     for start in ("perturbed", "rest"):
@@ -433,14 +419,7 @@ def delta_study(ranks, ns, say) -> list[dict]:
                 for cont in (None, 1e-2):
                     if cont is not None and (start == "perturbed" or delta >= cont):
                         continue
-                    spec = {
-                        "study": "delta",
-                        "solver": "iterative",
-                        "n": n,
-                        "delta": delta,
-                        "start": start,
-                        "continuation_start": cont,
-                    }
+                    spec = {"study": "delta", **_iterative(n, delta, start), "continuation_start": cont}
                     rec = launch(spec, ranks, timeout=1200)
                     runs.append(rec)
                     say(f"[delta {delta:g} start {start} cont {cont}] " + _line(rec))
@@ -456,10 +435,7 @@ def options_study(ranks, ns, say, variants=None) -> list[dict]:
             spec = {
                 "study": "options",
                 "variant": name,
-                "solver": "iterative",
-                "n": n,
-                "delta": 1e-6,
-                "start": "perturbed",
+                **_iterative(n, 1e-6, "perturbed"),
                 "petsc_options": opts,
                 "schur_sign": sign,
             }

@@ -244,19 +244,20 @@ def test_dissipation_equals_T_colon_D_for_isochoric_flow():
 
 
 @pytest.mark.parametrize(
-    "change, match",
+    "settings, match",
     [
-        ({"pressure": None}, "exactly one of pressure"),
-        ({"wall_pressure": 1.0}, "exactly one of pressure"),
-        ({"dt": 0.0}, "dt"),
-        ({"method": "rk45"}, "method"),
-        ({"A0": np.eye(2)}, None),
+        ({}, "exactly one of pressure"),
+        ({"pressure": 1.0, "wall_pressure": 1.0}, "exactly one of pressure"),
+        ({"pressure": 1.0, "dt": 0.0}, "dt"),
+        ({"pressure": 1.0, "method": "rk45"}, "method"),
+        ({"pressure": 1.0, "A0": np.eye(2)}, None),
     ],
+    ids=["no-pressure", "two-pressures", "dt", "method", "A0-not-fabric"],
 )
-def test_config_validation(change, match):
-    good = dict(law=THESIS_2D["unit"], fabric=R05.fabric_model(), flow=SimpleShear(), t_end=1.0, dt=0.1)
+def test_config_validation(settings, match):
+    valid = dict(law=THESIS_2D["unit"], fabric=R05.fabric_model(), flow=SimpleShear(), t_end=1.0, dt=0.1)
     with pytest.raises(ValueError, match=match):
-        HomogeneousConfig(**(good | {"pressure": 1.0} | change))
+        HomogeneousConfig(**{**valid, **settings})
 
 
 def test_flow_validation():
