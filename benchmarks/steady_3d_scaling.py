@@ -172,16 +172,16 @@ def run_case(spec: dict) -> dict:
     comm = MPI.COMM_WORLD
     PETSc.Log.begin()
     fabric_s = [0.0]
-    steady_fabric = steady_module.steady_fabric
+    local_update = steady_module.SteadyFlow.update_local_fabric
 
-    def timed_fabric(*args, **kwargs):
+    def timed_fabric(self):
         t = time.perf_counter()
         try:
-            return steady_fabric(*args, **kwargs)
+            return local_update(self)
         finally:
             fabric_s[0] += time.perf_counter() - t
 
-    steady_module.steady_fabric = timed_fabric
+    steady_module.SteadyFlow.update_local_fabric = timed_fabric  # the whole A <- A_ss(L) update, L included
     comm.barrier()
     t0 = time.perf_counter()
     law = _law(spec["delta"])
