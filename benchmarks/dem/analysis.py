@@ -62,7 +62,7 @@ LADDER_TOP = 0.1  # the I* of the first rung and its stays (run_cases.LADDER[0])
 sys.path.insert(0, str(REPO))
 from granular_fem.calibration import DEM_CSV_COLUMNS as SCHEMA_COLS  # noqa: E402
 from granular_fem.calibration import DEM_SE_COLUMNS as SE_COLS  # noqa: E402
-from granular_fem.calibration import fit_relaxation  # noqa: E402
+from granular_fem.calibration import FABRIC_COLUMNS, fit_relaxation  # noqa: E402
 
 QUANTITIES = [
     "I",
@@ -74,12 +74,7 @@ QUANTITIES = [
     "T33",
     "phi",
     "P",
-    "A11",
-    "A12",
-    "A22",
-    "A33",
-    "A13",
-    "A23",
+    *FABRIC_COLUMNS,
     "A_eig1",
     "A_eig2",
     "A_eig3",

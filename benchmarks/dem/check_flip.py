@@ -16,21 +16,10 @@
 import os
 import sys
 
-from yade import (
-    Bo1_Sphere_Aabb,
-    ForceResetter,
-    FrictMat,
-    Ig2_Sphere_Sphere_ScGeom,
-    InsertionSortCollider,
-    InteractionLoop,
-    Ip2_FrictMat_FrictMat_MindlinPhys,
-    Law2_ScGeom_MindlinPhys_Mindlin,
-    Matrix3,
-    NewtonIntegrator,
-    O,
-    Vector3,
-    utils,
-)
+from yade import FrictMat, Matrix3, O, utils
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(sys.argv[0])))  # yade -x: see yade_common.py
+from yade_common import mindlin, sphere_engines, start_affine_shear  # noqa: E402
 
 GDOT, LX, H11 = 0.1, 10.0, 8.0  # H11 / LX = 0.8 < 0.866
 H01 = 0.57 * H11  # just past the point where flipCell swaps the columns
@@ -44,21 +33,8 @@ def run(flip):
     a = O.bodies.append(utils.sphere((5.0, 0.45, 5.0), 0.5, material=m))
     # b's periodic image at (5.5, -0.40, 5): the pair straddles the boundary y = 0 / y = H11
     O.bodies.append(utils.sphere((5.5 + H01, H11 - 0.40, 5.0), 0.5, material=m))
-    O.engines = [
-        ForceResetter(),
-        InsertionSortCollider([Bo1_Sphere_Aabb()]),
-        InteractionLoop(
-            [Ig2_Sphere_Sphere_ScGeom()],
-            [Ip2_FrictMat_FrictMat_MindlinPhys(en=0.5, es=0.5)],
-            [Law2_ScGeom_MindlinPhys_Mindlin()],
-        ),
-        NewtonIntegrator(damping=0),
-    ]
-    O.dt = 1e-4
-    O.cell.velGrad = Matrix3(0, GDOT, 0, 0, 0, 0, 0, 0, 0)
-    O.step()
-    for b in O.bodies:
-        b.state.vel = Vector3(GDOT * b.state.pos[1], 0, 0)
+    O.engines = sphere_engines(*mindlin(0.5))
+    start_affine_shear(GDOT)
     before = Matrix3(O.cell.hSize)
     for _ in range(20):
         if flip:

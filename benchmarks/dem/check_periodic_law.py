@@ -9,28 +9,22 @@
 # if the law used by shear_cell.py (Mindlin) fails. Yade 2023.02a: Mindlin and CundallStrack
 # agree to round-off; Law2_ScGeom_ViscElPhys_Basic does not (its damping sees the image's
 # velocity without the shift gdot H).
+import os
 import sys
 
 from yade import (
-    Bo1_Sphere_Aabb,
-    ForceResetter,
     FrictMat,
-    Ig2_Sphere_Sphere_ScGeom,
-    InsertionSortCollider,
-    InteractionLoop,
     Ip2_FrictMat_FrictMat_FrictPhys,
-    Ip2_FrictMat_FrictMat_MindlinPhys,
     Ip2_ViscElMat_ViscElMat_ViscElPhys,
     Law2_ScGeom_FrictPhys_CundallStrack,
-    Law2_ScGeom_MindlinPhys_Mindlin,
     Law2_ScGeom_ViscElPhys_Basic,
-    Matrix3,
-    NewtonIntegrator,
     O,
-    Vector3,
     ViscElMat,
     utils,
 )
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(sys.argv[0])))  # yade -x: see yade_common.py
+from yade_common import mindlin, sphere_engines, start_affine_shear  # noqa: E402
 
 GDOT = 0.1
 
@@ -47,21 +41,12 @@ def force(law, y_a, y_b):
         phys, law2 = Ip2_FrictMat_FrictMat_FrictPhys(), Law2_ScGeom_FrictPhys_CundallStrack()
     else:
         mat = FrictMat(young=2000, poisson=0.3, density=1, frictionAngle=0.4)
-        phys, law2 = Ip2_FrictMat_FrictMat_MindlinPhys(en=0.5, es=0.5), Law2_ScGeom_MindlinPhys_Mindlin()
+        phys, law2 = mindlin(0.5)
     m = O.materials.append(mat)
     a = O.bodies.append(utils.sphere((5, y_a, 5), 0.5, material=m))
     O.bodies.append(utils.sphere((5.5, y_b, 5), 0.5, material=m))
-    O.engines = [
-        ForceResetter(),
-        InsertionSortCollider([Bo1_Sphere_Aabb()]),
-        InteractionLoop([Ig2_Sphere_Sphere_ScGeom()], [phys], [law2]),
-        NewtonIntegrator(damping=0),
-    ]
-    O.dt = 1e-4
-    O.cell.velGrad = Matrix3(0, GDOT, 0, 0, 0, 0, 0, 0, 0)
-    O.step()
-    for b in O.bodies:
-        b.state.vel = Vector3(GDOT * b.state.pos[1], 0, 0)
+    O.engines = sphere_engines(phys, law2)
+    start_affine_shear(GDOT)
     O.step()
     O.step()
     return O.forces.f(a)
@@ -77,6 +62,4 @@ for law in ("mindlin", "cundall", "viscel"):
     )
     failed |= law == "mindlin" and err > 1e-8
 sys.stdout.flush()
-import os  # noqa: E402
-
 os._exit(1 if failed else 0)

@@ -30,22 +30,10 @@ import time
 
 import numpy as np
 import yade.config
-from yade import (
-    Bo1_Sphere_Aabb,
-    ForceResetter,
-    FrictMat,
-    Ig2_Sphere_Sphere_ScGeom,
-    InsertionSortCollider,
-    InteractionLoop,
-    Ip2_FrictMat_FrictMat_MindlinPhys,
-    Law2_ScGeom_MindlinPhys_Mindlin,
-    Matrix3,
-    NewtonIntegrator,
-    O,
-    PyRunner,
-    Vector3,
-    utils,
-)
+from yade import FrictMat, Matrix3, NewtonIntegrator, O, PyRunner, Vector3, utils
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(sys.argv[0])))  # yade -x: see yade_common.py
+from yade_common import mindlin, simple_shear, sphere_engines  # noqa: E402
 
 CASE_FILE = sys.argv[1]
 with open(CASE_FILE) as fh:
@@ -174,17 +162,11 @@ def build(rng):
 
 
 def engines():
-    return [
-        ForceResetter(),
-        InsertionSortCollider([Bo1_Sphere_Aabb()], verletDist=CASE.get("verlet_dist", -0.5)),
-        InteractionLoop(
-            [Ig2_Sphere_Sphere_ScGeom()],
-            [Ip2_FrictMat_FrictMat_MindlinPhys(en=CASE["e_n"], es=CASE["e_n"])],
-            [Law2_ScGeom_MindlinPhys_Mindlin()],
-        ),
-        PyRunner(command="control()", iterPeriod=int(CASE["control_every"]), label="controller"),
-        NewtonIntegrator(damping=0.0),
-    ]
+    return sphere_engines(
+        *mindlin(CASE["e_n"]),
+        extra=[PyRunner(command="control()", iterPeriod=int(CASE["control_every"]), label="controller")],
+        verletDist=CASE.get("verlet_dist", -0.5),
+    )
 
 
 # ----------------------------------------------------------------------------- measurement
@@ -279,7 +261,7 @@ def shear_strain():
 def start_shear():
     STATE["phase"] = "shear"
     STATE["t_shear"] = O.time
-    O.cell.velGrad = Matrix3(0, GDOT, 0, 0, 0, 0, 0, 0, 0)
+    O.cell.velGrad = simple_shear(GDOT)
 
 
 SAMPLE_COLS = (
