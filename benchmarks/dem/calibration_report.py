@@ -675,8 +675,14 @@ def bound_markdown(cal: dict) -> str:
         if below_fabric
         else "Every free η is above the bound at the shape's own steady fabric."
     )
-    text = (TEMPLATES / "calibration_bound.md").read_text()
-    text = text.replace("{bound_table}", "\n".join(rows)).replace("{bound_verdict}", verdict)
+    return _filled("calibration_bound.md", bound_table="\n".join(rows), bound_verdict=verdict)
+
+
+def _filled(template: str, **values: str) -> str:
+    """A section's prose from templates/, its {placeholders} replaced, without the final newline."""
+    text = (TEMPLATES / template).read_text()
+    for name, value in values.items():
+        text = text.replace("{" + name + "}", value)
     return text.rstrip("\n")
 
 
@@ -738,6 +744,16 @@ def transients(fabfits: dict) -> dict:
     return out
 
 
+TRANSIENT_TITLE = (
+    "From the isotropic start: DEM (dots); Nadler's equation from A = 1/3 with the refit λ, ψ (line) "
+    "and Nadler's (dotted)"
+)
+REVERSAL_TITLE = (
+    "Shear reversal: DEM (dots); Nadler's equation from the DEM's A at the reversal with the refit "
+    "λ, ψ (line) and Nadler's (dotted)"
+)
+
+
 def _series_chart_setup(series: dict):
     """pyplot (Agg) and one colour per aspect ratio Q of a {(mu_p, Q): ...} dict."""
     import matplotlib
@@ -772,33 +788,12 @@ def transient_chart(tr: dict, fig_dir: Path) -> Path:
             title=f"μ_p = {mu_p:g}",
         )
         ax.legend(fontsize=7, loc="lower right")
-    fig.suptitle(
-        "From the isotropic start: DEM (dots); Nadler's equation from A = 1/3 with the refit λ, ψ (line) "
-        "and Nadler's (dotted)",
-        fontsize=9,
-    )
+    fig.suptitle(TRANSIENT_TITLE, fontsize=9)
     return save_figure(fig, fig_dir / "calibration_fabric_transient.png")
 
 
 def transient_markdown(tr: dict, fig: Path | None) -> str:
-    out = [
-        "## 5. The fabric transient: is the equation's relaxation as slow as the DEM's?",
-        "",
-        "Sections 2 and 3 test the steady fabric only. The shear-reversal scene also needs the "
-        "equation's transient. Each DEM series is A11 along the I* = 0.1 stay (the first rung and "
-        "its continuations, 0.25-strain bins, `granular_fem/data/dem_yade_clumps3d_transients.csv`) "
-        "from the start of the shear, where the grains' axes are isotropic. The model is Nadler's "
-        "equation in simple shear from A = 1/3, with the λ, ψ refitted to the steady DEM fabric "
-        "(section 2) and with Nadler's λ(r_g), ψ(r_g). γ_r is the strain scale of "
-        f"y∞ + Δy exp(−(γ − {RELAX_START:g})/γ_r) fitted from γ = {RELAX_START:g} on, to the DEM "
-        "series and to each model series at the same strains; a ratio γ_r(DEM)/γ_r(model) above "
-        '1 means the grains align more slowly than the equation says. "Not resolved": the fit '
-        "does not pin the relaxation down (`granular_fem.calibration.RelaxationFit`).",
-        "",
-        "| μ_p | Q | λ, ψ refit | strain | A11 DEM (end) | A11 refit (end) | γ_r DEM | γ_r refit "
-        "| γ_r Nadler | γ_r DEM / refit |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    out = [_filled("calibration_transient.md", relax_start=f"{RELAX_START:g}")]
 
     def g(fit):
         return "not resolved" if fit is None else f"{fit.gamma_r:.2f}"
@@ -895,32 +890,12 @@ def reversal_chart(rv: dict, fig_dir: Path) -> Path:
         axes[1, col].set(xlabel="shear strain from the reversal (I* = 0.1)", ylabel="μ = T12/|T22| (DEM)")
         axes[0, col].legend(fontsize=7)
         axes[1, col].legend(fontsize=7)
-    fig.suptitle(
-        "Shear reversal: DEM (dots); Nadler's equation from the DEM's A at the reversal with the refit "
-        "λ, ψ (line) and Nadler's (dotted)",
-        fontsize=9,
-    )
+    fig.suptitle(REVERSAL_TITLE, fontsize=9)
     return save_figure(fig, fig_dir / "calibration_reversal.png")
 
 
 def reversal_markdown(rv: dict, fig: Path | None) -> str:
-    out = [
-        "## 6. Shear reversal: how fast do the grains turn?",
-        "",
-        "The shear-channel scene reverses the shear. In the DEM, the state at the end of the "
-        "I* = 0.1 stay (strain 11) is sheared back at the same rate "
-        "(`benchmarks/dem/run_cases.py --reversals`, `granular_fem/data/dem_yade_clumps3d_reversal.csv`). "
-        "The model is Nadler's equation under the reversed shear, started from the DEM's own "
-        "fabric (the mean over the last half strain unit before the reversal), with the refitted "
-        "and with Nadler's λ, ψ. γ₀ is the strain after the reversal at which A12 changes sign, "
-        "i.e. takes the sign of the reversed shear (the grains' mean axis has turned to the new "
-        "shear's side of the flow direction). μ before is its mean over the last "
-        "half strain unit before the reversal, μ after over the last strain unit of the run; "
-        "min |μ| is the smallest |μ| of a 0.1-strain bin after the reversal.",
-        "",
-        "| μ_p | Q | γ₀ DEM | γ₀ refit | γ₀ Nadler | μ before | min \\|μ\\| after | μ at the end |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    out = [_filled("calibration_reversal.md")]
     for (mu_p, Q), r in sorted(rv.items()):
         end = float(r["strain"].max())
         g0 = " | ".join(

@@ -7,9 +7,12 @@ minimise the thesis's cost (2.34), summed over the states::
     C = α (T12_m - T12_e)² + β (T11_m - T11_e)² + κ (T33_m - T33_e)²,   α = 3, β = κ = 1,
 
 without the T33 term for 2-D data. ν follows the thesis unless fitted: ν = 0
-in 3-D (eq. 2.29), ν = η in 2-D (eq. 3.11). The stress is linear in
-(φ, φη, φν) (:mod:`granular_fem.calibration.model`), so the fit evaluates the
-law once per state; the result is re-evaluated with the full law at the end.
+in 3-D (eq. 2.29), ν = η in 2-D (eq. 3.11).
+
+Since τ/p = φ [S0 + η S1 + ν S2] with S0, S1, S2 the stresses of the law at
+(φ, η, ν) = (1, 0, 0), (1, 1, 0) - S0, (1, 0, 1) - S0 (evaluated once per state
+with :func:`granular_fem.stress.deviatoric_stress`), the fit needs no further
+calls of the law; the result is re-evaluated with the full law at the end.
 
 Standard errors, where the rows give them, weight the fit (``use_se``): each
 term of (2.34) is divided by the variance of its datum,
@@ -34,6 +37,7 @@ from ..options import NuWeight
 from ..shape import GrainShape
 from ..stress import (
     StressLaw,
+    deviatoric_stress,
     dissipation_density,
     dissipation_margin,
     dissipation_region,
@@ -42,7 +46,6 @@ from ..stress import (
 from .dem import DemState
 from .model import (
     Normalisation,
-    _basis,
     _check_normalisation,
     _law_at_state,
     _law_stress,
@@ -52,6 +55,15 @@ from .model import (
 )
 
 __all__ = ["FitResult", "fit_parameters", "fit_by_shape"]
+
+
+def _basis(law: StressLaw, state: DemState, L: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """(3, d, d): τ/p for (φ, η, ν) = (1, 0, 0); and the η and ν parts at unit coefficient."""
+    base = _quiet_replace(_law_at_state(law, state), phi=1.0, eta=0.0, nu=0.0)
+    S0 = deviatoric_stress(base, L, A, 1.0)
+    S1 = deviatoric_stress(_quiet_replace(base, eta=1.0), L, A, 1.0) - S0
+    S2 = deviatoric_stress(_quiet_replace(base, nu=1.0), L, A, 1.0) - S0
+    return np.stack([S0, S1, S2])
 
 
 @dataclass(frozen=True)

@@ -14,11 +14,6 @@ For each DEM state (steady simple shear of grains of shape r_g) the model is:
    ``|T22| = P_applied``). Model and data are then compared at the same
    confining stress, as in the experiment; the thesis instead compared the
    model at p = 1 (its Table 3.1 lists a model T22 of -0.80).
-
-Since τ/p = φ [S0 + η S1 + ν S2] with S0, S1, S2 the stresses of the law at
-(φ, η, ν) = (1, 0, 0), (1, 1, 0) - S0, (1, 0, 1) - S0 (:func:`_basis`, evaluated
-once per state with :func:`granular_fem.stress.deviatoric_stress`), a fit needs
-no further calls of the law.
 """
 
 from __future__ import annotations
@@ -31,7 +26,7 @@ import numpy as np
 
 from ..friction import ConstantFriction
 from ..shape import GrainShape
-from ..stress import NonDissipativeWarning, StressLaw, cauchy_stress, deviatoric_stress
+from ..stress import NonDissipativeWarning, StressLaw, cauchy_stress
 from .dem import DemState
 
 __all__ = ["Normalisation", "model_stress"]
@@ -116,12 +111,3 @@ def _law_stress(
             f"model_stress: the model's T22/p = {T[1, 1]:.3g} is not compressive; it cannot be normalised"
         )
     return T / -T[1, 1]
-
-
-def _basis(law: StressLaw, state: DemState, L: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """(3, d, d): τ/p for (φ, η, ν) = (1, 0, 0); and the η and ν parts at unit coefficient."""
-    base = _quiet_replace(_law_at_state(law, state), phi=1.0, eta=0.0, nu=0.0)
-    S0 = deviatoric_stress(base, L, A, 1.0)
-    S1 = deviatoric_stress(_quiet_replace(base, eta=1.0), L, A, 1.0) - S0
-    S2 = deviatoric_stress(_quiet_replace(base, nu=1.0), L, A, 1.0) - S0
-    return np.stack([S0, S1, S2])
