@@ -1,8 +1,8 @@
 """A SYNTHETIC 3-D DEM data set for the steady calibration scene, made from stated parameters.
 
-Until the project's own Yade data (granular_fem/data/dem_yade_clumps3d.csv) land,
-the calibration scene (granular_fem/scenes/calibration_box.py) needs 3-D
-steady simple-shear states with the schema of granular_fem/calibration.py. This
+Tests and benchmarks need 3-D steady simple-shear states whose parameters are
+known, in the schema of the project's Yade data (granular_fem/calibration/dem.py,
+read by the calibration scene granular_fem/scenes/calibration_box.py). This
 module makes them from the library's own 3-D law (thesis 2.29, ν = 0), so a fit
 must give back the parameters below within the noise:
 
