@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["channel_figure", "work_precision", "history_chart", "save_figure"]
+__all__ = ["channel_figure", "work_precision", "history_chart", "save_figure", "fabric_figure"]
 
 _COLOURS = {0.0: "tab:gray", 0.2: "tab:blue", 0.5: "tab:red"}
 _STYLES = {"unit": "-", "rate": "--"}
@@ -138,3 +138,46 @@ def history_chart(
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def fabric_figure(
+    X: np.ndarray, A: np.ndarray, cfg: Any, path: str | pathlib.Path, title: str = ""
+) -> pathlib.Path:
+    """A map of the fabric round the towed cylinder: anisotropy λ₁ - λ₂ (colour), principal direction (bars).
+
+    Args:
+        X: sample points (n, 2) (:func:`granular_fem.scenes.obstacle_channel.fabric_samples`).
+        A: fabric at the points (n, 2, 2).
+        cfg: the :class:`~granular_fem.scenes.obstacle_channel.ObstacleChannel` (cylinder, extent).
+        path: the PNG to write.
+        title: figure title.
+    """
+    import matplotlib.tri as mtri
+    from matplotlib.patches import Circle
+
+    S = 2.0 * np.hypot(0.5 * (A[:, 0, 0] - A[:, 1, 1]), A[:, 0, 1])
+    theta = 0.5 * np.arctan2(2.0 * A[:, 0, 1], A[:, 0, 0] - A[:, 1, 1])
+    tri = mtri.Triangulation(X[:, 0], X[:, 1])
+    xc, yc = cfg.centre
+    mid = X[tri.triangles].mean(axis=1)
+    tri.set_mask(np.hypot(mid[:, 0] - xc, mid[:, 1] - yc) < cfg.radius)
+    fig = _figure(figsize=(min(16.0, 3.2 * cfg.length / cfg.height + 1.5), 3.6))
+    ax = fig.subplots()
+    im = ax.tripcolor(tri, S, shading="gouraud", cmap="viridis", vmin=0.0, vmax=max(S.max(), 1e-3))
+    sel = np.argsort(X[:, 0] + 1e-3 * X[:, 1])[:: max(1, len(X) // 900)]
+    u, v = S[sel] * np.cos(theta[sel]), S[sel] * np.sin(theta[sel])
+    bars = {
+        "headwidth": 0,
+        "headlength": 0,
+        "headaxislength": 0,
+        "pivot": "mid",
+        "scale": 40,
+        "width": 0.0025,
+    }
+    ax.quiver(X[sel, 0], X[sel, 1], u, v, color="w", **bars)
+    ax.add_patch(Circle((xc, yc), cfg.radius, color="0.5"))
+    ax.set_aspect("equal")
+    ax.set(xlim=(0.0, cfg.length), ylim=(0.0, cfg.height), xlabel="x [m] (flow →)", ylabel="y [m]")
+    fig.colorbar(im, ax=ax, label="fabric anisotropy λ₁ - λ₂ [1]", shrink=0.9)
+    ax.set_title(title or "fabric round the cylinder: anisotropy (colour), principal direction (bars)")
+    return save_figure(fig, path, dpi=130)

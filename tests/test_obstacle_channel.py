@@ -109,11 +109,12 @@ def test_a_mesh_without_the_cylinder_is_refused_by_name():
     from mpi4py import MPI
 
     from granular_fem.fem import rectangle
-    from granular_fem.scenes.obstacle_channel import ObstacleChannel, build_obstacle_channel
+    from granular_fem.scenes.obstacle_channel import ObstacleChannel, build_obstacle_channel, channel_material
 
     dom = rectangle(MPI.COMM_WORLD, 2.0, 1.0, 4, 2)
+    cfg = ObstacleChannel()
     with pytest.raises(KeyError, match="obstacle"):
-        build_obstacle_channel(ObstacleChannel(), _stepping(), domain=dom)
+        build_obstacle_channel(cfg, channel_material(cfg), _stepping(), domain=dom)
 
 
 def test_invalid_configuration_is_refused():
@@ -125,6 +126,42 @@ def test_invalid_configuration_is_refused():
         ObstacleChannel(U=0.0)
     with pytest.raises(ValueError, match="eta"):
         ObstacleChannel(eta=0.3)
+
+
+def test_convergence_flags_name_what_was_measured():
+    """The summary's "converged in h" flags: the measured ladders' verdicts, else "not checked"."""
+    from dataclasses import replace
+
+    from granular_fem.friction import BarkerGrayFriction
+    from granular_fem.scenes.obstacle_channel import ObstacleChannel, channel_material, convergence_in_h
+
+    default = ObstacleChannel()
+    flags = convergence_in_h(default, channel_material(default))
+    assert flags["drag"].startswith("not converged") and flags["wake_S"] == "not checked"
+    # the demo's full channel (longer, finer) has the same grains and cross-section
+    full = ObstacleChannel(length=3.0, centre_x=0.8, h=0.05, h_obstacle=0.015)
+    assert convergence_in_h(full, channel_material(full))["drag"] == flags["drag"]
+    bg = ObstacleChannel(friction=BarkerGrayFriction(0.342, 0.557, 0.05, 1.9, 0.069))
+    flags = convergence_in_h(bg, channel_material(bg))
+    assert flags["drag"].startswith("converging, not converged") and flags["wake_S"].startswith("converging")
+    assert flags["outlet_S"] == "not checked"
+    # other grains, or a material passed beside the configuration: nothing was measured
+    other = replace(default, eta=-0.2)
+    assert set(convergence_in_h(other, channel_material(other)).values()) == {"not checked"}
+    assert set(convergence_in_h(default, channel_material(other)).values()) == {"not checked"}
+
+
+def test_steady_test_states_its_window_and_tolerance():
+    from granular_fem.scenes.verdict import steady_test
+
+    t = np.linspace(0.0, 2.0, 21)
+    settled = steady_test(t, {"F": 8.0 + 1e-6 * t, "S": 0.36 + 0.0 * t}, window=0.5, tol=1e-3)
+    assert settled["reached"] and settled["window"] == [1.5, 2.0]
+    assert settled["relative_variation"]["F"] == pytest.approx(0.5e-6 / 8.0, rel=1e-6)
+    drifting = steady_test(t, {"F": 8.0 + t}, window=0.5, tol=1e-3)
+    assert not drifting["reached"] and drifting["relative_variation"]["F"] == pytest.approx(0.5 / 10.0)
+    short = steady_test(t[:3], {"F": t[:3]}, window=0.5, tol=1e-3)
+    assert not short["reached"] and short["reason"] == "history shorter than the window"
 
 
 def _potential_flow_transport(h: float) -> tuple[float, float]:
@@ -208,6 +245,15 @@ def test_quick_scene_runs_and_keeps_the_fabric_invariants(advected):
     # the drag points downstream and the flow is symmetric about the centre line (F_y ≈ 0)
     Fx, Fy = s["drag_N_per_m"]
     assert Fx > 0 and abs(Fy) < 0.01 * Fx
+    # the verdicts: no state criterion fired, the drag passes the steady test (measured relative
+    # variation 4e-5 over the last 0.5 s) and is flagged as not converged in h (an ill-posed law)
+    assert s["breakdown"] is None and s["events"] == []
+    assert s["steady_state"]["drag"]["reached"], s["steady_state"]
+    assert s["steady_state"]["drag"]["relative_variation"]["drag_x"] < 1e-3
+    assert s["converged_in_h"]["drag"].startswith("not converged")
+    assert s["values_are"] == (
+        "steady (by the stated test)" if s["steady_state"]["reached"] else "NOT steady: at t_end"
+    )
 
 
 def test_drag_closes_the_momentum_balance(advected):
@@ -343,6 +389,7 @@ def test_demo_writes_its_outputs(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["quick"]
     assert summary["outlet_S"] > 0.2 and summary["inlet_S"] < 0.01
+    assert summary["converged_in_h"]["drag"].startswith("not converged") and "steady_state" in summary
     assert (tmp_path / "fields.xdmf").is_file() and (tmp_path / "fields.h5").is_file()
     import matplotlib.image
 

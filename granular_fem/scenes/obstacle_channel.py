@@ -20,108 +20,83 @@ pressure, T n = -P n::
     ρ (∂v/∂t + (v·∇)v) = div T,  div v = 0,  T = -p 1 + τ(D, A, p),
     ∂A/∂t + (v·∇)A = W A - A W + λ (D A + A D - 2 (A:D) A) - ψ |D| (A - 1/2).
 
-Why this formulation (and not the first, pressure-driven one)
--------------------------------------------------------------
-* Pressure-driven flow past a cylinder between walls at rest needs an
-  upstream pressure that grows like exp(2 μ L/H) with the channel length
-  (the walls resist by friction along the whole channel); Newton failed at
-  the first step. Here the walls move with the grains, so away from the
-  cylinder the flow is a rigid plug (D = 0, no wall friction); only the
-  cylinder and the walls beside it (where the grains squeeze past faster
-  than the walls) resist, so the upstream pressure does not grow with the
-  channel length.
-* The fabric needs an inflow boundary: DG transport across periodic sides
-  is not supported (:mod:`granular_fem.fem.advection`). With an inflow the
-  fabric that enters is known physically: the grains ahead of a towed
-  cylinder have not been sheared, so it is the isotropic fabric 1/2 of the
-  undisturbed packing (the initial fabric as well).
-* The plug makes the role of advection plain. Where D = 0 Nadler's source
-  vanishes, so the fabric only changes where the grains shear (round the
-  cylinder), and what they acquired there is carried downstream unchanged:
-  a wake of aligned fabric reaches the outlet, while upstream the fabric
-  stays isotropic. Without the transport term the fabric would stay 1/2 in
-  the whole downstream plug and the wake would not exist.
-* The flow is solved first at steady state with the fabric frozen at 1/2
-  (:func:`fresh_law`: at A = 1/2 the anisotropic law is the isotropic μ(I)
-  law with friction φ(1 + η) μ(I), solved by :class:`~granular_fem.fem.SteadyFlow`
-  with continuation in δ), then marched in time with the fabric advected
-  (:class:`~granular_fem.fem.transient.TransientFlow`, ``advect_fabric``)
-  until the fabric is steady around the cylinder (a few transit times
-  H/U, L/U); the momentum and fabric are coupled at every step.
-* A rate-dependent friction (power law μ = μ_s + μ_1 I^α, Nagy et al. 2017's
-  α = 0.4) and a small but finite density (quasi-static: ρU²/P = 10⁻²) keep
-  the problem well posed and the momentum solve robust; the pressure scale
-  is set by the outlet, so P only scales the stresses (the law is nearly
-  rate independent), and U only the time.
-* Grain parameters: r_g = 0.5 (λ = 0.77, ψ = 0.31) with the thesis's
-  alignment η = ν = -0.26 (Table 3.2). The interlocking φ defaults to
-  1/(1 + η), so that the fresh (isotropic) material is exactly the μ(I) law
-  of spheres and the cylinder's drag is that of an ordinary granular
-  material. With the thesis's φ = 4.01/√2 the bulk friction of the fresh
-  material is φ(1 + η) μ = 2.1 μ ≈ 1.2, and the steady start does not
-  converge (Newton stalls at δ = U/(10 R), measured on the quick mesh): with
-  that much friction the frictional (Prandtl-type) stress field round the
-  cylinder amplifies the pressure ahead of it and empties it behind even
-  more than with μ ≈ 0.5, where the front pressure is already ~40 P and the
-  rear one ~0. Pass ``phi`` to try other values.
-* The cavity: behind the cylinder the pressure falls to about zero, where
-  μ(I) has no strength; the law sees at least ``p_floor`` P there (the
-  solver's ``p_min``), so that Newton converges on fine meshes. It acts on
-  about 0.1 % of the area (:attr:`ObstacleRun.cavity_fraction`).
+The set-up, the fresh-material start and the choice of the defaults (walls
+sliding with the grains, the isotropic inflow fabric, φ = 1/(1 + η), the
+pressure floor) are explained in docs/validation.md ("The towed cylinder:
+why this formulation"). The flow is solved first at steady state with the
+fabric frozen at 1/2 (:func:`fresh_law`, continuation in δ), then marched in
+time with the fabric advected until it is steady round the cylinder.
 
 What a run gives (:func:`run_obstacle_channel`): the drag on the cylinder
-F = -∫ T n ds (n the domain's outward normal, which points into the
-cylinder), the fabric's order parameter S = λ₁ - λ₂ and principal direction
-averaged over windows upstream, in the wake and at the outlet, their
-history, and the fields (XDMF: velocity, pressure, fabric, its eigenvalues
-and principal direction, stress, dissipation; a PNG map of the fabric round
-the cylinder).
+and the window means of the fabric (probes of :mod:`.obstacle_probes`), their
+history, the fields (XDMF), and a summary that says whether the drag and the
+fabric reached a steady state by a stated test, whether a state criterion
+fired, and what is known of their convergence in h.
 """
 
 from __future__ import annotations
 
 import pathlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
-import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
 from .. import _compat as C
-from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity, fields
+from ..fem import NormalStress, SolverOptions, SteadyFlow, Velocity
 from ..fem.domain import Domain
+from ..fem.probes import Probe
 from ..fem.steady import SteadyResult
 from ..fem.stepping import StepInfo
 from ..fem.transient import TimeStepping, TransientError, TransientFlow
-from ..friction import FrictionLaw, PowerLawFriction
+from ..friction import BarkerGrayFriction, FrictionLaw, PowerLawFriction
+from ..material import Material
 from ..options import NuWeight
 from ..parameters import THESIS_ETA
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields
+from .obstacle_probes import CavityFraction, Drag, WindowMean, fabric_of, order_parameter
+from .shear_channel import ChannelRun, breakdown
+from .verdict import NOT_CHECKED, event_records, steady_test
 
 __all__ = [
     "ObstacleChannel",
     "ObstacleRun",
     "WINDOWS",
+    "STEADY_WINDOW",
+    "STEADY_TOL",
     "channel_laws",
+    "channel_material",
+    "fresh_law",
     "build_obstacle_channel",
-    "ChannelProbes",
+    "obstacle_probes",
+    "window_fabric",
     "run_obstacle_channel",
+    "convergence_in_h",
     "fabric_samples",
-    "fabric_figure",
 ]
 
 #: Averaging windows, as x-intervals in units of R measured from the cylinder's centre
 #: (full channel height); "inlet" and "outlet" are measured from the channel's ends.
 WINDOWS = {"inlet": (0.0, 2.0), "upstream": (-5.0, -2.0), "wake": (2.0, 5.0), "outlet": (-3.0, 0.0)}
 
+#: The steady-state test of a run: over the last STEADY_WINDOW transit times L/U, the drag F_x
+#: and each window's mean order parameter vary by less than STEADY_TOL[quantity], relatively.
+STEADY_WINDOW = 0.25
+STEADY_TOL = {"drag": 1e-3, "fabric": 1e-2}
+
 
 @dataclass(frozen=True)
 class ObstacleChannel:
     """The towed cylinder's configuration (SI units; the defaults are dimensionless-like).
+
+    The grains' fields (r_g to friction) define the scene's default material,
+    :func:`channel_material`; a material passed to :func:`build_obstacle_channel`
+    replaces them.
 
     Attributes:
         length: channel length L (m).
@@ -132,18 +107,18 @@ class ObstacleChannel:
         P: ambient pressure (Pa), the traction -P n at the outlet.
         r_g: grain shape ratio (λ(r_g), ψ(r_g) of Nadler et al.).
         eta: alignment parameter η (= ν, thesis 3.11).
-        phi: interlocking φ (library units); None: 1/(1 + η) (module docstring).
+        phi: interlocking φ (library units); None: 1/(1 + η), so that the fresh
+            (isotropic) material is the spheres' μ(I) law (docs/validation.md).
         nu_weight: "unit" or "rate" (MODEL.md 3).
-        friction: μ(I); default power law 0.4 + 0.5 I^0.4.
         d_g: grain diameter (m), in I = γ̇ d_g sqrt(ρ_s/p).
         delta: the regularisation rate δ (1/s), a few percent of U/R.
+        friction: μ(I); default power law 0.4 + 0.5 I^0.4.
         p_floor: the smallest pressure the law sees, as a fraction of P (the
             solver option ``p_min = p_floor P``): behind the cylinder the
             pressure falls to zero (the grains would open a cavity), where μ(I)
             has no strength; the floor gives the material there a small
-            strength c μ φ p_min, so that Newton converges on fine meshes
-            (0.001 P does not on h = 0.05). :attr:`ObstacleRun.cavity_fraction`
-            reports the area it acts on.
+            strength c μ φ p_min, so that Newton converges on fine meshes.
+            :attr:`ObstacleRun.cavity_fraction` reports the area it acts on.
         density: bulk density ρ (kg/m³) in the inertia term.
         h: mesh size (m) away from the cylinder.
         h_obstacle: mesh size on the cylinder (m).
@@ -160,9 +135,9 @@ class ObstacleChannel:
     eta: float = THESIS_ETA
     phi: float | None = None
     nu_weight: NuWeight = "unit"
-    friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
     d_g: float = 0.01
     delta: float = 0.05
+    friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
     p_floor: float = 0.01
     density: float = 0.01
     h: float = 0.1
@@ -171,22 +146,20 @@ class ObstacleChannel:
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
-        positive_fields(
-            self,
-            (
-                "length",
-                "height",
-                "radius",
-                "U",
-                "P",
-                "d_g",
-                "delta",
-                "p_floor",
-                "density",
-                "h",
-                "h_obstacle",
-            ),
+        names = (
+            "length",
+            "height",
+            "radius",
+            "U",
+            "P",
+            "d_g",
+            "delta",
+            "p_floor",
+            "density",
+            "h",
+            "h_obstacle",
         )
+        positive_fields(self, names)
         R, xc = self.radius, self.centre_x
         if not (R < 0.5 * self.height and 5 * R <= xc <= self.length - 5 * R):
             raise ValueError(
@@ -201,6 +174,11 @@ class ObstacleChannel:
     def centre(self) -> tuple[float, float]:
         """The cylinder's centre (m)."""
         return (self.centre_x, 0.5 * self.height)
+
+    @property
+    def shear_rate(self) -> float:
+        """U/R (1/s), the shear-rate scale by the cylinder: U t/R is the strain of a summary (radii towed)."""
+        return self.U / self.radius
 
     @property
     def transit_time(self) -> float:
@@ -221,7 +199,7 @@ class ObstacleChannel:
 
 
 def channel_laws(cfg: ObstacleChannel) -> tuple[StressLaw, StressLaw, GrainShape]:
-    """(the anisotropic law, the same law at A = 1/2, the grain shape).
+    """(the anisotropic law, the same law at A = 1/2, the grain shape) of the configuration's grains.
 
     At A = 1/2, N A + A N - (N:A) 1 = N and A - 1/2 = 0, so τ = c p μ φ (1 + η) N:
     the isotropic μ(I) law with φ(1 + η) in place of φ (:func:`fresh_law`).
@@ -231,6 +209,12 @@ def channel_laws(cfg: ObstacleChannel) -> tuple[StressLaw, StressLaw, GrainShape
     kw = {"d_g": cfg.d_g, "delta": cfg.delta}
     law = StressLaw.thesis_2d(cfg.friction, phi, cfg.eta, nu_weight=cfg.nu_weight, **kw)
     return law, fresh_law(law), shape
+
+
+def channel_material(cfg: ObstacleChannel) -> Material:
+    """The scene's default material: :func:`channel_laws`' law with Nadler's fabric equation."""
+    law, _, shape = channel_laws(cfg)
+    return Material.of_shape(law, shape)
 
 
 def fresh_law(law: StressLaw) -> StressLaw:
@@ -250,33 +234,13 @@ def fresh_law(law: StressLaw) -> StressLaw:
 
 def _conditions(cfg: ObstacleChannel) -> list:
     U = cfg.U
-    return [
-        Velocity("left", (U, 0.0)),
-        Velocity("bottom", (U, 0.0)),
-        Velocity("top", (U, 0.0)),
-        Velocity("obstacle", (0.0, 0.0)),
-        NormalStress("right", cfg.P),
-    ]
-
-
-def _domain(cfg: ObstacleChannel, comm: MPI.Comm) -> Domain:
-    from ..fem.meshes import obstacle_channel
-
-    return obstacle_channel(
-        comm,
-        length=cfg.length,
-        height=cfg.height,
-        centre=cfg.centre,
-        radius=cfg.radius,
-        h=cfg.h,
-        h_obstacle=cfg.h_obstacle,
-        order=cfg.order,
-        periodic=False,
-    )
+    walls = [Velocity(name, (U, 0.0)) for name in ("left", "bottom", "top")]
+    return walls + [Velocity("obstacle", (0.0, 0.0)), NormalStress("right", cfg.P)]
 
 
 def build_obstacle_channel(
     cfg: ObstacleChannel,
+    material: Material,
     stepping: TimeStepping,
     options: SolverOptions | None = None,
     domain: Domain | None = None,
@@ -284,8 +248,9 @@ def build_obstacle_channel(
 ) -> tuple[TransientFlow, SteadyResult]:
     """The transient problem, started from the steady flow of the fresh (isotropic) material.
 
-    ``options`` default to :class:`SolverOptions` with ``p_min = cfg.p_floor * cfg.P``;
-    the steady start uses the same options with continuation in δ from U/(10 R).
+    ``options`` (default :class:`SolverOptions`) get ``p_min = cfg.p_floor * cfg.P``;
+    the steady start uses them with continuation in δ from U/(10 R) (a nearly
+    viscous flow) down to the law's δ.
 
     Returns:
         (flow, start): the :class:`TransientFlow` with its initial state set
@@ -301,111 +266,84 @@ def build_obstacle_channel(
             RuntimeWarning,
             stacklevel=2,
         )
-    domain = domain or _domain(cfg, comm)
+    if domain is None:
+        from ..fem.meshes import obstacle_channel
+
+        domain = obstacle_channel(
+            comm,
+            length=cfg.length,
+            height=cfg.height,
+            centre=cfg.centre,
+            radius=cfg.radius,
+            h=cfg.h,
+            h_obstacle=cfg.h_obstacle,
+            order=cfg.order,
+            periodic=False,
+        )
     domain.require(["left", "right", "bottom", "top", "obstacle"])
-    law, fresh, shape = channel_laws(cfg)
     conditions = _conditions(cfg)
-    options = options or SolverOptions(p_min=cfg.p_floor * cfg.P)
-    # the steady start: continuation in δ from U/(10 R) (a nearly viscous flow) down to cfg.delta
-    start_options = SolverOptions(
-        degree=options.degree,
-        linear_solver=options.linear_solver,
-        petsc_options=options.petsc_options,
-        p_min=options.p_min,
-        continuation_start=cfg.U / cfg.radius / 10.0,
-        quadrature_degree=options.quadrature_degree,
-    )
-    steady = SteadyFlow(domain, fresh, conditions, options=start_options)
+    options = replace(options or SolverOptions(), p_min=cfg.p_floor * cfg.P)
+    start_options = replace(options, continuation_start=cfg.U / cfg.radius / 10.0)
+    steady = SteadyFlow(domain, fresh_law(material.law), conditions, options=start_options)
     steady.set_initial(velocity=lambda x: np.vstack([np.full(x.shape[1], cfg.U), np.zeros(x.shape[1])]))
     start = steady.solve()
+    A0 = np.eye(2) / 2
     flow = TransientFlow(
-        domain,
-        law,
-        conditions,
-        stepping,
-        shape=shape,
-        density=cfg.density,
-        options=options,
-        inflow_fabric=np.eye(2) / 2,
+        domain, material, conditions, stepping, density=cfg.density, options=options, inflow_fabric=A0
     )
-    flow.set_initial(velocity=start.velocity, pressure=start.pressure, fabric=np.eye(2) / 2)
+    flow.set_initial(velocity=start.velocity, pressure=start.pressure, fabric=A0)
     return flow, start
 
 
-class ChannelProbes:
-    """Functionals of the flow, compiled once: the drag on the cylinder and window means of the fabric.
+def obstacle_probes(cfg: ObstacleChannel) -> dict[str, Probe]:
+    """The scene's probes: "drag" (by reaction) and the mean order parameter λ₁ - λ₂ per window."""
+    probes: dict[str, Probe] = {"drag": Drag("drag [N/m]")}
+    for name in WINDOWS:
+        label = f"{name} window mean λ1 - λ2 [1]"
+        probes[name] = WindowMean(label, interval=cfg.window(name), expression=order_parameter)
+    return probes
 
-    * drag: the force of the grains on the cylinder (N/m), F = -∫_obstacle T n ds,
-      evaluated as the reaction of the discrete momentum balance,
-      F_i = -R(w; φ_i): the residual form of the last step with its test
-      function replaced by φ_i, the velocity basis functions of the
-      cylinder's nodes in direction i (φ_i = e_i on the cylinder, 0 at every
-      other node). Integrating by parts, R(w; φ_i) = ∫_obstacle (T n)·e_i ds
-      for the exact solution; for the discrete one this is the variationally
-      consistent value (it closes the momentum balance with the outer
-      boundaries), where the stress integrated on the cylinder is not: the
-      pressure peak ahead of it is resolved by a few P1 cells only
-      (:meth:`traction_drag`: 9 % lower on the quick mesh, 11 % at h = 0.05,
-      where the reaction closes the balance with the tractions on the outer
-      boundaries to 1.6 % and 1.1 %; the reaction changes by 2.4 % between
-      them). Evaluated by :func:`granular_fem.fem.fields.boundary_force`
-      (its inertia term: the backward difference of the last step). With the lagged
-      coupling the stress in R holds the fabric already advanced over the
-      step, a difference of the order of the fabric's change in one step;
-    * for each window of :data:`WINDOWS` (the full height over an x-interval):
-      the mean fabric Ā = ∫_w A dx / |w|, the mean order parameter
-      S̄ = ∫_w (λ₁ - λ₂) dx / |w| with λ₁ - λ₂ = 2 sqrt(((A11 - A22)/2)² + A12²),
-      and the principal direction of Ā, θ = atan2(2 Ā12, Ā11 - Ā22)/2 (rad from e1).
+
+def window_fabric(cfg: ObstacleChannel, flow: TransientFlow) -> dict:
+    """Window name -> {"S": mean order parameter, "A": mean fabric Ā (2, 2), "theta": its direction}.
+
+    θ = atan2(2 Ā12, Ā11 - Ā22)/2, the principal direction of Ā (rad from e1).
     """
+    out = {}
+    for name in WINDOWS:
+        S = WindowMean("S", interval=cfg.window(name), expression=order_parameter).evaluate(flow)
+        A = np.asarray(WindowMean("A", interval=cfg.window(name), expression=fabric_of).evaluate(flow))
+        out[name] = {"S": S, "A": A, "theta": float(0.5 * np.arctan2(2.0 * A[0, 1], A[0, 0] - A[1, 1]))}
+    return out
 
-    def __init__(self, flow: TransientFlow, cfg: ObstacleChannel):
-        msh = flow.domain.mesh
-        self.flow, self.cfg, self.comm = flow, cfg, msh.comm
-        n = ufl.FacetNormal(msh)
-        ds = flow.domain.ds("obstacle")
-        traction = ufl.dot(flow.stress, n)
-        self._traction_drag = [C.form(-traction[i] * ds) for i in range(2)]
-        assert flow.fabric is not None  # the scene's grains are non-spherical
-        A = flow.fabric.A
-        x = ufl.SpatialCoordinate(msh)
-        S = 2.0 * ufl.sqrt(0.25 * (A[0, 0] - A[1, 1]) ** 2 + A[0, 1] ** 2 + 1e-300)
-        dx = ufl.dx(domain=msh, metadata={"quadrature_degree": 4})
-        self._windows = {}
-        for name in WINDOWS:
-            a, b = cfg.window(name)
-            chi = ufl.conditional(ufl.And(ufl.ge(x[0], a), ufl.le(x[0], b)), 1.0, 0.0)
-            forms = [C.form(chi * dx), C.form(chi * S * dx)]
-            forms += [C.form(chi * A[i, j] * dx) for i, j in ((0, 0), (0, 1), (1, 1))]
-            self._windows[name] = forms
-        p = ufl.split(flow.w)[1]
-        below = ufl.conditional(ufl.lt(p, flow.p_min), 1.0, 0.0)
-        self._cavity = [C.form(below * dx), C.form(1.0 * dx)]
 
-    def _sum(self, form) -> float:
-        return self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+#: The scene's friction laws whose mesh convergence was measured (docs/validation.md, the towed
+#: cylinder: benchmarks/convergence.py obstacle, h = 0.1 … 0.035 on the quick channel).
+MEASURED_IN_H = {
+    PowerLawFriction(0.4, 0.5, 0.4): {
+        "drag": "not converged: the law is ill-posed at fixed fabric in 3-5 % of the shearing cells; drag "
+        "differences 0.080, 0.124, 0.043 on h = 0.1 … 0.035 (docs/validation.md)",
+    },
+    BarkerGrayFriction(0.342, 0.557, 0.05, 1.9, 0.069): {
+        "drag": "converging, not converged: differences 0.044, 0.045, 0.031 on h = 0.1 … 0.035, about "
+        "2 % from the Richardson limit (docs/validation.md)",
+        "wake_S": "converging: differences 5.5e-3, 1.6e-3, 3.8e-4 on h = 0.1 … 0.035 (docs/validation.md)",
+    },
+}
 
-    def drag(self) -> np.ndarray:
-        """The force of the grains on the cylinder (N/m), (F_x, F_y): the reaction -R(w; φ_i)."""
-        return -fields.boundary_force(self.flow, "obstacle", method="reaction")
 
-    def traction_drag(self) -> np.ndarray:
-        """The same force from the stress on the cylinder, -∫ T n ds (N/m): less accurate, for comparison."""
-        return np.array([self._sum(f) for f in self._traction_drag])
+def convergence_in_h(cfg: ObstacleChannel, material: Material) -> dict[str, str]:
+    """What refinement measured of each summary quantity, or "not checked".
 
-    def cavity_fraction(self) -> float:
-        """The fraction of the area where p < p_min (the law sees the floor p_min there)."""
-        below, total = (self._sum(f) for f in self._cavity)
-        return below / total
-
-    def windows(self) -> dict:
-        """Window name -> {"S": mean order parameter, "A": mean fabric (2, 2), "theta": its direction}."""
-        out = {}
-        for name, forms in self._windows.items():
-            vol, S, A11, A12, A22 = (self._sum(f) for f in forms)
-            A = np.array([[A11, A12], [A12, A22]]) / vol
-            theta = 0.5 * np.arctan2(2.0 * A[0, 1], A[0, 0] - A[1, 1])
-            out[name] = {"S": S / vol, "A": A, "theta": float(theta)}
-        return out
+    A measurement applies to the channel's cross-section (H, R, U, P, ρ, the floor)
+    and grains as measured, at any length and mesh size.
+    """
+    out = {key: NOT_CHECKED for key in ["drag", "traction_drag"] + [f"{w}_S" for w in WINDOWS]}
+    plain = replace(cfg, length=2.0, centre_x=0.6, h=0.1, h_obstacle=0.03)
+    for friction, facts in MEASURED_IN_H.items():
+        if plain == ObstacleChannel(friction=friction) and material == channel_material(cfg):
+            out.update(facts)
+    return out
 
 
 @dataclass
@@ -414,9 +352,10 @@ class ObstacleRun:
 
     Attributes:
         config: the channel.
+        material: the grains.
         t: times (s).
-        drag: force on the cylinder (N/m), (nt, 2) (:meth:`ChannelProbes.drag`).
-        traction_drag: the same at the end, from the stress (:meth:`ChannelProbes.traction_drag`).
+        drag: force on the cylinder (N/m), (nt, 2) (the :class:`Drag` probe, by reaction).
+        traction_drag: the same at the end, from the stress on the cylinder (less accurate).
         S: window name -> mean order parameter per time.
         newton: Newton iterations per step.
         coupling: momentum-fabric passes per step.
@@ -424,15 +363,17 @@ class ObstacleRun:
         min_dissipation: minimum dissipation density per step (W/m³).
         start_newton: Newton iterations of the steady start (per δ of the continuation).
         start_delta: the δ path of the steady start.
-        final: window diagnostics at the end (:meth:`ChannelProbes.windows`).
+        final: the windows' fabric at the end (:func:`window_fabric`).
         fabric_rate: max over the nodes of |ΔA|/Δt over the last step (1/s): how steady the fabric is.
         trace_defect: max |tr A - 1| at the end (all nodes, all ranks).
         min_eigenvalue: the smallest eigenvalue of A at the end (all nodes).
         cavity_fraction: area fraction where p < p_min at the end (:attr:`ObstacleChannel.p_floor`).
         status: "completed" or why the run stopped.
+        events: the first time each state criterion fired (``TransientFlow.events``).
     """
 
     config: ObstacleChannel
+    material: Material
     t: list = field(default_factory=list)
     drag: list = field(default_factory=list)
     traction_drag: list = field(default_factory=list)
@@ -449,9 +390,21 @@ class ObstacleRun:
     min_eigenvalue: float = float("nan")
     cavity_fraction: float = float("nan")
     status: str = "completed"
+    events: list = field(default_factory=list)
+
+    def steady_state(self) -> dict:
+        """The steady-state test (:data:`STEADY_WINDOW`, :data:`STEADY_TOL`) on the drag and the window S."""
+        F = np.asarray(self.drag)
+        window = STEADY_WINDOW * self.config.transit_time
+        if not len(F):
+            return steady_test([], {}, window, 0.0)
+        drag = steady_test(self.t, {"drag_x": F[:, 0]}, window, STEADY_TOL["drag"])
+        fabric = steady_test(self.t, {f"{w}_S": S for w, S in self.S.items()}, window, STEADY_TOL["fabric"])
+        out = {"reached": drag["reached"] and fabric["reached"], "drag": drag, "fabric": fabric}
+        return out
 
     def summary(self) -> dict:
-        """The numbers of the run, JSON-ready."""
+        """The numbers of the run, JSON-ready, with verdicts: steady state, breakdown, convergence in h."""
         F = np.asarray(self.drag)
         cfg = self.config
         out = {
@@ -477,31 +430,43 @@ class ObstacleRun:
             out[f"{name}_S"] = w["S"]
             out[f"{name}_theta_deg"] = float(np.degrees(w["theta"]))
             out[f"{name}_A"] = w["A"].tolist()
+        # breakdown reads a run's .events and .config.shear_rate only; its "strain" is U t/R, the radii towed
+        broken = breakdown(cast("ChannelRun", self))
+        steady = self.steady_state()
+        out["steady_state"] = steady
+        out["breakdown"] = broken
+        out["events"] = event_records(self.events)
+        out["converged_in_h"] = convergence_in_h(cfg, self.material)
+        if broken is not None:
+            out["values_are"] = "grid-dependent (after a breakdown)"
+        else:
+            out["values_are"] = "steady (by the stated test)" if steady["reached"] else "NOT steady: at t_end"
         return out
 
 
-def _output_fields(flow: TransientFlow) -> dict:
-    from ..fem.output import FIELD_NAMES, fabric_fields
-
-    v, p = ufl.split(flow.w)
-    fields = {FIELD_NAMES["velocity"]: v, FIELD_NAMES["pressure"]: p, FIELD_NAMES["stress"]: flow.stress}
-    fields[FIELD_NAMES["dissipation"]] = flow.dissipation_field
-    assert flow.fabric is not None  # the scene's grains are non-spherical
-    fields[FIELD_NAMES["fabric"]] = flow.fabric.A
-    fields.update(fabric_fields(flow.fabric.A))
-    return fields
+#: The scene's output fields (granular_fem.fem.output.FIELD_NAMES keys).
+OUTPUT_FIELDS = (
+    "velocity",
+    "pressure",
+    "stress",
+    "dissipation",
+    "fabric",
+    "fabric_eigenvalues",
+    "fabric_direction",
+)
 
 
 def run_obstacle_channel(
     cfg: ObstacleChannel,
     stepping: TimeStepping,
+    material: Material | None = None,
     options: SolverOptions | None = None,
     writer_path: str | pathlib.Path | None = None,
     write_every: int = 1,
     progress: Callable[[TransientFlow, StepInfo], None] | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
 ) -> tuple[ObstacleRun, TransientFlow]:
-    """Build the channel, march it to ``stepping.t_end``, record the history.
+    """Build the channel (``material`` default :func:`channel_material`), march it to ``stepping.t_end``.
 
     A failed step is not an exception here: the history up to the failure is
     returned with ``status`` naming the cause.
@@ -509,25 +474,24 @@ def run_obstacle_channel(
     Returns:
         (run, flow): the :class:`ObstacleRun` and the :class:`TransientFlow` at the end.
     """
-    from ..fem.output import XDMFSeries
+    from ..fem.output import XDMFSeries, output_fields
 
-    flow, start = build_obstacle_channel(cfg, stepping, options, comm=comm)
-    probes = ChannelProbes(flow, cfg)
-    run = ObstacleRun(cfg, start_newton=list(start.newton_iterations), start_delta=list(start.delta_path))
-    run.S = {name: [] for name in WINDOWS}
+    material = channel_material(cfg) if material is None else material
+    flow, start = build_obstacle_channel(cfg, material, stepping, options, comm=comm)
+    probes = obstacle_probes(cfg)
+    run = ObstacleRun(cfg, material, start_newton=list(start.newton_iterations))
+    run.start_delta = list(start.delta_path)
     writer = None
     if writer_path is not None:
-        writer = XDMFSeries(writer_path, flow.domain.mesh, _output_fields(flow))
+        writer = XDMFSeries(writer_path, flow.domain.mesh, output_fields(flow, include=OUTPUT_FIELDS))
         writer.write(0.0)
     assert flow.fabric is not None  # the scene's grains are non-spherical
-    state = {"A": flow.fabric.values(), "t": 0.0}
+    state = {"A": flow.fabric.values()}
     n_own = flow.fabric.num_owned
 
     def record(f: TransientFlow, info) -> None:
-        run.t.append(f.t)
-        run.drag.append(probes.drag())
-        for name, w in probes.windows().items():
-            run.S[name].append(w["S"])
+        for probe in probes.values():
+            probe.record(f)
         if info is None:
             return
         run.newton.append(info.newton_iterations)
@@ -547,12 +511,14 @@ def run_obstacle_channel(
         flow.run(callback=record, progress=progress)
     except TransientError as exc:
         run.status = f"stopped at t = {flow.t:.4g}: {exc}"
+    run.events = list(flow.events)
     if run.psd_points:  # the transport's counter is cumulative: per-step counts
         run.psd_points = np.diff(np.concatenate([[0], run.psd_points])).tolist()
-    run.final = probes.windows()
-    run.traction_drag = probes.traction_drag().tolist()
-    run.cavity_fraction = probes.cavity_fraction()
-    assert flow.fabric is not None
+    run.t, run.drag = probes["drag"].t, probes["drag"].data
+    run.S = {name: probes[name].data for name in WINDOWS}
+    run.final = window_fabric(cfg, flow)
+    run.traction_drag = Drag("stress drag", method="stress").evaluate(flow).tolist()
+    run.cavity_fraction = float(CavityFraction("cavity").evaluate(flow))
     A = flow.fabric.values()[:n_own]
     tr = np.abs(np.einsum("nii->n", A) - 1.0).max(initial=0.0)
     run.trace_defect = comm.allreduce(float(tr), op=MPI.MAX)
@@ -566,7 +532,8 @@ def run_obstacle_channel(
 def fabric_samples(flow: TransientFlow) -> tuple[np.ndarray, np.ndarray] | None:
     """Cell-centre points (n, 2) and fabric (n, 2, 2) of the whole mesh, on rank 0 (None elsewhere).
 
-    The fabric is evaluated at the cell centres (its DG0 interpolation).
+    The fabric is evaluated at the cell centres (its DG0 interpolation), for
+    :func:`granular_fem.plots.fabric_figure`.
     """
     msh = flow.domain.mesh
     S = C.functionspace(msh, C.element("DG", msh, 0, (2, 2)))
@@ -580,59 +547,3 @@ def fabric_samples(flow: TransientFlow) -> tuple[np.ndarray, np.ndarray] | None:
     if msh.comm.rank != 0:
         return None
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-
-
-def fabric_figure(
-    X: np.ndarray, A: np.ndarray, cfg: ObstacleChannel, path: str | pathlib.Path, title: str = ""
-) -> pathlib.Path:
-    """A map of the fabric round the cylinder: order parameter λ₁ - λ₂ in colour, principal direction as bars.
-
-    Args:
-        X: sample points (n, 2) (:func:`fabric_samples`).
-        A: fabric at the points (n, 2, 2).
-        cfg: the channel (for the cylinder and the extent).
-        path: the PNG to write.
-        title: figure title.
-    """
-    import matplotlib.pyplot as plt  # no display: matplotlib falls back to Agg itself
-    import matplotlib.tri as mtri
-
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    half = 0.5 * (A[:, 0, 0] - A[:, 1, 1])
-    S = 2.0 * np.hypot(half, A[:, 0, 1])
-    theta = 0.5 * np.arctan2(2.0 * A[:, 0, 1], A[:, 0, 0] - A[:, 1, 1])
-    tri = mtri.Triangulation(X[:, 0], X[:, 1])
-    xc, yc = cfg.centre
-    mid = X[tri.triangles].mean(axis=1)
-    tri.set_mask(np.hypot(mid[:, 0] - xc, mid[:, 1] - yc) < cfg.radius)
-    aspect = cfg.length / cfg.height
-    fig, ax = plt.subplots(figsize=(min(16.0, 3.2 * aspect + 1.5), 3.6))
-    im = ax.tripcolor(tri, S, shading="gouraud", cmap="viridis", vmin=0.0, vmax=max(S.max(), 1e-3))
-    step = max(1, len(X) // 900)
-    sel = np.argsort(X[:, 0] + 1e-3 * X[:, 1])[::step]
-    ax.quiver(
-        X[sel, 0],
-        X[sel, 1],
-        S[sel] * np.cos(theta[sel]),
-        S[sel] * np.sin(theta[sel]),
-        headwidth=0,
-        headlength=0,
-        headaxislength=0,
-        pivot="mid",
-        color="w",
-        scale=40,
-        width=0.0025,
-    )
-    ax.add_patch(plt.Circle((xc, yc), cfg.radius, color="0.5"))
-    ax.set_aspect("equal")
-    ax.set_xlim(0.0, cfg.length)
-    ax.set_ylim(0.0, cfg.height)
-    ax.set_xlabel("x [m] (flow →)")
-    ax.set_ylabel("y [m]")
-    fig.colorbar(im, ax=ax, label="fabric anisotropy λ₁ - λ₂ [1]", shrink=0.9)
-    ax.set_title(title or "fabric round the cylinder: anisotropy (colour), principal direction (bars)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
