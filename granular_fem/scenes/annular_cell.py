@@ -1,9 +1,7 @@
 """The annular shear cell R_i < r < R_o: a torque-driven inner cylinder, the outer one at rest.
 
-The inner wall carries T n = -P n + τ_w e_θ, the outer wall v = 0; in steady
-flow the torque on the grains is exactly M = 2π R_i² τ_w, whatever the law.
-The scene contract in its smallest form (a frozen config, ``build``,
-``probes``), written from the public API only.
+The inner wall carries T n = -P n + τ_w e_θ, the outer wall v = 0; in steady flow the torque on the
+grains is M = 2π R_i² τ_w, whatever the law. The scene contract (config, build, probes), public API only.
 """
 
 from __future__ import annotations
@@ -13,20 +11,10 @@ from dataclasses import dataclass
 import ufl
 from mpi4py import MPI
 
-from ..fem import (
-    BoundaryMean,
-    Domain,
-    NormalStress,
-    Probe,
-    SolverOptions,
-    SteadyFlow,
-    TimeStepping,
-    Traction,
-    TransientFlow,
-    Velocity,
-    VolumeMean,
-)
+from ..fem import Domain, SolverOptions, SteadyFlow, TimeStepping, TransientFlow
+from ..fem.boundary import NormalStress, Traction, Velocity
 from ..fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, annulus
+from ..fem.probes import BoundaryMean, Probe, VolumeMean
 from ..material import Material
 from ..validate import positive_fields
 
