@@ -30,35 +30,31 @@
 # `mpirun -n 2 .venv/bin/python demos/calibrate_3d.py`.
 
 # %%
-import argparse
 import json
-import os
-import pathlib
 import time
 
 from mpi4py import MPI
 
+from granular_fem.cli import demo_parser, parse_demo_args
 from granular_fem.fem import abort_on_error
 from granular_fem.scenes.calibration_box import CalibrationBox, plot_calibration, run_calibration_box
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
-parser = argparse.ArgumentParser(
-    description="The steady 3-D calibration (thesis 2.3): fits phi(r_g), eta(r_g) of the thesis's 3-D law "
+parser = demo_parser(
+    "The steady 3-D calibration (thesis 2.3): fits phi(r_g), eta(r_g) of the thesis's 3-D law "
     "to the DEM data with the thesis's cost (2.34), then solves the steady FE sheared box at every DEM state "
     "and checks its stresses against the 0-D model (a box that does not converge is reported FAILED, and "
     "that shape's other states are skipped). Writes results/calibrate_3d/: summary.json, the charts of "
     "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 50 s of CPU time serially with the shipped data "
-    "(19 boxes of 2312 unknowns; --quick: one coarse box per shape)."
+    "(19 boxes of 2312 unknowns; --quick: one coarse box per shape).",
+    "results/calibrate_3d",
+    solver=False,  # the box's solver is the scene's own (CalibrationBox.linear_solver, BOX_PETSC_OPTIONS)
 )
-parser.add_argument("--quick", action="store_true", help="coarse box, one FE state per r_g, for tests")
 parser.add_argument("--data", default=None, help="DEM CSV (default: the Yade data if there, else synthetic)")
 parser.add_argument("--mu-p", type=float, default=0.0, help="interparticle friction of the rows to fit")
-parser.add_argument("--out", default="results/calibrate_3d")
-args = parser.parse_args()
-quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
-comm = MPI.COMM_WORLD
-out = pathlib.Path(args.out)
+args = parse_demo_args(parser)
+quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
 
 # %% parameters: a 4-cell box (2 312 unknowns, P2/P1) at every DEM state; --quick: 2 cells, median I only
 n, fe_states = (2, "one") if quick else (4, "all")

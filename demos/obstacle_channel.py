@@ -23,42 +23,36 @@
 # fabric_glyphs.png, pressure.png, speed.png.
 #
 # Run: `.venv/bin/python demos/obstacle_channel.py [--quick]`, or in parallel
-# `mpirun -n 2 .venv/bin/python demos/obstacle_channel.py`.
+# `mpirun -n 2 .venv/bin/python demos/obstacle_channel.py`; the solver options
+# `--linear-solver iterative --petsc-option ksp_rtol=1e-8` reach every problem.
 
 # %%
-import argparse
 import json
-import os
-import pathlib
 import time
 
 from mpi4py import MPI
 
+from granular_fem.cli import demo_parser, parse_demo_args, solver_options
 from granular_fem.fem import abort_on_error, quicklook
 from granular_fem.fem.output import ProgressLine
 from granular_fem.fem.transient import TimeStepping
-from granular_fem.scenes.obstacle_channel import (
-    ObstacleChannel,
-    fabric_figure,
-    fabric_samples,
-    run_obstacle_channel,
-)
+from granular_fem.plots import fabric_figure
+from granular_fem.scenes.obstacle_channel import ObstacleChannel, fabric_samples, run_obstacle_channel
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
-parser = argparse.ArgumentParser(
-    description="A cylinder towed through elongated grains (r_g = 0.5): the steady flow of the fresh "
-    "material, then the transient with the fabric advected round the cylinder into an aligned wake. Writes "
-    "results/obstacle_channel/: fields.xdmf, fabric.png, summary.json (drag, fabric window means, Newton "
-    "iterations, timing) and, where pyvista renders, fabric_glyphs.png, pressure.png, speed.png."
+parser = demo_parser(
+    "A cylinder towed through elongated grains (r_g = 0.5): the steady flow of the fresh material, then "
+    "the transient with the fabric advected round the cylinder into an aligned wake. Writes "
+    "results/obstacle_channel/: fields.xdmf, fabric.png, summary.json (drag, fabric window means, whether "
+    "they are steady and converged in h, Newton iterations, timing) and, where pyvista renders, "
+    "fabric_glyphs.png, pressure.png, speed.png.",
+    "results/obstacle_channel",
+    png=True,
 )
-parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
-parser.add_argument("--out", default="results/obstacle_channel")
 parser.add_argument("--quiet", action="store_true", help="no progress lines")
-args = parser.parse_args()
-quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
-comm = MPI.COMM_WORLD
-out = pathlib.Path(args.out)
+args = parse_demo_args(parser)
+quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
 
 # %% parameters: the channel, the grains (r_g = 0.5, η = ν = -0.26), the time steps
 # The fabric changes slowly against a step (it follows the strain), so the
@@ -77,15 +71,16 @@ stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True,
 t0 = time.perf_counter()
 progress = ProgressLine(stepping.t_end, every=5, quiet=args.quiet)
 progress.phase("steady start, then the transient (forms compiled on a first run)", comm)
+options = solver_options(args)  # the scene sets p_min = p_floor P on them
 run, flow = run_obstacle_channel(
-    cfg, stepping, writer_path=out / "fields.xdmf", write_every=5, progress=progress
+    cfg, stepping, options=options, writer_path=out / "fields.xdmf", write_every=5, progress=progress
 )
 summary = run.summary() | {"wall_time_s": time.perf_counter() - t0, "ranks": comm.size, "quick": quick}
 
 # %% outputs: the fabric map (matplotlib), pyvista quick-looks where VTK can render off-screen
 progress.phase("fabric map and quick-looks", comm)
 samples = fabric_samples(flow)
-reason = quicklook.available(comm)
+reason = "--no-png" if args.no_png else quicklook.available(comm)
 if reason is None:
     quicklook.render_fabric(flow.fabric.A, out / "fabric_glyphs.png", title="fabric principal directions")
     quicklook.render_field(flow.pressure(), out / "pressure.png", title="pressure [Pa]")
@@ -99,5 +94,6 @@ if comm.rank == 0:
         f"{run.status}: drag F_x = {summary['drag_N_per_m'][0]:.4g} N/m "
         f"(F/(2RP) = {summary['drag_coefficient_F_over_2RP']:.3g}); order parameter S upstream "
         f"{summary['upstream_S']:.3f}, wake {summary['wake_S']:.3f}, outlet {summary['outlet_S']:.3f}; "
-        f"{summary['wall_time_s']:.1f} s. Wrote {out}/fields.xdmf, fabric.png, summary.json"
+        f"{summary['values_are']}; {summary['wall_time_s']:.1f} s. Wrote {out}/fields.xdmf, fabric.png, "
+        "summary.json"
     )

@@ -26,14 +26,12 @@
 # `mpirun -n 2 .venv/bin/python demos/shear_channel_2d.py`.
 
 # %%
-import argparse
 import json
-import os
-import pathlib
 import time
 
 from mpi4py import MPI
 
+from granular_fem.cli import demo_parser, parse_demo_args, solver_options
 from granular_fem.fem import abort_on_error
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.plots import channel_figure
@@ -48,20 +46,18 @@ from granular_fem.scenes.shear_channel import (
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
-parser = argparse.ArgumentParser(
-    description="The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
+parser = demo_parser(
+    "The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
     "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to a "
     "steady state (at most strain 12) and reversed; each value flagged where it is not steady or not "
     "converged. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
     "stress, dissipation; ParaView), the charts of thesis Figs. 3.5-3.10 and summary.json. About 7 minutes "
-    "serially on a 2-core machine (--quick: a coarser, shorter run of the same cases)."
+    "serially on a 2-core machine (--quick: a coarser, shorter run of the same cases).",
+    "results/shear_channel_2d",
 )
-parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
-parser.add_argument("--out", default="results/shear_channel_2d")
-args = parser.parse_args()
-quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
-comm = MPI.COMM_WORLD
-out = pathlib.Path(args.out)
+args = parse_demo_args(parser)
+quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
+options = solver_options(args)
 
 # %% parameters
 # The forward shear runs until the steady-state test passes (T12/P and the
@@ -92,6 +88,7 @@ def run_case(r_g: float, weight: str, start: str, ny: int) -> dict:
         cfg,
         stepping,
         after,
+        options=options,
         writer_path=xdmf,
         write_every=4,
         until_steady=True,
