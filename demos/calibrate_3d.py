@@ -42,13 +42,13 @@ from granular_fem.scenes.calibration_box import CalibrationBox, plot_calibration
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = demo_parser(
-    "The steady 3-D calibration (thesis 2.3): fits phi(r_g), eta(r_g) of the thesis's 3-D law "
+    description="The steady 3-D calibration (thesis 2.3): fits phi(r_g), eta(r_g) of the thesis's 3-D law "
     "to the DEM data with the thesis's cost (2.34), then solves the steady FE sheared box at every DEM state "
     "and checks its stresses against the 0-D model (a box that does not converge is reported FAILED, and "
     "that shape's other states are skipped). Writes results/calibrate_3d/: summary.json, the charts of "
     "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 50 s of CPU time serially with the shipped data "
     "(19 boxes of 2312 unknowns; --quick: one coarse box per shape).",
-    "results/calibrate_3d",
+    out_default="results/calibrate_3d",
     solver=False,  # the box's solver is the scene's own (CalibrationBox.linear_solver, BOX_PETSC_OPTIONS)
 )
 parser.add_argument("--data", default=None, help="DEM CSV (default: the Yade data if there, else synthetic)")

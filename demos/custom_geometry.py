@@ -36,10 +36,8 @@
 # tagged boundary facets).
 
 # %%
-import argparse
 import json
 import math
-import os
 import pathlib
 import time
 from dataclasses import replace
@@ -48,51 +46,34 @@ import numpy as np
 import ufl
 from mpi4py import MPI
 
-from granular_fem.fem import (
-    abort_on_error,
-    fields,
-    load_gmsh,
-    load_mesh,
-    quicklook,
-    recorder,
-)
+from granular_fem.cli import demo_parser, parse_demo_args, solver_options
+from granular_fem.fem import ProgressLine, abort_on_error, fields, load_gmsh, load_mesh, quicklook, recorder
 from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, annulus
-from granular_fem.fem.output import (
-    FIELD_NAMES,
-    ProgressLine,
-    XDMFSeries,
-    inertial_number_field,
-    output_fields,
-)
+from granular_fem.fem.output import FIELD_NAMES, XDMFSeries, inertial_number_field, output_fields
 from granular_fem.fem.transient import TimeStepping, TransientFlow
 from granular_fem.friction import PowerLawFriction
 from granular_fem.material import Material
 from granular_fem.plots import history_chart
 from granular_fem.scenes.annular_cell import AnnularCell, annular_cell_probes, build_annular_cell
+from granular_fem.scenes.verdict import NOT_CHECKED, event_records, grid_dependent_from, steady_test
 from granular_fem.shape import GrainShape
 from granular_fem.stress import StressLaw
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
-parser = argparse.ArgumentParser(
+parser = demo_parser(
     description="The annular shear cell, a template for a geometry of your own: a steady solve (spheres) "
     "and a transient spin-up (rods, fabric advected) in the annulus 1 < r < 1.5 m. Writes "
     "results/custom_geometry/: summary.json, steady.xdmf, transient.xdmf, the history chart, PNG "
-    "quick-looks. About 15 s of CPU time on one core (968 cells; --quick: 252 cells, two steps)."
-)
-parser.add_argument("--quick", action="store_true", help="coarse and short, for tests")
-parser.add_argument("--out", default="results/custom_geometry", help="output folder")
-parser.add_argument(
-    "--mesh",
-    default=None,
-    help="your own mesh file (boundaries 'inner' and 'outer'); on the annulus the rods' transient runs "
+    "quick-looks. About 15 s of CPU time on one core (968 cells; --quick: 252 cells, two steps).",
+    out_default="results/custom_geometry",
+    mesh="your own mesh file (boundaries 'inner' and 'outer'); on the annulus the rods' transient runs "
     "to h = 0.07 and fails at h = 0.05 (README)",
+    png=True,
 )
-parser.add_argument("--no-png", action="store_true", help="skip the pyvista quick-looks")
-args = parser.parse_args()
-quick = args.quick or os.environ.get("GRANULAR_FEM_QUICK") == "1"
-comm = MPI.COMM_WORLD
-out = pathlib.Path(args.out)
+args = parse_demo_args(parser)
+quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
+options = solver_options(args)  # --linear-solver, --petsc-option: for both problems
 t_start = time.perf_counter()
 
 
@@ -177,7 +158,7 @@ say(f"conditions: {', '.join(print_conditions)}")
 # the fabric for elongated grains).
 
 # %%
-steady = build_annular_cell(cell, Material(spheres), domain=domain)
+steady = build_annular_cell(cell, Material(spheres), options=options, domain=domain)
 result = steady.solve()
 say(f"steady: Newton iterations {result.newton_iterations}")
 
@@ -219,9 +200,7 @@ XDMFSeries(out / "steady.xdmf", domain.mesh, output_fields(steady)).write(0.0)
 dt, t_end = (0.1, 0.2) if quick else (0.1, 0.6)
 stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True, coupling_tol=1e-8)
 rod_material = Material.of_shape(rod_law, rods)
-flow = build_annular_cell(
-    replace(cell, tau_ratio=1.5), rod_material, stepping, domain=domain
-)  # at rest, A = 1/2
+flow = build_annular_cell(replace(cell, tau_ratio=1.5), rod_material, stepping, options, domain)  # A = 1/2
 
 writer = XDMFSeries(out / "transient.xdmf", domain.mesh, output_fields(flow))
 writer.write(0.0)
@@ -249,7 +228,31 @@ say(
 )
 
 # %% [markdown]
-# ## 6. Summary, charts and quick-looks
+# ## 6. What the numbers are: steady or not, trusted or not
+#
+# A transient value is a steady result only if the history passes a stated
+# test (here: ω and the mean λ1 - λ2 vary by less than 1e-3, relatively, over
+# the last 0.2 s), and only up to the first grid-scale growth or ill-posedness
+# the run recorded (`flow.events`). Whether a value converges in h is known
+# only from a refinement: `tests/test_convergence_annulus.py` measured that
+# the rods' law (φ = 2.836, power-law μ) is ill-posed at fixed fabric where
+# the cell shears, so its numbers are not converged; the spheres' were not
+# checked (docs/validation.md, docs/stability.md section 11).
+
+# %%
+rods_steady = steady_test(record["t"], {probe.name: probe.data for probe in probes}, window=0.2, tol=1e-3)
+converged_in_h = {
+    "steady_spheres": NOT_CHECKED,
+    "transient_rods": "not converged: the rods' law is ill-posed at fixed fabric in 62-70 % of the shearing "
+    "cells; ω differences 0.037, 0.033, 0.010 on h = 0.2 ... 0.071 at t = 0.5 (docs/validation.md)",
+}
+say(
+    f"transient: {'steady' if rods_steady['reached'] else 'NOT steady'} by the test "
+    f"({rods_steady['test']}); state events: {[e.kind for e in flow.events] or 'none'}"
+)
+
+# %% [markdown]
+# ## 7. Summary, charts and quick-looks
 #
 # `summary.json` holds the diagnostics and histories; the history chart is
 # matplotlib (rank 0). The PNGs are rendered off-screen by pyvista
@@ -302,7 +305,15 @@ if comm.rank == 0:
             "boundaries": sorted(domain.boundaries),
         },
         "steady_spheres": steady_diag | {"newton_iterations": result.newton_iterations},
-        "transient_rods": transient_diag | {"steps": len(flow.history), "dt": dt},
+        "transient_rods": transient_diag
+        | {
+            "steps": len(flow.history),
+            "dt": dt,
+            "steady_state": rods_steady,
+            "events": event_records(flow.events),
+            "grid_dependent_from_t": grid_dependent_from(flow.events),
+        },
+        "converged_in_h": converged_in_h,
         "history": record | {"newton_iterations": steps["newton_iterations"].tolist()},
         "fields": FIELD_NAMES,
         "outputs": ["steady.xdmf", "transient.xdmf", "transient_history.png"]

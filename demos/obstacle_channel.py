@@ -42,12 +42,12 @@ from granular_fem.scenes.obstacle_channel import ObstacleChannel, fabric_samples
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = demo_parser(
-    "A cylinder towed through elongated grains (r_g = 0.5): the steady flow of the fresh material, then "
-    "the transient with the fabric advected round the cylinder into an aligned wake. Writes "
+    description="A cylinder towed through elongated grains (r_g = 0.5): the steady flow of the fresh "
+    "material, then the transient with the fabric advected round the cylinder into an aligned wake. Writes "
     "results/obstacle_channel/: fields.xdmf, fabric.png, summary.json (drag, fabric window means, whether "
     "they are steady and converged in h, Newton iterations, timing) and, where pyvista renders, "
     "fabric_glyphs.png, pressure.png, speed.png.",
-    "results/obstacle_channel",
+    out_default="results/obstacle_channel",
     png=True,
 )
 parser.add_argument("--quiet", action="store_true", help="no progress lines")

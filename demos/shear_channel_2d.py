@@ -47,13 +47,13 @@ from granular_fem.scenes.shear_channel import (
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = demo_parser(
-    "The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
+    description="The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
     "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to a "
     "steady state (at most strain 12) and reversed; each value flagged where it is not steady or not "
     "converged. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
     "stress, dissipation; ParaView), the charts of thesis Figs. 3.5-3.10 and summary.json. About 7 minutes "
     "serially on a 2-core machine (--quick: a coarser, shorter run of the same cases).",
-    "results/shear_channel_2d",
+    out_default="results/shear_channel_2d",
 )
 args = parse_demo_args(parser)
 quick, out, comm = args.quick, args.out, MPI.COMM_WORLD

@@ -14,9 +14,10 @@ not started to contract on these meshes.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import pathlib
+import runpy
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -25,10 +26,8 @@ _PATH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "convergenc
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("convergence_bench", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    """benchmarks/convergence.py's namespace (the ladders' runners and the well-posed friction)."""
+    return SimpleNamespace(**runpy.run_path(str(_PATH), run_name="convergence_bench"))
 
 
 def _scene_law(friction=None):

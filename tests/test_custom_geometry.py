@@ -91,6 +91,11 @@ def test_the_demo_writes_its_outputs(serial):
     assert np.array(rods["fabric_mean"]).shape == (2, 2)
     # the inner wall is driven forward: it turns in the direction of the imposed torque
     assert all(w > 0 for w in summary["history"]["inner wall ω [rad/s]"])
+    # two steps are no steady state, and the rods' numbers are flagged as not converged in h
+    assert rods["steady_state"]["reached"] is False and rods["events"] == []
+    assert rods["grid_dependent_from_t"] is None
+    assert summary["converged_in_h"]["transient_rods"].startswith("not converged")
+    assert summary["converged_in_h"]["steady_spheres"] == "not checked"
     if quicklook.available() is None:
         import matplotlib.image
 
@@ -193,3 +198,24 @@ def test_the_demo_reads_a_users_mesh_file(serial, tmp_path):
     assert mine["quicklook"] == "--no-png"
     for key in ("max_speed", "inertial_number_max", "dissipation_total"):
         assert mine["steady_spheres"][key] == pytest.approx(one["steady_spheres"][key], rel=1e-8), key
+
+
+def test_the_iterative_solver_reaches_both_problems_and_agrees(serial, tmp_path):
+    """--linear-solver iterative --petsc-option ...: every linear solve is a Krylov solve, same answer."""
+    import re
+
+    out, _ = serial
+    flags = ("--linear-solver", "iterative", "--petsc-option", "ksp_rtol=1e-10")
+    proc = run_demo(tmp_path, extra=(*flags, "--petsc-option", "ksp_converged_reason", "--no-png"))
+    solves = re.findall(r"Linear (\S+) solve converged due to (\w+) iterations (\d+)", proc.stdout)
+    prefixes = {prefix for prefix, _, _ in solves}
+    assert len(prefixes) == 2, prefixes  # the steady and the transient problem, each its own prefix
+    assert all(reason in ("CONVERGED_RTOL", "CONVERGED_ATOL") and int(n) > 1 for _, reason, n in solves)
+    one = json.loads((out / "summary.json").read_text())
+    it = json.loads((tmp_path / "summary.json").read_text())
+    for part in ("steady_spheres", "transient_rods"):
+        for key in ("max_speed", "pressure_mean", "inertial_number_max", "dissipation_total"):
+            assert it[part][key] == pytest.approx(one[part][key], rel=1e-8), (part, key)
+    assert np.allclose(
+        it["history"]["inner wall ω [rad/s]"], one["history"]["inner wall ω [rad/s]"], rtol=1e-8
+    )

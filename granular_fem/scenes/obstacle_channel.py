@@ -39,7 +39,7 @@ from __future__ import annotations
 import pathlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import cast
+from typing import Any, Literal, cast
 
 import numpy as np
 from dolfinx import fem
@@ -94,7 +94,7 @@ STEADY_TOL = {"drag": 1e-3, "fabric": 1e-2}
 class ObstacleChannel:
     """The towed cylinder's configuration (SI units; the defaults are dimensionless-like).
 
-    The grains' fields (r_g to friction) define the scene's default material,
+    The grains' fields (friction to phi) define the scene's default material,
     :func:`channel_material`; a material passed to :func:`build_obstacle_channel`
     replaces them.
 
@@ -103,16 +103,19 @@ class ObstacleChannel:
         height: channel height H (m).
         radius: cylinder radius R (m).
         centre_x: the cylinder's centre x_c (m) (at mid-height).
+        order: geometry order of the mesh (2: curved cylinder).
+        h: mesh size (m) away from the cylinder.
+        h_obstacle: mesh size on the cylinder (m).
         U: towing speed (m/s): the inflow and wall velocity in the cylinder's frame.
         P: ambient pressure (Pa), the traction -P n at the outlet.
+        friction: μ(I); default power law 0.4 + 0.5 I^0.4.
         r_g: grain shape ratio (λ(r_g), ψ(r_g) of Nadler et al.).
         eta: alignment parameter η (= ν, thesis 3.11).
-        phi: interlocking φ (library units); None: 1/(1 + η), so that the fresh
-            (isotropic) material is the spheres' μ(I) law (docs/validation.md).
         nu_weight: "unit" or "rate" (MODEL.md 3).
         d_g: grain diameter (m), in I = γ̇ d_g sqrt(ρ_s/p).
         delta: the regularisation rate δ (1/s), a few percent of U/R.
-        friction: μ(I); default power law 0.4 + 0.5 I^0.4.
+        phi: interlocking φ (library units); None: 1/(1 + η), so that the fresh
+            (isotropic) material is the spheres' μ(I) law (docs/validation.md).
         p_floor: the smallest pressure the law sees, as a fraction of P (the
             solver option ``p_min = p_floor P``): behind the cylinder the
             pressure falls to zero (the grains would open a cavity), where μ(I)
@@ -120,46 +123,31 @@ class ObstacleChannel:
             strength c μ φ p_min, so that Newton converges on fine meshes.
             :attr:`ObstacleRun.cavity_fraction` reports the area it acts on.
         density: bulk density ρ (kg/m³) in the inertia term.
-        h: mesh size (m) away from the cylinder.
-        h_obstacle: mesh size on the cylinder (m).
-        order: geometry order of the mesh (2: curved cylinder).
     """
 
     length: float = 2.0
     height: float = 1.0
     radius: float = 0.1
     centre_x: float = 0.6
+    order: Literal[1, 2] = 2
+    h: float = 0.1
+    h_obstacle: float = 0.03
     U: float = 1.0
     P: float = 1.0
+    friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
     r_g: float = 0.5
     eta: float = THESIS_ETA
-    phi: float | None = None
     nu_weight: NuWeight = "unit"
     d_g: float = 0.01
     delta: float = 0.05
-    friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
+    phi: float | None = None
     p_floor: float = 0.01
     density: float = 0.01
-    h: float = 0.1
-    h_obstacle: float = 0.03
-    order: int = 2
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
-        names = (
-            "length",
-            "height",
-            "radius",
-            "U",
-            "P",
-            "d_g",
-            "delta",
-            "p_floor",
-            "density",
-            "h",
-            "h_obstacle",
-        )
-        positive_fields(self, names)
+        positive_fields(self, ("length", "height", "radius", "U", "P", "d_g", "delta", "p_floor"))
+        positive_fields(self, ("density", "h", "h_obstacle"))
         R, xc = self.radius, self.centre_x
         if not (R < 0.5 * self.height and 5 * R <= xc <= self.length - 5 * R):
             raise ValueError(
@@ -269,17 +257,9 @@ def build_obstacle_channel(
     if domain is None:
         from ..fem.meshes import obstacle_channel
 
-        domain = obstacle_channel(
-            comm,
-            length=cfg.length,
-            height=cfg.height,
-            centre=cfg.centre,
-            radius=cfg.radius,
-            h=cfg.h,
-            h_obstacle=cfg.h_obstacle,
-            order=cfg.order,
-            periodic=False,
-        )
+        mesh: dict[str, Any] = {"h": cfg.h, "h_obstacle": cfg.h_obstacle, "order": cfg.order}
+        mesh |= {"length": cfg.length, "height": cfg.height, "centre": cfg.centre, "radius": cfg.radius}
+        domain = obstacle_channel(comm, **mesh, periodic=False)
     domain.require(["left", "right", "bottom", "top", "obstacle"])
     conditions = _conditions(cfg)
     options = replace(options or SolverOptions(), p_min=cfg.p_floor * cfg.P)
@@ -353,43 +333,41 @@ class ObstacleRun:
     Attributes:
         config: the channel.
         material: the grains.
+        start: the steady start (its Newton iterations per δ of the continuation, the δ path).
+        status: "completed" or why the run stopped.
         t: times (s).
         drag: force on the cylinder (N/m), (nt, 2) (the :class:`Drag` probe, by reaction).
         traction_drag: the same at the end, from the stress on the cylinder (less accurate).
         S: window name -> mean order parameter per time.
-        newton: Newton iterations per step.
-        coupling: momentum-fabric passes per step.
-        psd_points: fabric nodes projected onto the PSD cone per step (transport).
-        min_dissipation: minimum dissipation density per step (W/m³).
-        start_newton: Newton iterations of the steady start (per δ of the continuation).
-        start_delta: the δ path of the steady start.
         final: the windows' fabric at the end (:func:`window_fabric`).
         fabric_rate: max over the nodes of |ΔA|/Δt over the last step (1/s): how steady the fabric is.
         trace_defect: max |tr A - 1| at the end (all nodes, all ranks).
         min_eigenvalue: the smallest eigenvalue of A at the end (all nodes).
         cavity_fraction: area fraction where p < p_min at the end (:attr:`ObstacleChannel.p_floor`).
-        status: "completed" or why the run stopped.
+        newton: Newton iterations per step.
+        coupling: momentum-fabric passes per step.
+        psd_points: fabric nodes projected onto the PSD cone per step (transport).
+        min_dissipation: minimum dissipation density per step (W/m³).
         events: the first time each state criterion fired (``TransientFlow.events``).
     """
 
     config: ObstacleChannel
     material: Material
+    start: SteadyResult | None = None
+    status: str = "completed"
     t: list = field(default_factory=list)
     drag: list = field(default_factory=list)
     traction_drag: list = field(default_factory=list)
     S: dict = field(default_factory=dict)
-    newton: list = field(default_factory=list)
-    coupling: list = field(default_factory=list)
-    psd_points: list = field(default_factory=list)
-    min_dissipation: list = field(default_factory=list)
-    start_newton: list = field(default_factory=list)
-    start_delta: list = field(default_factory=list)
     final: dict = field(default_factory=dict)
     fabric_rate: float = float("nan")
     trace_defect: float = float("nan")
     min_eigenvalue: float = float("nan")
     cavity_fraction: float = float("nan")
-    status: str = "completed"
+    newton: list = field(default_factory=list)
+    coupling: list = field(default_factory=list)
+    psd_points: list = field(default_factory=list)
+    min_dissipation: list = field(default_factory=list)
     events: list = field(default_factory=list)
 
     def steady_state(self) -> dict:
@@ -411,8 +389,8 @@ class ObstacleRun:
             "status": self.status,
             "t_end": self.t[-1] if self.t else 0.0,
             "steps": len(self.newton),
-            "start_newton": self.start_newton,
-            "start_delta": self.start_delta,
+            "start_newton": list(self.start.newton_iterations) if self.start else [],
+            "start_delta": list(self.start.delta_path) if self.start else [],
             "newton_per_step_mean": float(np.mean(self.newton)) if self.newton else 0.0,
             "newton_per_step_max": int(np.max(self.newton)) if self.newton else 0,
             "coupling_passes_mean": float(np.mean(self.coupling)) if self.coupling else 0.0,
@@ -479,8 +457,7 @@ def run_obstacle_channel(
     material = channel_material(cfg) if material is None else material
     flow, start = build_obstacle_channel(cfg, material, stepping, options, comm=comm)
     probes = obstacle_probes(cfg)
-    run = ObstacleRun(cfg, material, start_newton=list(start.newton_iterations))
-    run.start_delta = list(start.delta_path)
+    run = ObstacleRun(cfg, material, start=start)
     writer = None
     if writer_path is not None:
         writer = XDMFSeries(writer_path, flow.domain.mesh, output_fields(flow, include=OUTPUT_FIELDS))
