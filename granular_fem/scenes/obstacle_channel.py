@@ -417,6 +417,8 @@ class ObstacleRun:
         out["converged_in_h"] = convergence_in_h(cfg, self.material)
         if broken is not None:
             out["values_are"] = "grid-dependent (after a breakdown)"
+        elif self.status != "completed":
+            out["values_are"] = "NOT steady: the run stopped (the last accepted step's values)"
         else:
             out["values_are"] = "steady (by the stated test)" if steady["reached"] else "NOT steady: at t_end"
         return out
