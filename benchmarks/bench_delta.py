@@ -32,7 +32,7 @@ NAME = "wp_delta"
 def sheared_layer_error(delta: float) -> dict:
     """Wall T12 of the FE sheared layer (isotropic Jop μ(I)) against the exact δ = 0 value μ(I) P."""
     from granular_fem.friction import JopFriction
-    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
+    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
     from granular_fem.stress import StressLaw
 
     friction = JopFriction(0.38, 0.64, 0.3)
@@ -40,7 +40,7 @@ def sheared_layer_error(delta: float) -> dict:
     law = StressLaw.isotropic(friction, d_g=d_g, rho_s=1.0, delta=delta)
     problem = build_sheared_layer(ShearedLayer(dim=2, gamma_dot=gd, P_wall=P, n=4, periodic=True), law)
     res = problem.solve()
-    T = mean_stress(problem)
+    T = problem.mean_stress()
     exact = float(friction.mu(gd * d_g / math.sqrt(P / 1.0))) * P
     return {
         "delta": delta,

@@ -166,7 +166,7 @@ def run_case(spec: dict) -> dict:
 
     import granular_fem.fem.steady as steady_module
     from granular_fem.fem import SolveError, SolverOptions
-    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
+    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
     from granular_fem.shape import GrainShape
 
     comm = MPI.COMM_WORLD
@@ -214,7 +214,7 @@ def run_case(spec: dict) -> dict:
     try:
         result = problem.solve()
         newton, path = result.newton_iterations, result.delta_path
-        T = mean_stress(problem)
+        T = problem.mean_stress()
         stress = {"T12": T[0, 1], "T22": T[1, 1], "T33": T[2, 2]}
     except SolveError as exc:
         status, stress = f"failed: {str(exc)[:300]}", {}

@@ -50,7 +50,7 @@ def laws(d):
 @pytest.mark.parametrize("fabric_degree, periodic", [(0, False), (1, False), (1, True)])
 def test_couette_equals_zero_d(d, fabric_degree, periodic):
     from granular_fem.fem import SolverOptions
-    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
+    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
     from granular_fem.shape import GrainShape
 
     shape = GrainShape(0.5)
@@ -63,7 +63,7 @@ def test_couette_equals_zero_d(d, fabric_degree, periodic):
         A0, T0 = zero_d_reference(law, shape, d)
         A = problem.fabric.values()
         assert np.abs(A - A0).max() < 1e-10
-        T = mean_stress(problem)
+        T = problem.mean_stress()
         assert np.abs(T - T0).max() < 1e-10 * P_WALL * 100
         # the fabric is not isotropic, and the stress is anisotropic where the law says
         assert A0[0, 0] > 0.6
@@ -75,14 +75,14 @@ def test_couette_equals_zero_d(d, fabric_degree, periodic):
 def test_couette_isotropic_needs_no_fabric():
     from granular_fem.fem import SolverOptions
     from granular_fem.friction import PowerLawFriction
-    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer, mean_stress
+    from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
     from granular_fem.stress import StressLaw
 
     law = StressLaw.isotropic(PowerLawFriction(0.4, 0.5, 0.4), d_g=0.01)
     problem = build_sheared_layer(ShearedLayer(dim=2, P_wall=P_WALL, n=4), law, None, SolverOptions())
     result = problem.solve()
     assert problem.fabric is None and result.fabric is None
-    T = mean_stress(problem)
+    T = problem.mean_stress()
     I = 1.0 * 0.01 / np.sqrt(P_WALL / 1.0)
     assert T[0, 1] == pytest.approx((0.4 + 0.5 * I**0.4) * P_WALL, rel=1e-9)
     assert T[1, 1] == pytest.approx(-P_WALL, rel=1e-12)

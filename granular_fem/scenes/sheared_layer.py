@@ -16,11 +16,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import ufl
-from dolfinx import fem
 from mpi4py import MPI
 
-from .. import _compat as C
 from ..fem import FreeSlip, NormalStress, SolverOptions, SteadyFlow, Velocity, box, rectangle
 from ..fem.domain import BoxCell, Domain, RectangleCell
 from ..material import Material
@@ -29,7 +26,7 @@ from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields, positive_int
 
-__all__ = ["ShearedLayer", "build_sheared_layer", "mean_stress", "LayerCell"]
+__all__ = ["ShearedLayer", "build_sheared_layer", "LayerCell"]
 
 LayerCell = Literal["simplex", "tensor"]
 """Cells of :class:`ShearedLayer`: triangles/tetrahedra, or quadrilaterals/hexahedra."""
@@ -112,18 +109,3 @@ def build_sheared_layer(
     problem = SteadyFlow(domain, law, conditions, shape=shape, options=options, periodic=periodic)
     problem.set_initial(velocity=exact, pressure=config.P_wall)
     return problem
-
-
-def mean_stress(problem: SteadyFlow) -> np.ndarray:
-    """The volume average of the Cauchy stress T over the domain, (d, d)."""
-    msh, d = problem.domain.mesh, problem.domain.dim
-    comm = msh.comm
-    vol = comm.allreduce(
-        fem.assemble_scalar(C.form(fem.Constant(msh, C.ScalarType(1.0)) * ufl.dx)), op=MPI.SUM
-    )
-    out = np.empty((d, d))
-    for i in range(d):
-        for j in range(d):
-            local = fem.assemble_scalar(C.form(problem.stress[i, j] * problem.dx))
-            out[i, j] = comm.allreduce(local, op=MPI.SUM) / vol
-    return out
