@@ -4,7 +4,7 @@ All runs are the scene of ``granular_fem.scenes.shear_channel`` (H = 2, V = ±1,
 P_wall = 0.1, ρ = 1, μ = μ_s = 0.4, r_g = 0.5 with the thesis's Table 3.2,
 δ = 1e-3, periodic length 0.25, Taylor-Hood P2/P1, DG1 fabric, BDF2, Δt = 0.05),
 except the rate-dependent comparison, which builds the same scene with a
-power-law μ(I) (``channel_flow`` below mirrors ``build_shear_channel``).
+power-law μ(I) passed in as its Material (``channel_flow`` below).
 
 A. "rate" weight from rest on ny = 8, 16, 32: what the solver detects and when.
 B. "rate" weight from the linear start (the homogeneous state hides the
