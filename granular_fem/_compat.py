@@ -132,7 +132,7 @@ def basix_cell(mesh: Mesh) -> basix.CellType:
     return getattr(basix.CellType, name)  # basix.cell.string_to_type is gone in 0.11
 
 
-def _cellname(mesh) -> str:
+def _cellname(mesh: Mesh) -> str:
     return dolfinx.mesh.to_string(mesh.topology.cell_type)
 
 
@@ -186,7 +186,7 @@ def collapse(sub: fem.FunctionSpace) -> tuple[fem.FunctionSpace, np.ndarray]:
     return V, np.asarray(m, dtype=np.int32)
 
 
-def _as_table(adjacency) -> np.ndarray:
+def _as_table(adjacency: Any) -> np.ndarray:
     """A constant-degree adjacency (AdjacencyList on 0.5, 2-D array on 0.7+) as a 2-D int array."""
     if isinstance(adjacency, np.ndarray):
         return adjacency.reshape(adjacency.shape[0], -1)

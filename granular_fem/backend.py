@@ -20,6 +20,7 @@ from types import SimpleNamespace
 from typing import Any, TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["NUMPY", "UFL", "Namespace", "ArrayNamespace", "Tensor", "Scalar", "get_namespace"]
 
@@ -33,24 +34,24 @@ Scalar: TypeAlias = Any
 """A scalar field of either namespace: a float, a NumPy array (...) or a UFL scalar."""
 
 
-def _np_identity(d: int, like=None):
+def _np_identity(d: int, like: object = None) -> np.ndarray:
     return np.eye(d)
 
 
-def _np_smul(s, T):
+def _np_smul(s: ArrayLike, T: np.ndarray) -> np.ndarray:
     s = np.asarray(s)
     return s[..., None, None] * T
 
 
-def _np_inner(A, B):
+def _np_inner(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.einsum("...ij,...ij->...", A, B)
 
 
-def _np_transpose(A):
+def _np_transpose(A: np.ndarray) -> np.ndarray:
     return np.swapaxes(A, -1, -2)
 
 
-def _np_tr(A):
+def _np_tr(A: np.ndarray) -> np.ndarray:
     return np.trace(A, axis1=-2, axis2=-1)
 
 
@@ -81,7 +82,7 @@ class _LazyUFL(SimpleNamespace):
 
     _filled = False
 
-    def __getattr__(self, item):  # only called when the attribute is missing
+    def __getattr__(self, item: str) -> Any:  # only called when the attribute is missing
         if item.startswith("__") or _LazyUFL._filled:
             raise AttributeError(item)
         import ufl

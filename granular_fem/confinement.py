@@ -45,9 +45,9 @@ def unit_friction_law(law: StressLaw) -> StressLaw:
 
 def confining_pressure(
     law: StressLaw,
-    L,
-    A,
-    P_n,
+    L: np.ndarray,
+    A: np.ndarray | None,
+    P_n: float | np.ndarray,
     *,
     S: np.ndarray | None = None,
     p0: np.ndarray | None = None,

@@ -58,7 +58,7 @@ METHOD_ORDERS: dict[str, float] = {"euler": 1, "ssprk3": 3, "rk4": 4, "exp": mat
 """Design order of accuracy for a frozen L ("exp" is exact for frozen L)."""
 
 
-def _validate_step(dt, lam, psi, method, substeps) -> float:
+def _validate_step(dt: float, lam: float, psi: float, method: str, substeps: int) -> float:
     if method not in FABRIC_METHODS:
         raise FabricError(f"advance_fabric: method = {method!r}; choose one of {FABRIC_METHODS}")
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
@@ -140,7 +140,14 @@ class _Stepper:
 
 
 def _stepper(
-    L, d_expected: int | None, n: int, dt, lam, psi, method, substeps
+    L: ArrayLike,
+    d_expected: int | None,
+    n: int,
+    dt: float,
+    lam: float,
+    psi: float,
+    method: str,
+    substeps: int,
 ) -> tuple[_Stepper | None, int]:
     """Validate a call; its stepper (None if there is nothing to do: dt = 0 or no points) and d."""
     dt = _validate_step(dt, lam, psi, method, substeps)

@@ -62,7 +62,7 @@ PSD_TOL = 1e-12
 # ----------------------------------------------------------------------------
 
 
-def _dim(A, xp) -> int:
+def _dim(A: Tensor, xp: ArrayNamespace) -> int:
     if xp is NUMPY:
         return int(np.shape(A)[-1])
     return int(A.ufl_shape[0])
@@ -226,7 +226,7 @@ def smallest_eigenvalue(A: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------
 
 
-def _grad_components(L3: np.ndarray, lam: float, psi: float):
+def _grad_components(L3: np.ndarray, lam: float, psi: float) -> tuple[np.ndarray, np.ndarray]:
     """G = W + λD and q = ψ|D| of (nL, d, d) velocity gradients (G as (d, d, nL))."""
     Lc = np.ascontiguousarray(np.moveaxis(L3, 0, -1))  # (d, d, nL): contiguous along the points
     Lt = Lc.transpose(1, 0, 2)
@@ -266,7 +266,7 @@ def _operator_tables(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 _OP_TABLES = {d: _operator_tables(d) for d in (2, 3)}
 
 
-def _operator_entries(G: np.ndarray, q, d: int, diffusion_identity: bool = True) -> np.ndarray:
+def _operator_entries(G: np.ndarray, q: np.ndarray, d: int, diffusion_identity: bool = True) -> np.ndarray:
     """Matrix of 𝓛 on the component vector: K[c, b, :] for (d, d, n) G and (n,) q.
 
     ``𝓛 B = G B + B Gᵀ + q (tr(B)/d · 1 - B)``; with ``diffusion_identity=False``

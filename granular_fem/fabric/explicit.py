@@ -273,7 +273,9 @@ def _psd_suspects(a: np.ndarray, d: int, tol: float) -> np.ndarray:
     return np.flatnonzero(~ok)
 
 
-def _check_block(a: np.ndarray, d: int, lo: int, method: str, h: float, Lblk, lam, psi, step: int) -> None:
+def _check_block(
+    a: np.ndarray, d: int, lo: int, method: str, h: float, Lblk: np.ndarray, lam: float, psi: float, step: int
+) -> None:
     """Refuse the step (FabricStepError) if a point of the block left the PSD cone.
 
     For "exp" the exact flow is PSD, so a negative eigenvalue is round-off: a

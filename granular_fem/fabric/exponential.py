@@ -77,7 +77,7 @@ def _expm_blocks(X: np.ndarray) -> np.ndarray:
     Yk = P.pop()  # Y^k; P = [1, Y, ..., Y^(k-1)]
     c = [1.0 / math.factorial(j) for j in range(p + 1)]
 
-    def block(j):
+    def block(j: int) -> np.ndarray:
         B = c[j * k] * P[0]
         for i in range(1, k):
             if j * k + i <= p:

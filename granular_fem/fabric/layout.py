@@ -75,7 +75,7 @@ def _check_square(T: np.ndarray, name: str) -> int:
     return T.shape[1]
 
 
-def _as_batch(A, L) -> tuple[np.ndarray, np.ndarray, int, bool]:
+def _as_batch(A: ArrayLike, L: ArrayLike) -> tuple[np.ndarray, np.ndarray, int, bool]:
     """Validate and broadcast A and L to (n, d, d) / (nL, d, d), nL in {1, n}."""
     A = np.asarray(A, dtype=float)
     L = np.asarray(L, dtype=float)

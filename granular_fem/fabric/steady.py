@@ -143,11 +143,11 @@ def steady_fabric(
             if c < d:
                 T[last, col] = -1.0
 
-        def residual(a):
+        def residual(a: np.ndarray) -> np.ndarray:
             Ka = np.einsum("nij,nj->ni", K, a)
             return Ka - np.einsum("ni,ni->n", kt, a)[:, None] * a
 
-        def jacobian(a, idx=slice(None)):
+        def jacobian(a: np.ndarray, idx: slice | np.ndarray = slice(None)) -> np.ndarray:
             # the Jacobian at the points idx (a holds those points' components only)
             Ki, ki = K[idx], kt[idx]
             s = np.einsum("ni,ni->n", ki, a)
