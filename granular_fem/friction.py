@@ -70,7 +70,7 @@ def illposedness_coefficient(mu: Scalar, nu_hat: Scalar) -> Scalar:
     return 4.0 * nu_hat * nu_hat - 4.0 * nu_hat + mu * mu * (1.0 - 0.5 * nu_hat) ** 2
 
 
-def _quiet(xp):
+def _quiet(xp: ArrayNamespace) -> contextlib.AbstractContextManager[Any]:
     """Silence NumPy's divide/invalid warnings for the I → 0 limits (no-op for UFL)."""
     if xp is NUMPY:
         return np.errstate(divide="ignore", invalid="ignore")
@@ -301,14 +301,14 @@ class BarkerGrayFriction(FrictionLaw):
         object.__setattr__(self, "A_minus", A_minus)
 
     # the unregularised law (the upper branch for every I)
-    def _mu_upper(self, I, xp=NUMPY):
+    def _mu_upper(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         return (self.mu_s * self.I_0 + self.mu_2 * I + self.mu_inf * I * I) / (self.I_0 + I)
 
-    def _dmu_upper(self, I, xp=NUMPY):
+    def _dmu_upper(self, I: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         n = self.mu_s * self.I_0 + self.mu_2 * I + self.mu_inf * I * I
         return ((self.mu_2 + 2.0 * self.mu_inf * I) * (self.I_0 + I) - n) / (self.I_0 + I) ** 2
 
-    def _C_upper(self, I):
+    def _C_upper(self, I: Scalar) -> Scalar:
         mu = self._mu_upper(I)
         return illposedness_coefficient(mu, I * self._dmu_upper(I) / mu)
 

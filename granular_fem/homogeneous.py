@@ -44,7 +44,7 @@ Nadler's with λ = 0) no fabric is carried: A stays at its start, 1/d by default
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
@@ -92,7 +92,7 @@ class VelocityGradientHistory(Protocol):
         """Times (s) where L(t) jumps; the time grid puts a step boundary on each."""
 
 
-def _check_dim(owner: str, dim) -> None:
+def _check_dim(owner: str, dim: object) -> None:
     if dim not in (2, 3):
         raise ValueError(f"{owner}: dim = {dim!r}; the dimension must be 2 or 3")
 
@@ -364,7 +364,7 @@ class HomogeneousResult:
         return self.T[:, 0, 1] / self.p
 
 
-def _time_grid(t_end: float, dt: float, breakpoints) -> np.ndarray:
+def _time_grid(t_end: float, dt: float, breakpoints: Iterable[float]) -> np.ndarray:
     n = max(1, math.ceil(t_end / dt - 1e-9))
     t = np.arange(n + 1, dtype=float) * dt
     t[-1] = t_end

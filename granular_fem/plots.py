@@ -30,7 +30,7 @@ _COLOURS = {0.0: "tab:gray", 0.2: "tab:blue", 0.5: "tab:red"}
 _STYLES = {"unit": "-", "rate": "--"}
 
 
-def _figure(**kwargs):
+def _figure(**kwargs: Any) -> Any:
     """A matplotlib Figure that belongs to no pyplot window (matplotlib imported lazily)."""
     from matplotlib.figure import Figure
 

@@ -9,8 +9,10 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable
+from typing import TypeGuard
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "is_real",
@@ -30,19 +32,19 @@ __all__ = [
 FABRIC_TOL = 1e-8
 
 
-def is_real(value) -> bool:
+def is_real(value: object) -> TypeGuard[float | np.integer | np.floating]:
     """Whether ``value`` is a real number: a Python or NumPy int or float (e.g. np.float32), not a bool."""
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
-def real(owner: str, name: str, value) -> float:
+def real(owner: str, name: str, value: object) -> float:
     """``value`` as a float; a ValueError naming ``owner.name`` if it is not a real number."""
     if not is_real(value):
         raise ValueError(f"{owner}: {name} = {value!r} must be a real number")
     return float(value)
 
 
-def positive(owner: str, name: str, value, allow_inf: bool = False) -> float:
+def positive(owner: str, name: str, value: object, allow_inf: bool = False) -> float:
     """``value`` > 0 and finite (or +inf when ``allow_inf``), as a float."""
     value = real(owner, name, value)
     if math.isnan(value) or value <= 0.0 or (math.isinf(value) and not allow_inf):
@@ -50,7 +52,7 @@ def positive(owner: str, name: str, value, allow_inf: bool = False) -> float:
     return value
 
 
-def finite(owner: str, name: str, value) -> float:
+def finite(owner: str, name: str, value: object) -> float:
     """``value`` finite, as a float."""
     value = real(owner, name, value)
     if not math.isfinite(value):
@@ -58,14 +60,14 @@ def finite(owner: str, name: str, value) -> float:
     return value
 
 
-def integer(owner: str, name: str, value, minimum: int = 1) -> int:
+def integer(owner: str, name: str, value: object, minimum: int = 1) -> int:
     """``value`` an integer (int or NumPy integer, not a bool or a float) ≥ ``minimum``, as an int."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise ValueError(f"{owner}: {name} = {value!r} must be an integer >= {minimum}")
     return int(value)
 
 
-def positive_int(owner: str, name: str, value) -> int:
+def positive_int(owner: str, name: str, value: object) -> int:
     """``value`` a whole number ≥ 1 (1.0 is accepted), as an int."""
     if not is_real(value):
         raise ValueError(f"{owner}: {name} = {value!r} must be a positive integer")
@@ -74,7 +76,7 @@ def positive_int(owner: str, name: str, value) -> int:
     return int(value)
 
 
-def index(owner: str, name: str, value, size: int) -> int:
+def index(owner: str, name: str, value: object, size: int) -> int:
     """``value`` an integer index 0 <= value < ``size`` (Python or NumPy int), as an int."""
     if not isinstance(value, numbers.Integral) or isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{owner}: {name} = {value!r} must be an integer index in 0..{size - 1}")
@@ -83,7 +85,7 @@ def index(owner: str, name: str, value, size: int) -> int:
     return int(value)
 
 
-def finite_vector(owner: str, name: str, value, sizes: Iterable[int]) -> np.ndarray:
+def finite_vector(owner: str, name: str, value: object, sizes: Iterable[int]) -> np.ndarray:
     """``value`` a 1-D sequence of finite real numbers with one of the lengths ``sizes``, as floats."""
     sizes = tuple(sizes)
     try:
@@ -99,7 +101,7 @@ def finite_vector(owner: str, name: str, value, sizes: Iterable[int]) -> np.ndar
     return arr
 
 
-def fabric(owner: str, A, dim: int, tol: float = FABRIC_TOL) -> np.ndarray:
+def fabric(owner: str, A: ArrayLike, dim: int, tol: float = FABRIC_TOL) -> np.ndarray:
     """``A`` (d, d) or (n, d, d) a fabric tensor at every point: finite, symmetric, tr A = 1, PSD.
 
     The fabric is the second moment of the grain orientation, A = <p ⊗ p>
@@ -137,14 +139,14 @@ def fabric(owner: str, A, dim: int, tol: float = FABRIC_TOL) -> np.ndarray:
     return arr
 
 
-def positive_fields(obj, names: Iterable[str]) -> None:
+def positive_fields(obj: object, names: Iterable[str]) -> None:
     """Check that each named attribute of the dataclass ``obj`` is positive and finite."""
     owner = type(obj).__name__
     for name in names:
         positive(owner, name, getattr(obj, name))
 
 
-def instance_of(owner: str, name: str, value, cls: type, hint: str = "") -> None:
+def instance_of(owner: str, name: str, value: object, cls: type, hint: str = "") -> None:
     """Raise ValueError unless ``value`` is an instance of ``cls``; ``hint`` suggests a valid value."""
     if not isinstance(value, cls):
         suggestion = f" ({hint})" if hint else ""
