@@ -13,8 +13,9 @@ from __future__ import annotations
 import itertools
 import warnings
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import ufl
@@ -31,6 +32,10 @@ from .linear_failure import (
     reason_name,
     workspace_grown,
 )
+
+if TYPE_CHECKING:
+    from ..stress import StressLaw
+    from .periodic import PeriodicConstraint
 
 __all__ = [
     "SolveError",
@@ -141,7 +146,7 @@ def rigid_body_modes(X: np.ndarray, component: np.ndarray) -> np.ndarray:
     return modes
 
 
-def _velocity_dofs(W) -> tuple[np.ndarray, int, np.ndarray]:
+def _velocity_dofs(W: fem.FunctionSpace) -> tuple[np.ndarray, int, np.ndarray]:
     """The owned velocity dofs of a mixed space (global, sorted, node-blocked), d, and their modes.
 
     PCFIELDSPLIT needs sorted split ISs; the mixed dofmap numbers a node's d
@@ -171,14 +176,22 @@ def _velocity_dofs(W) -> tuple[np.ndarray, int, np.ndarray]:
     return nodes.ravel() + im.local_range[0] * bs_w, bs, modes
 
 
-def _pressure_dofs(W) -> np.ndarray:
+def _pressure_dofs(W: fem.FunctionSpace) -> np.ndarray:
     _, pmap = C.collapse(W.sub(1))
     pmap = np.asarray(pmap, dtype=np.int64)
     im, bs_w = W.dofmap.index_map, W.dofmap.index_map_bs
     return np.sort(pmap[pmap < im.size_local * bs_w]) + im.local_range[0] * bs_w
 
 
-def iterative_setup(W, F: ufl.Form, w: fem.Function, delta, p_min, law, dx) -> IterativeSetup:
+def iterative_setup(
+    W: fem.FunctionSpace,
+    F: ufl.Form,
+    w: fem.Function,
+    delta: fem.Constant,
+    p_min: fem.Constant,
+    law: StressLaw,
+    dx: ufl.Measure,
+) -> IterativeSetup:
     """The block preconditioner of the iterative solver for a velocity-pressure problem.
 
     The preconditioning matrix is
@@ -216,7 +229,7 @@ def iterative_setup(W, F: ufl.Form, w: fem.Function, delta, p_min, law, dx) -> I
     return IterativeSetup(P, {"u": u_dofs, "p": _pressure_dofs(W)}, bs, modes, dict(ITERATIVE_OPTIONS))
 
 
-def parse_petsc_options(words) -> dict[str, str]:
+def parse_petsc_options(words: Iterable[object]) -> dict[str, str]:
     """PETSc options from command-line words ``key=value`` (or ``key`` for a flag).
 
     For a script's repeatable ``--petsc-option`` argument, passed on as
@@ -233,7 +246,7 @@ def parse_petsc_options(words) -> dict[str, str]:
     return out
 
 
-def _near_nullspace(modes: np.ndarray, comm) -> PETSc.NullSpace:
+def _near_nullspace(modes: np.ndarray, comm: MPI.Comm) -> PETSc.NullSpace:
     """An orthonormal PETSc near null space from the columns of ``modes`` (owned rows)."""
     vecs: list[PETSc.Vec] = []
     for col in modes.T:
@@ -268,11 +281,11 @@ class SolveError(RuntimeError):
         self.residual = residual
 
 
-def _weak_callback(owner, name: str):
+def _weak_callback(owner: object, name: str) -> Callable[..., Any]:
     """A PETSc callback calling ``owner.name`` through a weak reference to ``owner``."""
     ref = weakref.ref(owner)
 
-    def call(*args):
+    def call(*args: Any) -> Any:
         obj = ref()
         if obj is None:
             raise RuntimeError(f"NonlinearSolver.{name}: the solver was garbage-collected")
@@ -316,9 +329,9 @@ class NonlinearSolver:
         prefix: str | None = None,
         options: Mapping[str, object] | None = None,
         fieldsplit: Mapping[str, np.ndarray] | None = None,
-        constraint=None,
+        constraint: PeriodicConstraint | None = None,
         iterative: IterativeSetup | None = None,
-    ):
+    ) -> None:
         if iterative is not None:
             P = iterative.P if P is None else P
             fieldsplit = iterative.fieldsplit
@@ -380,7 +393,7 @@ class NonlinearSolver:
         self._workspace_warned = False
         snes.setMonitor(_weak_callback(self, "_monitor"))
 
-    def _monitor(self, snes, it, norm) -> None:
+    def _monitor(self, snes: PETSc.SNES, it: int, norm: float) -> None:
         self.history.append(float(norm))
 
     def _update_u(self, x: PETSc.Vec) -> None:
@@ -388,31 +401,35 @@ class NonlinearSolver:
         x.copy(C.petsc_vec(self.u))
         self.u.x.scatter_forward()
 
-    def _residual(self, snes, x, b) -> None:
+    def _residual(self, snes: PETSc.SNES, x: PETSc.Vec, b: PETSc.Vec) -> None:
         self._update_u(x)
         C.assemble_vector(b, self._F)
         C.apply_lifting(b, [self._J], [self.bcs], x0=[x], alpha=-1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         C.set_bc(b, self.bcs, x, -1.0)
 
-    def _jacobian(self, snes, x, A, P) -> None:
+    def _jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
         C.assemble_matrix(A, self._J, self.bcs)
         if self.Pmat is not None:
             C.assemble_matrix(self.Pmat, self._P, self.bcs)
 
-    def _residual_reduced(self, snes, x_red, b_red) -> None:
+    def _residual_reduced(self, snes: PETSc.SNES, x_red: PETSc.Vec, b_red: PETSc.Vec) -> None:
+        assert self.constraint is not None  # the reduced callbacks are set only with a constraint
         self.constraint.prolong(x_red, self.x)
         self._residual(snes, self.x, self.b)
         self.constraint.P.multTranspose(self.b, b_red)
 
-    def _jacobian_reduced(self, snes, x_red, A, P) -> None:
+    def _jacobian_reduced(self, snes: PETSc.SNES, x_red: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
+        assert self.constraint is not None  # the reduced callbacks are set only with a constraint
         C.assemble_matrix(self.A, self._J, self.bcs)
         self.A.ptap(self.constraint.P, result=self.A_red)
         if self.Pmat is not None:
             C.assemble_matrix(self.Pmat, self._P, self.bcs)
             self.Pmat.ptap(self.constraint.P, result=self.Pmat_red)
 
-    def _split_is(self, fieldsplit, iterative, comm) -> list[tuple[str, PETSc.IS]]:
+    def _split_is(
+        self, fieldsplit: Mapping[str, np.ndarray], iterative: IterativeSetup | None, comm: MPI.Comm
+    ) -> list[tuple[str, PETSc.IS]]:
         """The split ISs (reduced numbering under a constraint); the velocity IS blocked, with its modes.
 
         PCFIELDSPLIT queries each split IS for "nearnullspace" and attaches it to
