@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import dataclasses
 import weakref
-from collections.abc import Hashable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple, get_args
 
 import numpy as np
@@ -170,14 +170,14 @@ def velocity_pressure(flow: FlowProblem) -> tuple[fem.Function, fem.Function]:
     return out[0], out[1]
 
 
-def _cached(flow, key, make):
+def _cached(flow: FlowProblem, key: Hashable, make: Callable[[], Any]) -> Any:
     cache = _FORMS.setdefault(flow, {})
     if key not in cache:
         cache[key] = make()
     return cache[key]
 
 
-def _integral(flow, key, make) -> float:
+def _integral(flow: FlowProblem, key: Hashable, make: Callable[..., ufl.Form]) -> float:
     comm = flow.domain.comm
     form = _cached(flow, key, lambda: C.form(make()))
     return comm.allreduce(float(fem.assemble_scalar(form)), op=MPI.SUM)
@@ -189,7 +189,7 @@ def periodic_sides(flow: FlowProblem) -> tuple[str, ...]:
     return tuple(getattr(constraint, "sides", ())) if constraint is not None else ()
 
 
-def _wall(flow, name: str, method: WallMethod) -> None:
+def _wall(flow: FlowProblem, name: str, method: WallMethod) -> None:
     """Refuse an unknown method, a boundary the mesh lacks, or a periodic side."""
     check_choice("wall load", "method", method, WallMethod)
     flow.domain.tag(name)  # a clear error if the boundary does not exist
@@ -200,7 +200,7 @@ def _wall(flow, name: str, method: WallMethod) -> None:
         )
 
 
-def _centre(flow, centre) -> np.ndarray:
+def _centre(flow: FlowProblem, centre: Sequence[float] | None) -> np.ndarray:
     d = flow.domain.dim
     c = np.zeros(d) if centre is None else np.asarray(centre, dtype=float)
     if c.shape != (d,) or not np.all(np.isfinite(c)):
@@ -211,7 +211,7 @@ def _centre(flow, centre) -> np.ndarray:
 class _Reaction:
     """The residual vector of ``flow.F`` and the walls' rigid-motion test vectors (see the module doc)."""
 
-    def __init__(self, flow):
+    def __init__(self, flow: FlowProblem) -> None:
         # a weak reference: this object is a value of _FORMS, whose key is the flow
         self._flow = weakref.ref(flow)
         self.form = C.form(flow.F)
@@ -223,11 +223,13 @@ class _Reaction:
         self._wall_dofs: dict[str | tuple[str, str], list] = {}
 
     @property
-    def flow(self):
+    def flow(self) -> FlowProblem:
         """The problem (alive: the caller holds it)."""
-        return self._flow()
+        flow = self._flow()
+        assert flow is not None  # the caller holds the problem
+        return flow
 
-    def own_loads(self, name: str):
+    def own_loads(self, name: str) -> Any:
         """The compiled load terms of ``flow.F`` on boundary ``name`` (Traction, NormalStress), or None."""
         if name not in self._own_loads:
             tag = self.flow.domain.tag(name)
@@ -319,8 +321,10 @@ class _Reaction:
                         moment[row] += eps * (R[dofs[j][0]] * r[j][:, m]).sum()
         sides = self.side_dofs(name)
         if sides is not None:
+            constraint = self.flow.constraint
+            assert constraint is not None  # side dofs exist only with a periodic constraint
             tau = np.zeros(3)
-            tau[:d] = self.flow.constraint.translation
+            tau[:d] = constraint.translation
             for row, k in enumerate(ks):
                 e_k_cross_tau = np.cross(np.eye(3)[k], tau)
                 for j, (slave, master) in enumerate(sides):
@@ -342,7 +346,7 @@ class _LastStepInertia:
     restores them after. A steady problem is left alone.
     """
 
-    def __init__(self, flow):
+    def __init__(self, flow: FlowProblem) -> None:
         self.flow = flow
         self.saved = None
 
@@ -370,7 +374,7 @@ class _LastStepInertia:
         return False
 
 
-def _reaction(flow) -> _Reaction:
+def _reaction(flow: FlowProblem) -> _Reaction:
     return _cached(flow, "reaction", lambda: _Reaction(flow))
 
 
@@ -445,7 +449,9 @@ def average(flow: FlowProblem, expr: Any, key: Hashable | None = None) -> float:
     return _integral(flow, ("mean", key or str(expr)), lambda: expr * dx) / volume
 
 
-def _owned_extremes(flow, key, make_expr, degree: int = 0) -> tuple[float, float]:
+def _owned_extremes(
+    flow: FlowProblem, key: Hashable, make_expr: Callable[[], Any], degree: int = 0
+) -> tuple[float, float]:
     """(min, max) over the owned DG nodes of a sampled expression."""
     msh = flow.domain.mesh
     f, expr = _cached(
@@ -461,7 +467,7 @@ def _owned_extremes(flow, key, make_expr, degree: int = 0) -> tuple[float, float
     return lo, hi
 
 
-def _sampler(expr, msh, degree):
+def _sampler(expr: Any, msh: Any, degree: int) -> tuple[fem.Function, Any]:
     V = C.functionspace(msh, C.element("DG", msh, degree, tuple(expr.ufl_shape)))
     return fem.Function(V), C.expression(expr, C.interpolation_points(V), msh)
 
