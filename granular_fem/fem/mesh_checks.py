@@ -36,6 +36,7 @@ The checks, in order (each error names the cells or nodes, at most ten):
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -108,7 +109,7 @@ class MeshArrays:
     numbering: Literal["gmsh", "file"]
 
 
-def _listed(ids, numbering: str, what: str = "element") -> str:
+def _listed(ids: Iterable[int], numbering: str, what: str = "element") -> str:
     """'[3, 7] (gmsh element tags)': the first ids, with what numbers they are."""
     ids = [int(i) for i in ids]
     more = f" and {len(ids) - _SHOWN} more" if len(ids) > _SHOWN else ""
@@ -205,7 +206,7 @@ def _check_jacobians(mesh: MeshArrays, x: np.ndarray, n_vertices: int) -> None:
             )
 
 
-def _facet_keys(mesh: MeshArrays, n_vertices: int):
+def _facet_keys(mesh: MeshArrays, n_vertices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(keys (n * f, v) sorted vertex rows, cell index, local facet) of every cell facet."""
     local = np.array(_KINDS[mesh.kind][3])
     n, f = len(mesh.cells), len(local)
@@ -246,7 +247,16 @@ def _check_neighbours_and_facets(mesh: MeshArrays, x: np.ndarray, n_vertices: in
         )
 
 
-def _check_folds(mesh, x, n_vertices, keys, cell, local, of_cells, per_key) -> None:
+def _check_folds(
+    mesh: MeshArrays,
+    x: np.ndarray,
+    n_vertices: int,
+    keys: np.ndarray,
+    cell: np.ndarray,
+    local: np.ndarray,
+    of_cells: np.ndarray,
+    per_key: np.ndarray,
+) -> None:
     """Two simplices on the same side of their shared facet: the mesh folds over itself."""
     shared = np.flatnonzero(per_key[of_cells] == 2)
     order = shared[np.argsort(of_cells[shared], kind="stable")]
@@ -254,7 +264,7 @@ def _check_folds(mesh, x, n_vertices, keys, cell, local, of_cells, per_key) -> N
 
     # the side of the opposite vertex (local vertex i is opposite local facet i) of the facet,
     # with the facet's vertices in one order (sorted rows) for both cells
-    def side(rows):
+    def side(rows: np.ndarray) -> np.ndarray:
         facet = x[keys[rows]]  # (m, d, d)
         opposite = x[mesh.cells[cell[rows], local[rows]]]
         return np.sign(
@@ -337,7 +347,7 @@ def gmsh_mesh_arrays(
     order = np.argsort(node_tags)
     node_tags, x = node_tags[order], np.asarray(coords).reshape(-1, 3)[order]
 
-    def rows(tags, what):
+    def rows(tags: np.ndarray, what: str) -> np.ndarray:
         index = np.minimum(np.searchsorted(node_tags, tags), len(node_tags) - 1)
         missing = np.unique(tags[node_tags[index] != tags])
         if len(missing):

@@ -174,13 +174,13 @@ def available(comm: Any = None) -> str | None:
     return comm.bcast(reason, root=0)
 
 
-def _require(comm) -> None:
+def _require(comm: Any) -> None:
     reason = available(comm)
     if reason is not None:
         raise QuicklookUnavailable(f"quick-look PNGs cannot be rendered: {reason}")
 
 
-def _render(comm, path, arrays: dict, meta: dict) -> pathlib.Path | None:
+def _render(comm: Any, path: str | pathlib.Path, arrays: dict, meta: dict) -> pathlib.Path | None:
     """Rank 0 writes the job and renders it in a child process; the outcome is shared by every rank."""
     import json
     import tempfile
@@ -206,7 +206,7 @@ def _render(comm, path, arrays: dict, meta: dict) -> pathlib.Path | None:
     return path if comm.rank == 0 else None
 
 
-def _scalar(expr, component: int | tuple[int, int] | None):
+def _scalar(expr: Any, component: int | tuple[int, int] | None) -> Any:
     shape = tuple(expr.ufl_shape)
     if shape == ():
         return expr
@@ -217,13 +217,13 @@ def _scalar(expr, component: int | tuple[int, int] | None):
     return expr[component]
 
 
-def _bound(expr, mesh):
+def _bound(expr: Any, mesh: Any) -> Any:
     """The expression tied to the mesh (a constant UFL expression has no domain to compile on)."""
     x = ufl.SpatialCoordinate(mesh)[0]
     return expr * (1.0 + x - x)  # (UFL folds 0 * x to a domain-less zero, not x - x)
 
 
-def _gathered_piece(expr, mesh):
+def _gathered_piece(expr: Any, mesh: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """The linear samples of a scalar expression on the owned cells, gathered on rank 0.
 
     Returns (topology, cell types, points, values) on rank 0, None elsewhere.
@@ -257,7 +257,7 @@ def _gathered_piece(expr, mesh):
     )
 
 
-def _mesh_of(expr, mesh):
+def _mesh_of(expr: Any, mesh: Any) -> Any:
     if mesh is not None:
         return mesh
     if isinstance(expr, fem.Function):
@@ -311,7 +311,7 @@ def render_field(
     return _render(mesh.comm, path, arrays, meta)
 
 
-def _fabric_glyphs(A, mesh, max_glyphs: int):
+def _fabric_glyphs(A: Any, mesh: Any, max_glyphs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Cell midpoints, principal directions and eigenvalue differences (rank 0; None elsewhere)."""
     d = mesh.geometry.dim
     V0 = C.functionspace(mesh, C.element("DG", mesh, 0, (d, d)))
@@ -372,6 +372,7 @@ def render_fabric(
     arrays, meta = {}, {}
     if piece is not None:
         topology, types, points, values = piece
+        assert glyphs is not None  # rank 0 holds both the piece and the glyphs
         x, direction, spread = glyphs
         top = float(spread.max(initial=0.0))
         segments = np.zeros((0, 3))
