@@ -123,7 +123,7 @@ class BoundaryData:
         holder.x.scatter_forward()
 
 
-def _component_space(W, comps):
+def _component_space(W: Any, comps: tuple[int, ...] | None) -> tuple[Any, Any] | None:
     """(sub-space, collapsed space) for velocity components ``comps`` of the mixed space."""
     Vu = W.sub(0)
     if comps is None:
@@ -168,7 +168,9 @@ def build_boundary_data(domain: Domain, W: Any, conditions: Sequence[Condition],
                     values[f"{bc.boundary}[{k}]"] = sub.velocity_values[bc.boundary]
                     components[f"{bc.boundary}[{k}]"] = (k,)
                 continue
-            sub, Vc = _component_space(W, comps)
+            space = _component_space(W, comps)
+            assert space is not None  # one component or all: several were split above
+            sub, Vc = space
             dofs = fem.locate_dofs_topological((sub, Vc), fdim, facets)
             holder = fem.Function(Vc)
             if callable(bc.value) and comps is None:
@@ -224,7 +226,9 @@ def build_boundary_data(domain: Domain, W: Any, conditions: Sequence[Condition],
     return BoundaryData(dirichlet, traction, values, components, loads, d)
 
 
-def _component_value(value, k, comps, d):
+def _component_value(
+    value: Sequence[float] | Callable, k: int, comps: tuple[int, ...], d: int
+) -> Sequence[float] | Callable:
     """Component k of a Velocity value: the full vector (d entries) or one entry per listed component."""
     if callable(value):
         return value  # the full vector; the single-component branch picks component k

@@ -22,8 +22,8 @@ solve started (where it would fail late, or worse, "converge"):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from dolfinx import mesh as dmesh
@@ -87,11 +87,11 @@ def check_problem(
         )
 
 
-def _owner(bc) -> str:
+def _owner(bc: object) -> str:
     return f"{type(bc).__name__} on {getattr(bc, 'boundary', '?')!r}"
 
 
-def _check_condition(bc, d: int) -> None:
+def _check_condition(bc: object, d: int) -> None:
     """One condition well formed: its component indices in range, its values finite, of the right length."""
     if not isinstance(bc, (Velocity, Traction, NormalStress, FreeSlip)):
         raise TypeError(
@@ -125,7 +125,7 @@ def _components(bc: Velocity, d: int) -> tuple[int, ...] | None:
     return comps
 
 
-def _prescribed(bc, d: int) -> dict[int, object]:
+def _prescribed(bc: Velocity | FreeSlip, d: int) -> dict[int, object]:
     """Velocity component -> the value a Velocity or FreeSlip condition gives it (a float or the callable)."""
     if isinstance(bc, FreeSlip):
         return {int(bc.axis): 0.0}
@@ -139,7 +139,7 @@ def _prescribed(bc, d: int) -> dict[int, object]:
     return {k: float(v) for k, v in zip(comps, val, strict=True)}
 
 
-def _check_conflicts(conditions, d: int) -> None:
+def _check_conflicts(conditions: Iterable[object], d: int) -> None:
     """No velocity component prescribed twice, with different values, on one boundary."""
     seen: dict[tuple[str, int], tuple[object, object]] = {}
     for bc in conditions:
@@ -160,7 +160,7 @@ def _check_conflicts(conditions, d: int) -> None:
                 seen[key] = (value, bc)
 
 
-def _check_periodic(domain, periodic) -> None:
+def _check_periodic(domain: Domain, periodic: tuple[str, str, Sequence[float]]) -> None:
     try:
         slave, master, shift = periodic
     except (TypeError, ValueError):
@@ -213,7 +213,7 @@ def has_pressure_datum(
     return comm.allreduce(untagged, op=MPI.SUM) > 0
 
 
-def _normal_has(msh, facets: np.ndarray, components: list[int]) -> bool:
+def _normal_has(msh: Any, facets: np.ndarray, components: list[int]) -> bool:
     """Whether the facet normal has a part along ``components`` on one of ``facets`` (this rank's)."""
     if len(facets) == 0:
         return False

@@ -35,11 +35,11 @@ if TYPE_CHECKING:
 __all__ = ["PeriodicConstraint"]
 
 
-def _subspaces(W):
+def _subspaces(W: Any) -> list[tuple[Any, tuple[Any, np.ndarray]]]:
     """(sub-space, collapsed space) for every scalar component of a (mixed) space."""
     out = []
 
-    def walk(V):
+    def walk(V: Any) -> None:
         n = V.num_sub_spaces
         if n == 0:
             out.append(V)
@@ -130,7 +130,7 @@ class PeriodicConstraint:
         table = np.concatenate(comm.allgather(np.column_stack([master_keys, constrained[masters]])))
         scale = 1.0 / tol
 
-        def key(rows):
+        def key(rows: np.ndarray) -> list[tuple[int, ...]]:
             return [tuple(r) for r in np.round(rows * np.array([1.0, scale, scale, scale])).astype(np.int64)]
 
         lookup = {k: i for i, k in enumerate(key(table[:, :4]))}

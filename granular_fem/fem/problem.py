@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 import ufl
@@ -210,16 +210,18 @@ class FlowProblem:
         """The states that :meth:`set_initial` sets equal to w (none in a steady problem)."""
         return ()
 
-    def _fabric_rate_velocity(self, v):
+    def _fabric_rate_velocity(self, v: Any) -> Any:
         """The velocity whose gradient drives the fabric (v itself in a steady problem)."""
         return v
 
-    def _extra_terms(self, v, w_test) -> dict[str, ufl.Form]:
+    def _extra_terms(self, v: Any, w_test: Any) -> dict[str, ufl.Form]:
         """Residual terms besides stress, incompressibility, body force and traction."""
         return {}
 
     # -- the residual and the solver -------------------------------------------
-    def _residual_terms(self, v, p, w_test, q, body_force) -> dict[str, ufl.Form]:
+    def _residual_terms(
+        self, v: Any, p: Any, w_test: Any, q: Any, body_force: Sequence[float] | None
+    ) -> dict[str, ufl.Form]:
         """F = inertia + stress_work + incompressibility + convection - body force - traction."""
         extra = dict(self._extra_terms(v, w_test))
         terms = {"inertia": extra.pop("inertia")} if "inertia" in extra else {}
@@ -355,7 +357,7 @@ class FlowProblem:
     def boundary_traction(self, name: str) -> np.ndarray:
         """Mean traction T n over boundary ``name`` (Pa), from the stress field."""
 
-        def make():
+        def make() -> tuple:
             t = ufl.dot(self.stress, ufl.FacetNormal(self.domain.mesh))
             return (self.domain.ds(name), *(t[i] for i in range(self.domain.dim)))
 
@@ -381,7 +383,9 @@ class FlowProblem:
         )
 
 
-def _material(kind: str, law, shape: GrainShape | None, fabric: FabricModel | None) -> Material:
+def _material(
+    kind: str, law: StressLaw | Material, shape: GrainShape | None, fabric: FabricModel | None
+) -> Material:
     """The problem's material from a Material, or from a stress law with a shape or a fabric model."""
     if isinstance(law, Material):
         if shape is not None or fabric is not None:

@@ -136,12 +136,12 @@ class TransientFlow(FlowProblem):
         """The BDF history w_n, w_{n-1}: an initial state is also the state before it."""
         return (self.w_n, self.w_nm1)
 
-    def _fabric_rate_velocity(self, v):
+    def _fabric_rate_velocity(self, v: Any) -> Any:
         """The midpoint velocity (v + v_n)/2: its gradient advances A over the step."""
         v_n, _ = ufl.split(self.w_n)
         return 0.5 * (v + v_n)
 
-    def _extra_terms(self, v, w_test) -> dict:
+    def _extra_terms(self, v: Any, w_test: Any) -> dict[str, ufl.Form]:
         """The BDF inertia, and the convection ρ (grad v) v if the stepping asks for it."""
         v_n, _ = ufl.split(self.w_n)
         v_nm1, _ = ufl.split(self.w_nm1)
