@@ -6,6 +6,7 @@ rank when one rank raises calls :func:`abort_on_error` once.
 """
 
 import sys as _sys
+from types import TracebackType
 
 from mpi4py import MPI  # first: the PyPI wheel loads libmpi through mpi4py.MPI
 
@@ -82,7 +83,7 @@ def abort_on_error(comm: MPI.Comm | None = None) -> None:
     if comm.size == 1 or _sys.excepthook is not _sys.__excepthook__:
         return
 
-    def hook(exc_type, exc, tb) -> None:
+    def hook(exc_type: type[BaseException], exc: BaseException, tb: TracebackType | None) -> None:
         import time
 
         # the one-line cause first: a launcher may drop the tail of a killed rank's output

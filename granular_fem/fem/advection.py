@@ -279,7 +279,7 @@ class FabricAdvection:
         self.update_velocity()
 
     # -- set-up --------------------------------------------------------------
-    def _inflow_expression(self, inflow):
+    def _inflow_expression(self, inflow: Any) -> Any:
         d, msh = self.dim, self.fabric.mesh
         if inflow is None:
             inflow = np.eye(d) / d
@@ -409,7 +409,9 @@ class FabricAdvection:
             sol[k] = x.array
         return sol, its
 
-    def _advance(self, A: np.ndarray, nodes: np.ndarray, dt: float, t: float | None):
+    def _advance(
+        self, A: np.ndarray, nodes: np.ndarray, dt: float, t: float | None
+    ) -> tuple[np.ndarray, int]:
         """The time scheme on the independent components: (new components (m, n_own), KSP its)."""
         tt = (lambda s: None) if self.time is None else (lambda s: t + s * dt)
         if self.scheme == "bdf1":
@@ -539,7 +541,7 @@ class FabricAdvection:
                 obj.destroy()
 
 
-def _check_facet_ghosts(msh) -> None:
+def _check_facet_ghosts(msh: Any) -> None:
     """Refuse a parallel mesh without ghost cells: interior-facet integrals would miss facets."""
     comm = msh.comm
     if comm.size == 1:

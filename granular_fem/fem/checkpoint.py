@@ -148,17 +148,17 @@ class Manifest:
 # -- the state of a flow, by cell -------------------------------------------------------------
 
 
-def _functions(flow) -> dict[str, fem.Function]:
+def _functions(flow: TransientFlow) -> dict[str, fem.Function]:
     """The functions a restart restores, by name (the mixed state with its BDF history, fabric, wall data)."""
     out = {"w": flow.w, "w_n": flow.w_n, "w_nm1": flow.w_nm1}
-    if flow.has_fabric:
+    if flow.fabric is not None:  # a problem with fabric (flow.has_fabric)
         out["fabric"] = flow.fabric.A
     for name, holder in flow.boundary.velocity_values.items():
         out[f"bc:{name}"] = holder
     return out
 
 
-def _scalars(flow) -> dict:
+def _scalars(flow: TransientFlow) -> dict:
     out = {
         "dt_prev": flow._dt_prev,
         "min_roughness": flow._diag.min_roughness,
@@ -182,12 +182,12 @@ def _width(f: fem.Function) -> int:
     return int(dofmap.dof_layout.num_dofs * dofmap.bs)
 
 
-def _num_cells(msh) -> tuple[int, int]:
+def _num_cells(msh: Any) -> tuple[int, int]:
     im = msh.topology.index_map(msh.topology.dim)
     return im.size_local, im.size_local + im.num_ghosts
 
 
-def _input_cells(msh) -> np.ndarray:
+def _input_cells(msh: Any) -> np.ndarray:
     """The input index of every local cell (owned, then ghosts), checked to exist."""
     n_own, _ = _num_cells(msh)
     index = C.original_cell_index(msh)
@@ -229,7 +229,7 @@ def mesh_fingerprint(msh: Any) -> MeshFingerprint:
 # -- collective error handling ----------------------------------------------------------------
 
 
-def _agree(comm, error: BaseException | None) -> None:
+def _agree(comm: Any, error: BaseException | None) -> None:
     """Raise the first rank's error on every rank (so no rank is left waiting in a collective call)."""
     messages = comm.allgather(None if error is None else (type(error).__name__, str(error)))
     failed = [(r, m) for r, m in enumerate(messages) if m is not None]

@@ -94,7 +94,7 @@ class Domain:
         return measure if name is None else measure(self.tag(name))
 
 
-def _tag_planes(msh, planes: dict[str, tuple[int, float]]) -> Domain:
+def _tag_planes(msh: Any, planes: dict[str, tuple[int, float]]) -> Domain:
     """Tag the boundary facets that lie on the planes x[axis] = value."""
     fdim = msh.topology.dim - 1
     names, indices, values = {}, [], []
@@ -206,7 +206,7 @@ def from_gmsh_model(model: Any, comm: MPI.Comm, gdim: int, rank: int = 0) -> Dom
     return Domain(msh, facet_tags, names)
 
 
-def _gmsh_start(gmsh) -> bool:
+def _gmsh_start(gmsh: Any) -> bool:
     """Make sure a gmsh session is running; True if this call started it (then finalize it).
 
     gmsh >= 4.9 tells (``gmsh.isInitialized``); Debian 12's gmsh 4.8 cannot, so

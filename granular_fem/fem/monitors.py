@@ -267,5 +267,5 @@ def rate_independent_notice(law: StressLaw, dim: int) -> str:
     )
 
 
-def _comm_sum(comm, value):
+def _comm_sum(comm: Any, value: int) -> int:
     return comm.allreduce(value, op=MPI.SUM)

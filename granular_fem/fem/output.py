@@ -241,7 +241,7 @@ class XDMFSeries:
                 self._link_step(h5, t, k)
         os.replace(tmp, self.index_path)
 
-    def _link_step(self, h5, t: float, k: int) -> None:
+    def _link_step(self, h5: Any, t: float, k: int) -> None:
         import h5py
 
         for field in self._fields:
@@ -504,7 +504,7 @@ class ProgressLine:
         self._last_line = self._t0
         self._rates: list[float] = []  # simulated seconds per wall second, recent steps
 
-    def _print(self, flow, text: str) -> None:
+    def _print(self, flow: TransientFlow, text: str) -> None:
         if self.quiet or flow.domain.comm.rank != 0:
             return
         print(text, file=self.stream or sys.stdout, flush=True)

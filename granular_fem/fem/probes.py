@@ -26,6 +26,8 @@ from . import fields
 if TYPE_CHECKING:
     from .output import XDMFSeries
     from .problem import FlowProblem
+    from .stepping import StepInfo
+    from .transient import TransientFlow
 
 __all__ = [
     "Probe",
@@ -160,7 +162,7 @@ def recorder(
         write_every: write the fields every this many steps.
     """
 
-    def after_step(flow, info) -> None:
+    def after_step(flow: TransientFlow, info: StepInfo) -> None:
         for probe in probes:
             probe.record(flow)
         if writer is not None and flow.step_count % write_every == 0:

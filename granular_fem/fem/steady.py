@@ -56,6 +56,7 @@ from .solver import SolveError
 if TYPE_CHECKING:
     from ..material import Material
     from ..stress import StressLaw
+    from .boundary import Condition
     from .domain import Domain
 
 __all__ = ["PseudoTime", "SolverOptions", "SteadyFlow", "SteadyResult"]
@@ -116,7 +117,7 @@ class SteadyFlow(FlowProblem):
             self.solver.snes.setForceIteration(True)
         self._default_pressure(conditions)
 
-    def _default_pressure(self, conditions) -> None:
+    def _default_pressure(self, conditions: Sequence[Condition]) -> None:
         """Start from the largest confining stress of the conditions, if any.
 
         At p = 0 the law has no stiffness (τ ∝ p), so Newton's first Jacobian
