@@ -51,8 +51,14 @@ dolfinx and gmsh when called.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from ..fem import SteadyFlow
+    from ..stress import StressLaw
 
 __all__ = [
     "R_I",
@@ -85,7 +91,7 @@ MESH_SIZES = (0.12, 0.085, 0.06, 0.0425)
 """Mesh sizes of the convergence study (ratio sqrt(2))."""
 
 
-def make_law():
+def make_law() -> StressLaw:
     """The cell's isotropic δ-regularised power-law μ(I) law."""
     from ..friction import PowerLawFriction
     from ..stress import StressLaw
@@ -102,7 +108,9 @@ class AnnularCouette:
         panels: Gauss-Legendre panels (8 points each) across the gap.
     """
 
-    def __init__(self, law, R_i, R_o, U, P, panels=1000):
+    def __init__(
+        self, law: StressLaw, R_i: float, R_o: float, U: float, P: float, panels: int = 1000
+    ) -> None:
         from scipy.interpolate import CubicHermiteSpline
         from scipy.optimize import brentq
 
@@ -114,7 +122,7 @@ class AnnularCouette:
         r_q = (0.5 * (a + b) + 0.5 * (b - a) * xg).ravel()
         w_q = (0.5 * (b - a) * wg).ravel()
 
-        def omega_inner(tau_i):  # ω(R_i) for the wall shear stress tau_i = |T_rθ(R_i)|
+        def omega_inner(tau_i: float) -> float:  # ω(R_i) for the wall shear stress tau_i = |T_rθ(R_i)|
             return float(np.sum(self.rate(tau_i * (R_i / r_q) ** 2 / P) / r_q * w_q))
 
         # τ/p < sup μ: the power law is unbounded, so a bracket of 10 suffices
@@ -126,12 +134,12 @@ class AnnularCouette:
         omega = np.concatenate([np.cumsum(panel[::-1])[::-1], [0.0]])
         self._omega = CubicHermiteSpline(edges, omega, -self.rate(self.x(edges)) / edges)
 
-    def ratio(self, s):
+    def ratio(self, s: np.ndarray) -> np.ndarray:
         """τ_rθ/p = μ(I) s/γ̇ for the shear rate s = r ω' (the law in this flow)."""
         gamma_dot = np.sqrt(s * s + 2.0 * self.law.delta**2)
         return self.law.friction.mu(self.k_I * gamma_dot) * s / gamma_dot
 
-    def rate(self, x):
+    def rate(self, x: ArrayLike) -> np.ndarray:
         """The shear rate s >= 0 with ratio(s) = x (bisection in log s, vectorised)."""
         x = np.asarray(x, dtype=float)
         lo = np.full(x.shape, math.log(self.law.delta * 1e-14))
@@ -142,23 +150,25 @@ class AnnularCouette:
             hi, lo = np.where(above, mid, hi), np.where(above, lo, mid)
         return np.exp(0.5 * (lo + hi))
 
-    def x(self, r):
+    def x(self, r: ArrayLike) -> np.ndarray:
         """|T_rθ|/p at radius r."""
         return self.tau_i * (self.R_i / np.asarray(r)) ** 2 / self.P
 
-    def v(self, r):
+    def v(self, r: ArrayLike) -> np.ndarray:
         """v_θ(r)."""
         r = np.asarray(r, dtype=float)
         return r * self._omega(r)
 
-    def velocity(self, x):
+    def velocity(self, x: np.ndarray) -> np.ndarray:
         """The Cartesian velocity at points x, shape (d, n) (r clipped to the gap)."""
         r = np.hypot(x[0], x[1])
         vt = self.v(np.clip(r, self.R_i, self.R_o))
         return np.vstack([-vt * x[1] / r, vt * x[0] / r])
 
 
-def annulus_flow(reference: AnnularCouette, h: float, degree: int = 2, order: int = 2, comm=None):
+def annulus_flow(
+    reference: AnnularCouette, h: float, degree: int = 2, order: int = 2, comm: Any = None
+) -> SteadyFlow:
     """The steady FE problem of the cell on the gmsh annulus of size h, started from half the reference.
 
     The inner wall carries U e_θ, the outer wall the confining stress P and the
@@ -185,10 +195,10 @@ def annulus_flow(reference: AnnularCouette, h: float, degree: int = 2, order: in
     domain = annulus(comm, R_i=R_I, R_o=R_O, h=h, order=order)
     tau_i = reference.tau_i
 
-    def inner_wall(x):
+    def inner_wall(x: np.ndarray) -> np.ndarray:
         return np.vstack([-U * x[1] / R_I, U * x[0] / R_I])
 
-    def outer_shear(x):  # T_rθ(R_o) e_θ, the torque that holds the outer wall at rest
+    def outer_shear(x: Any) -> Any:  # T_rθ(R_o) e_θ, the torque that holds the outer wall at rest
         r2 = x[0] ** 2 + x[1] ** 2
         return -tau_i * R_I**2 / r2 * ufl.as_vector([-x[1], x[0]]) / ufl.sqrt(r2)
 

@@ -17,8 +17,13 @@ dolfinx when called.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from ..fem import SteadyFlow, SteadyResult
 
 __all__ = [
     "THETA",
@@ -42,7 +47,7 @@ I_THETA = I_0 * (math.tan(THETA) - MU_S) / (MU_2 - math.tan(THETA))
 """The uniform inertial number of the layer, I_θ = I_0 (tan θ - μ_s)/(μ_2 - tan θ)."""
 
 
-def u_exact(y):
+def u_exact(y: ArrayLike) -> np.ndarray:
     """The analytic downslope velocity u(y) (module docstring), for y in [0, h]."""
     # depth clipped at 0: interpolation points of the top facet may lie 1e-16 above y = H
     # (dolfinx 0.9's mesh coordinates), where (h - y)^1.5 would be NaN
@@ -55,9 +60,9 @@ def bagnold_flow(
     degree: int = 2,
     delta: float = 1e-4,
     initial_velocity: bool = True,
-    comm=None,
-    **options,
-):
+    comm: Any = None,
+    **options: Any,
+) -> SteadyFlow:
     """The steady FE problem of Bagnold flow on the strip [0, 0.25] x [0, h], initial state set.
 
     Args:
@@ -84,11 +89,11 @@ def bagnold_flow(
     law = StressLaw.isotropic(JopFriction(MU_S, MU_2, I_0), d_g=D_G, rho_s=1.0, delta=delta)
     pg = G * math.cos(THETA)
 
-    def t_right(x):
+    def t_right(x: Any) -> Any:
         p = pg * (H - x[1])
         return ufl.as_vector([-p, math.tan(THETA) * p])
 
-    def t_left(x):
+    def t_left(x: Any) -> Any:
         p = pg * (H - x[1])
         return ufl.as_vector([p, -math.tan(THETA) * p])
 
@@ -107,7 +112,9 @@ def bagnold_flow(
     return problem
 
 
-def solve_bagnold(ny: int, comm=None, delta: float = 1e-4, initial_velocity: bool = True):
+def solve_bagnold(
+    ny: int, comm: Any = None, delta: float = 1e-4, initial_velocity: bool = True
+) -> tuple[float, float, SteadyResult]:
     """Solve :func:`bagnold_flow` (P2/P1) and compare with the analytic profile.
 
     Returns:

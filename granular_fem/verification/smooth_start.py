@@ -26,7 +26,8 @@ import numpy as np
 from ..parameters import THESIS_ETA, THESIS_PHI_LIBRARY
 
 if TYPE_CHECKING:
-    from ..fem.stepping import Scheme
+    from ..fem.stepping import Scheme, StepInfo
+    from ..fem.transient import TransientFlow
 
 __all__ = ["smooth_start", "states_at"]
 
@@ -35,9 +36,9 @@ def smooth_start(
     scheme: Scheme,
     dt: float,
     t_end: float,
-    relaxed_from=None,
+    relaxed_from: TransientFlow | None = None,
     callback: Callable | None = None,
-):
+) -> TransientFlow:
     """Run the smooth start (module docstring) with BDF ``scheme`` and step dt to t_end.
 
     Args:
@@ -77,7 +78,8 @@ def smooth_start(
     if relaxed_from is not None:  # same mesh and spaces, so the same DOF layout
         for dst in (flow.w, flow.w_n, flow.w_nm1):
             dst.x.array[:] = relaxed_from.w.x.array
-        assert flow.fabric is not None  # r_g = 0.5 is not a sphere: the flow has a fabric
+        # r_g = 0.5 is not a sphere: both flows have a fabric
+        assert flow.fabric is not None and relaxed_from.fabric is not None
         flow.fabric.set(relaxed_from.fabric.values())
         flow.t = relaxed_from.t
     flow.run(callback=callback)
@@ -93,7 +95,8 @@ def states_at(scheme: Scheme, dt: float, t_end: float, times: Iterable[float]) -
     times = tuple(times)
     out = {}
 
-    def record(flow, info):
+    def record(flow: TransientFlow, info: StepInfo) -> None:
+        assert flow.fabric is not None  # the smooth start's grains are not spheres
         for t in times:
             if abs(flow.t - t) < 1e-9:
                 out[t] = (flow.velocity().x.array.copy(), flow.fabric.values())

@@ -248,7 +248,7 @@ def fabric_rhs_components(
     return dA11, dA22, dA12
 
 
-def _pressure(law: StressLaw, S22, nDd, p_wall: float, p0):
+def _pressure(law: StressLaw, S22: np.ndarray, nDd: np.ndarray, p_wall: float, p0: np.ndarray) -> np.ndarray:
     """The pressure with p (1 - μ(I(p)) S22) = P_wall: closed form for constant μ, else Newton from p0.
 
     At most 30 iterations and no error when they do not converge: an unstable run is
@@ -412,7 +412,7 @@ def largest_stable_step(
     dt = cfg.t_end / 4.0 if dt_start is None else float(dt_start)
     runs = 0
 
-    def stable(dt):
+    def stable(dt: float) -> bool:
         nonlocal runs
         runs += 1
         if runs > max_runs:
@@ -482,7 +482,7 @@ def step_for_accuracy(
     """
     from dataclasses import replace
 
-    def ok(dt):
+    def ok(dt: float) -> tuple[bool, FDResult]:
         r = run_thesis_fd(replace(cfg, dt=dt))
         return r.stable and wall_stress_error(r, t_ref, T12_ref, t_min) <= target, r
 
