@@ -468,7 +468,7 @@ def run_obstacle_channel(
     state = {"A": flow.fabric.values()}
     n_own = flow.fabric.num_owned
 
-    def record(f: TransientFlow, info) -> None:
+    def record(f: TransientFlow, info: StepInfo | None) -> None:
         for probe in probes.values():
             probe.record(f)
         if info is None:

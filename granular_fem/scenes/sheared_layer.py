@@ -88,7 +88,7 @@ def build_sheared_layer(
     top = (g * H, 0.0) if d == 2 else (g * H, 0.0, 0.0)
     bottom = (0.0,) * d
 
-    def exact(x):
+    def exact(x: np.ndarray) -> np.ndarray:
         v = np.zeros((d, x.shape[1]))
         v[0] = g * x[1]
         return v
