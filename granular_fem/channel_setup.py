@@ -14,7 +14,7 @@ Mesh-free (NumPy only).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -108,7 +108,7 @@ def thesis_channel_law(
     r_g: float,
     nu_weight: NuWeight = "unit",
     friction: FrictionLaw | None = None,
-    **kw,
+    **kw: Any,
 ) -> tuple[StressLaw, GrainShape]:
     """Stress law and grain shape of the thesis's channel runs (chapter 3) for a shape ratio.
 

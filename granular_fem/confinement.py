@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from .stress import NonDissipativeWarning, StressLaw, deviatoric_stress, inertia
 __all__ = ["quiet_replace", "unit_friction_law", "confining_pressure"]
 
 
-def quiet_replace(law: StressLaw, **changes) -> StressLaw:
+def quiet_replace(law: StressLaw, **changes: Any) -> StressLaw:
     """``dataclasses.replace(law, **changes)`` without the non-dissipation warning.
 
     For laws derived from one the caller already built (and so already warned

@@ -77,7 +77,7 @@ class _Stepper:
 
     def __init__(
         self, L3: np.ndarray, d: int, h: float, lam: float, psi: float, method: str, substeps: int, n: int
-    ):
+    ) -> None:
         self.L3, self.d, self.h, self.lam, self.psi = L3, d, h, lam, psi
         self.method, self.substeps = method, substeps
         self.uniform = L3.shape[0] == 1

@@ -84,7 +84,7 @@ class _Explicit:
     An Euler-type update is then ``y(1 - t) + P``.
     """
 
-    def __init__(self, d: int, nb: int):
+    def __init__(self, d: int, nb: int) -> None:
         self.d = d
         m = len(SYM_COMPONENTS[d])
         self.m = m

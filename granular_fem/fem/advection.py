@@ -198,7 +198,7 @@ class FabricAdvection:
         quadrature_degree: int | None = None,
         prefix: str | None = None,
         petsc_options: Mapping[str, object] | None = None,
-    ):
+    ) -> None:
         check_choice("FabricAdvection", "scheme", scheme, AdvectionScheme)
         check_choice("FabricAdvection", "psd", psd, PsdPolicy)
         if not (np.isfinite(trace_tol) and trace_tol > 0):

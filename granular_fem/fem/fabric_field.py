@@ -31,7 +31,7 @@ class FabricField:
         degree: 0 (DG0, one value per cell) or 1 (DG1).
     """
 
-    def __init__(self, mesh: Any, degree: int = 1):
+    def __init__(self, mesh: Any, degree: int = 1) -> None:
         if degree not in (0, 1):
             raise ValueError(f"FabricField: degree = {degree!r}; the fabric is stored in DG0 or DG1")
         self.mesh = mesh

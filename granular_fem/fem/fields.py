@@ -348,10 +348,10 @@ class _LastStepInertia:
 
     def __init__(self, flow: FlowProblem) -> None:
         self.flow = flow
-        self.saved = None
+        self.saved: tuple[np.ndarray, list[float], float] | None = None
 
-    def __enter__(self):
-        f = self.flow
+    def __enter__(self) -> _LastStepInertia:
+        f: Any = self.flow  # duck-typed: a transient problem's BDF data (w_n, w_nm1, a, dt)
         if not (hasattr(f, "w_n") and hasattr(f, "a")):
             return self
         self.saved = (f.w_n.x.array.copy(), [float(c.value) for c in f.a], float(f.dt.value))
@@ -363,9 +363,9 @@ class _LastStepInertia:
             f.dt.value = dt_prev
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> Literal[False]:
         if self.saved is not None:
-            f = self.flow
+            f: Any = self.flow  # a transient problem (__enter__ saved its BDF data)
             w_n, a, dt = self.saved
             f.w_n.x.array[:] = w_n
             for c, value in zip(f.a, a, strict=True):

@@ -132,7 +132,7 @@ class NodalDiagnostics:
     shear-rate magnitude), so both use the one definition of the law.
     """
 
-    def __init__(self, flow: TransientFlow, v: Any, p: Any, A: Any | None):
+    def __init__(self, flow: TransientFlow, v: Any, p: Any, A: Any | None) -> None:
         msh = flow.domain.mesh
         d = flow.domain.dim
         deg = flow.fabric.degree if flow.fabric is not None else 0

@@ -134,7 +134,9 @@ class XDMFSeries:
             started if there is none).
     """
 
-    def __init__(self, path: str | pathlib.Path, mesh: Any, fields: dict, append_from: float | None = None):
+    def __init__(
+        self, path: str | pathlib.Path, mesh: Any, fields: dict, append_from: float | None = None
+    ) -> None:
         self.path = pathlib.Path(path)
         self.mesh = mesh
         self.data_dir = self.path.with_name(self.path.stem + "_data")
@@ -494,7 +496,7 @@ class ProgressLine:
         stream: TextIO | None = None,
         max_silence: float = 15.0,
         window: int = 10,
-    ):
+    ) -> None:
         self.t_end, self.rate, self.every = t_end, strain_rate, max(1, int(every))
         self.quiet, self.verbose = quiet, verbose
         self.stream = stream

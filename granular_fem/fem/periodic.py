@@ -76,7 +76,7 @@ class PeriodicConstraint:
         translation: Sequence[float],
         bcs: Sequence[Any] = (),
         tol: float = 1e-8,
-    ):
+    ) -> None:
         comm = domain.comm
         msh = domain.mesh
         self.sides, self.translation = (slave, master), tuple(float(v) for v in translation)

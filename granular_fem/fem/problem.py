@@ -152,7 +152,7 @@ class FlowProblem:
         density: float | None = None,
         options: SolverOptions | None = None,
         periodic: tuple[str, str, Sequence[float]] | None = None,
-    ):
+    ) -> None:
         options = options or SolverOptions()
         material = _material(self.kind, law, shape, fabric)
         law = material.law

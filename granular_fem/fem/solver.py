@@ -274,7 +274,9 @@ class SolveError(RuntimeError):
         residual: the last residual norm.
     """
 
-    def __init__(self, message: str, reason: int = 0, iterations: int = 0, residual: float = float("nan")):
+    def __init__(
+        self, message: str, reason: int = 0, iterations: int = 0, residual: float = float("nan")
+    ) -> None:
         super().__init__(message)
         self.reason = reason
         self.iterations = iterations

@@ -108,7 +108,7 @@ class SteadyFlow(FlowProblem):
         *,
         pseudo_time: PseudoTime | None = None,
         **kwargs: Any,
-    ):
+    ) -> None:
         super().__init__(domain, law, conditions, **kwargs)
         self.pseudo_time = pseudo_time or PseudoTime()
         if self.has_fabric:

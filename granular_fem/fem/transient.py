@@ -87,7 +87,7 @@ class TransientFlow(FlowProblem):
         *,
         inflow_fabric: Any = None,
         **kwargs: Any,
-    ):
+    ) -> None:
         if stepping.advect_fabric and kwargs.get("periodic") is not None:
             raise ValueError(monitors.PERIODIC_ADVECTION)
         self.stepping = stepping
