@@ -16,6 +16,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from .scenes.calibration_box import CalibrationBoxResult
+    from .scenes.obstacle_channel import ObstacleChannel
 
 __all__ = [
     "channel_figure",
@@ -209,7 +210,7 @@ def plot_calibration(result: CalibrationBoxResult, out_dir: str | pathlib.Path) 
 
 
 def fabric_figure(
-    X: np.ndarray, A: np.ndarray, cfg: Any, path: str | pathlib.Path, title: str = ""
+    X: np.ndarray, A: np.ndarray, cfg: ObstacleChannel, path: str | pathlib.Path, title: str = ""
 ) -> pathlib.Path:
     """A map of the fabric round the towed cylinder: anisotropy λ₁ - λ₂ (colour), principal direction (bars).
 

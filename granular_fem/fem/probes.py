@@ -153,7 +153,7 @@ def velocity_of(flow: FlowProblem) -> Any:
 
 def recorder(
     probes: Sequence[Probe], writer: XDMFSeries | None = None, write_every: int = 1
-) -> Callable[[Any, Any], None]:
+) -> Callable[[TransientFlow, StepInfo], None]:
     """The callback of ``TransientFlow.run`` that records every probe (and writes output every n steps).
 
     Args:

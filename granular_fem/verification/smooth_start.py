@@ -37,7 +37,7 @@ def smooth_start(
     dt: float,
     t_end: float,
     relaxed_from: TransientFlow | None = None,
-    callback: Callable | None = None,
+    callback: Callable[[TransientFlow, StepInfo], None] | None = None,
 ) -> TransientFlow:
     """Run the smooth start (module docstring) with BDF ``scheme`` and step dt to t_end.
 
