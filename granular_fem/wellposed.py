@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from .friction import FrictionLaw, bisect_log, illposedness_coefficient
 from .kinematics import regularised_norm, simple_shear_gradient, strain_rate
 from .stress import StressLaw, deviatoric_stress
 from .validate import positive
+
+if TYPE_CHECKING:
+    from .n1_stress import N1StressLaw
 
 __all__ = [
     "barker_coefficient",
@@ -337,14 +340,21 @@ def _tangent_basis(K: np.ndarray) -> np.ndarray:
     return np.stack([t1, t2], axis=1)
 
 
-def _growth_moduli(law: StressLaw, L, A, p: float, K: np.ndarray):
+def _tau(law: StressLaw | N1StressLaw, L, A, p):
+    """τ of a StressLaw, or of a law with its own ``deviatoric_stress(L, A, p)`` (granular_fem.n1_stress)."""
+    if isinstance(law, StressLaw):
+        return deviatoric_stress(law, L, A, p)
+    return law.deviatoric_stress(L, A, p)
+
+
+def _growth_moduli(law: StressLaw | N1StressLaw, L, A, p: float, K: np.ndarray):
     """Smallest Re eig G for each k in K (unscaled), and the pressure denominators 1 - k·τ_p k."""
     T = _tangent_basis(K)  # (n, d-1, d)
     X = T[:, :, :, None] * K[:, None, None, :]  # v̂ ⊗ k, (n, d-1, d, d)
     h = _FD * max(float(np.linalg.norm(L)), law.delta)
-    M = (deviatoric_stress(law, L + h * X, A, p) - deviatoric_stress(law, L - h * X, A, p)) / (2.0 * h)
+    M = (_tau(law, L + h * X, A, p) - _tau(law, L - h * X, A, p)) / (2.0 * h)
     hp = _FD * p
-    tau_p = (deviatoric_stress(law, L, A, p + hp) - deviatoric_stress(law, L, A, p - hp)) / (2.0 * hp)
+    tau_p = (_tau(law, L, A, p + hp) - _tau(law, L, A, p - hp)) / (2.0 * hp)
     Mk = np.einsum("nbij,nj->nbi", M, K)
     kMk = np.einsum("nbi,ni->nb", Mk, K)
     tpk = np.einsum("ij,nj->ni", tau_p, K)
@@ -358,14 +368,14 @@ def _growth_moduli(law: StressLaw, L, A, p: float, K: np.ndarray):
 
 
 def short_wave_stability(
-    law: StressLaw, L, A, p: float, n_directions: int = 720, tol: float = 1e-7
+    law: StressLaw | N1StressLaw, L, A, p: float, n_directions: int = 720, tol: float = 1e-7
 ) -> ShortWaveStability:
     """Hadamard stability of a homogeneous state (L, A, p) at fixed fabric, over all wave directions.
 
     See the module docstring (point 3) for the linearisation; G is built from
     central differences of :func:`~granular_fem.stress.deviatoric_stress`, so it
-    applies to any StressLaw, in 2-D and 3-D. In 2-D the worst direction of the
-    coarse scan is refined on a finer grid.
+    applies to any StressLaw (and :class:`~granular_fem.n1_stress.N1StressLaw`), in 2-D and 3-D. In 2-D
+    the worst direction of the coarse scan is refined on a finer grid.
 
     Args:
         law: the stress law.
@@ -395,7 +405,7 @@ def short_wave_stability(
         K2 = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
         eig2, denom2 = _growth_moduli(law, L, A, p, K2)
         K, eig, denom = np.concatenate([K, K2]), np.concatenate([eig, eig2]), np.concatenate([denom, denom2])
-    tau = deviatoric_stress(law, L, A, p)
+    tau = _tau(law, L, A, p)
     eta_eff = float(np.linalg.norm(tau)) / (2.0 * float(regularised_norm(strain_rate(L), law.delta)))
     if eta_eff <= 0.0:
         raise ValueError("short_wave_stability: the stress vanishes at this state (mu = 0 or phi = 0)")
