@@ -50,6 +50,7 @@ from granular_fem.calibration import (  # noqa: E402
     fit_relaxation,
     load_dem_csv,
 )
+from granular_fem.calibration.n1_laws import compare_n1_laws, default_law, law_totals  # noqa: E402
 from granular_fem.fabric import fabric_rhs, steady_fabric  # noqa: E402
 from granular_fem.plots import save_figure  # noqa: E402
 from granular_fem.scenes import calibration_box as cb  # noqa: E402
@@ -945,6 +946,98 @@ def _fabric_verdict(rows) -> str:
     return "\n".join(lines)
 
 
+# ----------------------------------------------------------------------------- laws with N1
+
+N1_LABELS = {"thesis": "thesis (ν = 0)", "nu": "ν A^dev", "work_free": "work-free", "potential": "potential"}
+
+
+def n1_laws_markdown(cal: dict) -> str:
+    """Section 7: the thesis, ν, work-free and potential laws fitted per shape, their criteria and default."""
+    yes = {True: "yes", False: "no", None: "–"}
+    table = [
+        "| μ_p | r_g | law | fitted | φ | η | ν | cost (2.34) | C_σ | χ²/dof | AIC | BIC | N1 in 2σ | "
+        "admissible | monotone (states) | well-posed (states) | well-posed (reachable) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    totals_rows = [
+        "| μ_p | law | fitted | Σ C_σ | k | n | AIC | BIC | ΔAIC vs thesis | N1 in 2σ | admissible | "
+        "well-posed (states) | reachable |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    verdicts = []
+    for mu_p in sorted({k[0] for k in cal}):
+        friction, shapes, _, _ = cal[(mu_p, False)]
+        results = compare_n1_laws([s for sf in shapes.values() for s in sf.states], friction)
+        for r_g in sorted({r for fits in results.values() for r in fits}):
+            for (name, constraint), fits in results.items():
+                f, law = fits[r_g], f"| {mu_p:g} | {r_g:.3f} | {N1_LABELS[name]} | {constraint} |"
+                if f is None:  # no well-posed fit: said in the totals
+                    continue
+                ok, total = f.reachable if f.reachable is not None else (0, 0)
+                table.append(
+                    f"{law} {f.phi:.3f} | {f.eta:+.3f} | {f.nu:+.3f} | {f.cost:.4f} | {f.objective:.1f} | "
+                    f"{f.reduced_chi2:.1f} | {f.aic:.1f} | {f.bic:.1f} | {f.n1_within}/{len(f.states)} | "
+                    f"{yes[f.admissible]} | {yes[f.monotone_states]} | {yes[f.well_posed_states]} | "
+                    f"{yes[f.well_posed_reachable]} ({ok}/{total}) |"
+                )
+        totals = law_totals(results)
+        thesis = totals[("thesis", "admissible")]
+        for (name, constraint), t in totals.items():
+            if not t.complete:
+                missing = sum(f is None for f in results[(name, constraint)].values())
+                totals_rows.append(
+                    f"| {mu_p:g} | {N1_LABELS[name]} | {constraint} |"
+                    + " – |" * 8
+                    + f" no well-posed fit for {missing} of {len(results[(name, constraint)])} shapes | – |"
+                )
+                continue
+            totals_rows.append(
+                f"| {mu_p:g} | {N1_LABELS[name]} | {constraint} | {t.objective:.1f} | {t.k} | {t.n_data} | "
+                f"{t.aic:.1f} | {t.bic:.1f} | {t.aic - thesis.aic:+.1f} | {t.n1_within}/{t.n_states} | "
+                f"{yes[t.admissible]} | {yes[t.well_posed_states and t.complete]} | "
+                f"{t.reachable[0]}/{t.reachable[1]} |"
+            )
+        best = default_law(totals)
+        chosen = totals[best]
+        ranked = [
+            f"{N1_LABELS[t.variant[0]]} ({t.variant[1]}): Σ C_σ {thesis.objective:.0f} → "
+            f"{t.objective:.0f} for {t.k - thesis.k} more parameters (ΔAIC {t.aic - thesis.aic:+.0f}, "
+            f"N1 in 2σ at {t.n1_within} of {t.n_states} states, "
+            + ("well-posed at every calibration state" if t.well_posed_states else "ill-posed at some")
+            + ")"
+            for t in totals.values()
+            if t.variant[0] != "thesis" and t.complete
+        ]
+        if best == ("thesis", "admissible"):
+            head = (
+                f"**μ_p = {mu_p:g}: the default stays the thesis law**: no admissible N1 law that is "
+                "well-posed at every calibration state beats it by AIC"
+                + (
+                    ""
+                    if thesis.well_posed_states
+                    else " (the thesis law itself is ill-posed at some of them)"
+                )
+                + ". "
+            )
+        else:
+            head = (
+                f"**μ_p = {mu_p:g}: default {N1_LABELS[best[0]]} ({best[1]})**, AIC {chosen.aic:.0f} "
+                f"against the thesis law's {thesis.aic:.0f}; well-posed along the reachable fabrics in "
+                f"{chosen.reachable[0]} of {chosen.reachable[1]} checks (the thesis law: "
+                f"{thesis.reachable[0]} of {thesis.reachable[1]}). "
+            )
+        verdicts.append(head + "What ν buys: " + "; ".join(ranked) + ".")
+    return (
+        _filled(
+            "calibration_n1_laws.md",
+            n1_table="\n".join(table),
+            n1_totals="\n".join(totals_rows),
+            n1_verdict="\n\n".join(verdicts),
+        )
+        + "\n"
+    )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--print", action="store_true", help="print the page, write nothing")
@@ -975,6 +1068,8 @@ def main(argv=None) -> int:
         markdown(res, figs)
         + ("\n" + transient_markdown(tr, tr_fig) if tr else "")
         + ("\n" + reversal_markdown(rv, rv_fig) if rv else "")
+        + "\n"
+        + n1_laws_markdown(res["cal_ok"])
     )
     if args.print:
         print(text)

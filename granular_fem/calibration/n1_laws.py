@@ -453,13 +453,13 @@ class LawTotal:
 
     @property
     def aic(self) -> float:
-        """Σ C_σ + 2 Σ k."""
-        return information_criteria(self.objective, self.k, self.n_data)[0]
+        """Σ C_σ + 2 Σ k (NaN unless complete: totals over fewer shapes do not compare)."""
+        return information_criteria(self.objective, self.k, self.n_data)[0] if self.complete else math.nan
 
     @property
     def bic(self) -> float:
-        """Σ C_σ + Σ k ln(Σ n)."""
-        return information_criteria(self.objective, self.k, self.n_data)[1]
+        """Σ C_σ + Σ k ln(Σ n) (NaN unless complete)."""
+        return information_criteria(self.objective, self.k, self.n_data)[1] if self.complete else math.nan
 
 
 def law_totals(results: dict[Variant, dict[float, N1Fit | None]]) -> dict[Variant, LawTotal]:
