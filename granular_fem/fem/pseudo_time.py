@@ -56,7 +56,7 @@ from mpi4py import MPI
 from .. import _compat as C
 from .solver import SolveError
 
-__all__ = ["PseudoTime", "PseudoTimeResult", "march_to_steady"]
+__all__ = ["PseudoTime", "PseudoTimeResult", "march_to_steady", "transient_twin"]
 
 
 @dataclass(frozen=True)
@@ -126,22 +126,17 @@ def _norm2(x: np.ndarray, comm) -> float:
     return math.sqrt(comm.allreduce(float(x @ x), op=MPI.SUM))
 
 
-def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
-    """March ``steady`` (a SteadyFlow with fabric) to steady state in pseudo-time; update it in place.
+def transient_twin(steady, advect: bool, inflow_fabric: np.ndarray | None = None):
+    """The BDF1 transient twin of ``steady`` (a SteadyFlow with fabric), started from its v, p and A.
 
-    The transient twin of ``steady`` (same mesh, material, conditions, body
-    force, density, options; BDF1, implicit coupling) starts from the steady
-    problem's current v, p and A; the final state is copied back.
-
-    Raises:
-        SolveError: a step failed after its halvings, or the steady-state test
-            did not pass within ``settings.max_steps``.
+    Same mesh, material, conditions, body force, density and options (the
+    options prefix gets ``pseudo_time_``); implicit momentum-fabric coupling;
+    ``advect``: transport the fabric, with ``inflow_fabric`` entering (None:
+    isotropic). Every step is given its own Δt (``twin.step(dt)``).
     """
-    from .stepping import TimeStepping, TransientError
+    from .stepping import TimeStepping
     from .transient import TransientFlow
 
-    comm = steady.domain.comm
-    advect = (steady.periodic is None) if settings.advect is None else settings.advect
     options = steady.options
     if options.prefix is not None:
         options = dataclasses.replace(options, prefix=options.prefix + "pseudo_time_")
@@ -154,7 +149,7 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
         steady.material,
         steady.conditions,
         stepping,
-        inflow_fabric=settings.inflow_fabric if advect else None,
+        inflow_fabric=inflow_fabric if advect else None,
         body_force=steady.body_force,
         density=steady.density,
         options=options,
@@ -164,9 +159,28 @@ def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
     twin.w.x.scatter_forward()
     for dst in (twin.w_n, twin.w_nm1):
         dst.x.array[:] = twin.w.x.array
-    assert twin.fabric is not None and steady.fabric is not None  # the march is for problems with fabric
+    assert twin.fabric is not None and steady.fabric is not None  # a twin is for problems with fabric
     twin.fabric.set(steady.fabric.values())
+    return twin
 
+
+def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
+    """March ``steady`` (a SteadyFlow with fabric) to steady state in pseudo-time; update it in place.
+
+    The transient twin of ``steady`` (same mesh, material, conditions, body
+    force, density, options; BDF1, implicit coupling) starts from the steady
+    problem's current v, p and A; the final state is copied back.
+
+    Raises:
+        SolveError: a step failed after its halvings, or the steady-state test
+            did not pass within ``settings.max_steps``.
+    """
+    from .stepping import TransientError
+
+    comm = steady.domain.comm
+    advect = (steady.periodic is None) if settings.advect is None else settings.advect
+    twin = transient_twin(steady, advect, settings.inflow_fabric)
+    assert twin.fabric is not None and steady.fabric is not None  # the march is for problems with fabric
     _, vmap = C.collapse(twin.W.sub(0))
     vmap = np.asarray(vmap)
     n_owned = twin.W.dofmap.index_map.size_local * twin.W.dofmap.index_map_bs
