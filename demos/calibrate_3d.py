@@ -15,8 +15,10 @@
 # unconstrained fit is reported beside it), then solve the steady sheared 3-D
 # box (periodic x-faces, confining stress e2·T e2 = -P_wall on the moving top
 # wall) with the fitted law at each DEM state's inertial number, from the 0-D
-# fabric, check that its stress equals the 0-D calibration's, and probe the
-# steady fabric fixed point there (perturbed by 1e-6: does it come back?).
+# fabric (the local fixed point A ← A_ss(L), or the pseudo-time march where that
+# does not settle), check that its stress equals the 0-D calibration's, and probe
+# the steady fabric fixed point there (perturbed by 1e-6: does it come back?) and,
+# where pseudo-time gave the fabric, the coupled transient (its growth rate).
 # With ν = 0 the law has N1 = T11 - T22 = 0 for every fabric (MODEL.md section 7):
 # T11 cannot be fitted, and its deficit is reported.
 # For spheres only φ(1 + 2η/3) is identifiable (isotropic fabric).
@@ -76,6 +78,9 @@ if comm.rank == 0:
     summary = result.summary() | {"wall_time_s": wall, "ranks": comm.size, "quick": quick}
     plot_calibration(result, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    methods = [c.fabric_method for c in result.cases]
+    transient = [c for c in result.cases if c.transient is not None]
+    probes = [c.transient for c in transient if c.transient is not None]
     deficit = max(abs(r["T11_deficit"]) for s in summary["shapes"].values() for r in s["states"])
     print(
         f"{result.source['kind']} data: max |FE - 0-D| = {result.max_stress_difference:.1e} P_wall over "
@@ -83,11 +88,15 @@ if comm.rank == 0:
         + "".join(
             f"; FE FAILED at r_g = {c.r_g:g}, I = {c.I:.3g}" for c in result.cases if c.failure is not None
         )
-        + "; fabric fixed point not converged at "
-        f"{sum(c.fixed_point_converged is False for c in result.cases)} states (their stresses are at "
-        "the 0-D fabric), unstable (probe gain > 1) at "
+        + f"; steady fabric by the local fixed point at {methods.count('local')} states, by pseudo-time "
+        f"at {methods.count('pseudo_time')}, not converged at "
+        f"{sum(c.fixed_point_converged is False for c in result.cases)} (their stresses are at "
+        "the 0-D fabric); fixed point unstable (probe gain > 1) at "
         f"{sum(c.fixed_point_stable is False for c in result.cases)} of "
-        f"{sum(c.fixed_point_stable is not None for c in result.cases)} probed states"
+        f"{sum(c.fixed_point_stable is not None for c in result.cases)} probed states; steady state "
+        f"unstable under the coupled transient at {sum(not t.stable for t in probes)} of {len(probes)} "
+        "probed states"
+        + "".join(f" (r_g = {c.r_g:g}, I = {c.I:.3g}: λ = {c.transient.growth_rate:+.3g})" for c in transient)
         + f"; largest T11 deficit (N1/P the law cannot give) {deficit:.3f}; "
         f"fit {result.fit_time:.2f} s, FE {result.fe_time:.1f} s, total {wall:.1f} s"
     )

@@ -13,10 +13,11 @@ For every shape ratio r_g of a 3-D DEM data set (steady simple shear):
    inertial number is the DEM state's I, from a perturbed shear profile that is
    not the answer and the 0-D steady fabric, by the box's fabric fixed point
    (:mod:`granular_fem.scenes.fabric_fixed_point`);
-3. **probe** that fixed point at the converged state: perturb the fabric by
-   ε = 1e-6 and iterate; the ratio of successive fabric changes is its gain
-   (gain > 1: the homogeneous state is an unstable fixed point of the iteration,
-   reported as such; the state itself is still the solution the box found);
+   falling back to the pseudo-time march where that does not settle;
+3. **probe** the converged state: perturb the fabric by ε = 1e-6 and iterate the
+   fixed point (the ratio of successive changes is its gain: > 1, the iteration
+   is unstable there), and march the coupled transient (the growth rate λ per
+   unit strain: λ > 0, the homogeneous state is physically unstable, reported);
 4. **compare** the FE volume-averaged stress T/P_wall with the calibration's 0-D
    stress (:func:`~granular_fem.calibration.model_stress`) and the FE fabric with
    the 0-D steady fabric: the flow is homogeneous, so they must agree to solver
@@ -62,6 +63,7 @@ from .calibration_fit import (
     inertial_number,
     load_states,
 )
+from .calibration_progress import case_line, fit_line
 from .fabric_fixed_point import (
     BOX_FABRIC_TOL,
     BOX_PETSC_OPTIONS,
@@ -69,8 +71,10 @@ from .fabric_fixed_point import (
     PROBE_RTOL,
     BoxFixedPoint,
     FixedPointProbe,
+    TransientProbe,
     box_fixed_point,
     probe_fabric_fixed_point,
+    probe_transient,
 )
 
 if TYPE_CHECKING:
@@ -100,6 +104,8 @@ __all__ = [
     "solve_box",
     "FixedPointProbe",
     "probe_fabric_fixed_point",
+    "TransientProbe",
+    "probe_transient",
     "BoxFixedPoint",
     "box_fixed_point",
     "run_calibration_box",
@@ -113,6 +119,9 @@ FeStates = Literal["all", "one"]
 
 Constraint = Literal["admissible", "none"]
 """The fit the FE box runs: inside the exact dissipation region, or unconstrained."""
+
+TransientProbing = Literal["fallback", "all", "none"]
+"""Where the transient stability probe runs: where pseudo-time gave the fabric, everywhere, nowhere."""
 
 
 @dataclass(frozen=True)
@@ -141,6 +150,11 @@ class CalibrationBox:
             unconstrained fit. Both fits are reported either way.
         probe_fixed_point: run the fixed-point stability probe after each box.
         probe_iterations: the probe's iteration limit.
+        probe_transient: where to run the transient stability probe
+            (:func:`probe_transient`): ``"fallback"`` (default) where the local
+            fixed point did not settle and the pseudo-time march gave the fabric,
+            ``"all"`` after every converged box with fabric, or ``"none"``.
+        krylov: the transient probe's Krylov dimension (transient steps).
     """
 
     data: str | Path | None = None
@@ -158,10 +172,13 @@ class CalibrationBox:
     constraint: Constraint = "admissible"
     probe_fixed_point: bool = True
     probe_iterations: int = 8
+    probe_transient: TransientProbing = "fallback"
+    krylov: int = 20
 
     def __post_init__(self) -> None:
         check_choice("CalibrationBox", "constraint", self.constraint, Constraint)
         check_choice("CalibrationBox", "fe_states", self.fe_states, FeStates)
+        check_choice("CalibrationBox", "probe_transient", self.probe_transient, TransientProbing)
         # the words of fem.problem.LinearSolver (importing it here would load dolfinx)
         check_choice("CalibrationBox", "linear_solver", self.linear_solver, Literal["direct", "iterative"])
         if self.linear_solver == "iterative" and self.periodic:
@@ -170,6 +187,7 @@ class CalibrationBox:
             )
         positive_fields(self, ("P_wall", "d_g", "alpha"))
         positive_int("CalibrationBox", "n", self.n)
+        positive_int("CalibrationBox", "krylov", self.krylov)
 
     @property
     def data_file(self) -> Path:
@@ -195,10 +213,14 @@ class BoxCase:
         wall_time: seconds for build and solve.
         failure: None, or why the solve failed (recorded and reported, see
             :func:`run_calibration_box`).
-        fixed_point_converged: the box's fabric fixed point from the 0-D fabric met
-            its tolerance (:func:`box_fixed_point`); None without fabric. If not, the
-            stresses are those of the first momentum solve, at the 0-D fabric.
+        fixed_point_converged: the box's steady fabric from the 0-D fabric converged
+            (:func:`box_fixed_point`); None without fabric. If not, the stresses
+            are those of the first momentum solve, at the 0-D fabric.
         fabric_changes: max |ΔA| of each fixed-point iteration.
+        fabric_method: "local" or "pseudo_time" (:class:`BoxFixedPoint`); None without fabric.
+        final_fabric_change: max |ΔA| of the method's last update or step.
+        pseudo_time_steps: steps of the pseudo-time march (0 if not run).
+        fabric_failure: why the pseudo-time march failed, or None.
         fixed_point_gain: the probe's gain of the steady fabric fixed point at the
             converged state (NaN if not probed or no fabric).
         fixed_point_multiplier: the probe's signed multiplier (:class:`FixedPointProbe`).
@@ -206,6 +228,7 @@ class BoxCase:
             None if not probed.
         probe_iterations: fixed-point iterations of the probe.
         probe_deviations: ε, then the fabric change of each probe iteration.
+        transient: the transient probe (:class:`TransientProbe`), or None.
     """
 
     r_g: float
@@ -228,6 +251,11 @@ class BoxCase:
     fixed_point_stable: bool | None = None
     probe_iterations: int = 0
     probe_deviations: list[float] = field(default_factory=list)
+    fabric_method: str | None = None
+    final_fabric_change: float = float("nan")
+    pseudo_time_steps: int = 0
+    fabric_failure: str | None = None
+    transient: TransientProbe | None = None
 
     @classmethod
     def failed(cls, state: DemState, message: str) -> BoxCase:
@@ -257,6 +285,11 @@ class BoxCase:
             "fixed_point_stable": self.fixed_point_stable,
             "probe_iterations": self.probe_iterations,
             "probe_deviations": self.probe_deviations,
+            "fabric_method": self.fabric_method,
+            "final_fabric_change": self.final_fabric_change,
+            "pseudo_time_steps": self.pseudo_time_steps,
+            "fabric_failure": self.fabric_failure,
+            "transient_probe": None if self.transient is None else vars(self.transient),
         }
 
 
@@ -476,45 +509,19 @@ def solve_box(
     )
     if fixed is not None:
         case.fixed_point_converged, case.fabric_changes = fixed.converged, fixed.changes
+        case.fabric_method, case.final_fabric_change = fixed.method, fixed.final_change
+        case.pseudo_time_steps, case.fabric_failure = fixed.pseudo_time_steps, fixed.failure
     if problem.fabric is not None and config.probe_fixed_point:
         probe = probe_fabric_fixed_point(problem, config.probe_iterations)
         case.fixed_point_gain, case.fixed_point_stable = probe.gain, probe.stable
         case.fixed_point_multiplier = probe.multiplier
         case.probe_iterations, case.probe_deviations = probe.iterations, probe.deviations
+    where = {"all": True, "fallback": case.fabric_method == "pseudo_time", "none": False}
+    if where[config.probe_transient] and case.fixed_point_converged:
+        case.transient = probe_transient(problem, abs(gamma_w), config.krylov)
     case.wall_time = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     problem.solver.destroy()
     return case
-
-
-def _fit_line(r_g: float, s: ShapeFit) -> str:
-    """The progress line of one shape's fit."""
-    line = (
-        f"r_g = {r_g:<5g} φ = {s.law.phi:.4f} ± {s.stderr[0]:.4f}  η = {s.law.eta:+.4f} ± {s.stderr[1]:.4f}"
-    )
-    line += f"  cost = {s.fit.cost:.2e}" + ("" if s.identifiable else "  (spheres: φ(1 + 2η/3), η = 0)")
-    free = s.unconstrained
-    if s.identifiable and free is not None and free is not s.fit:
-        line += f"  [unconstrained: η = {free.eta:+.4f}, cost = {free.cost:.2e}]"
-    return line
-
-
-def _case_line(case: BoxCase) -> str:
-    """The progress line of one FE box."""
-    fab = "" if case.fabric_difference is None else f", fabric {case.fabric_difference:.1e}"
-    fp = ""
-    if case.fixed_point_converged is False:
-        fp = f"; fabric fixed point NOT CONVERGED (changes {case.fabric_changes[0]:.1e} -> "
-        fp += f"{case.fabric_changes[-1]:.1e}; stresses at the 0-D fabric)"
-    if case.fixed_point_stable is not None:
-        fp += (
-            f"; fixed point {'stable' if case.fixed_point_stable else 'UNSTABLE'} "
-            f"(gain {case.fixed_point_gain:.3g}, multiplier {case.fixed_point_multiplier:+.3g}, "
-            f"{case.probe_iterations} probe iterations)"
-        )
-    return (
-        f"FE r_g = {case.r_g:<5g} I = {case.I:<6g} max|T_fe - T_0d| = {case.stress_difference:.1e}{fab} "
-        f"(Newton {case.newton_iterations}, {case.dofs} dofs, {case.wall_time:.1f} s){fp}"
-    )
 
 
 def run_calibration_box(
@@ -546,7 +553,7 @@ def run_calibration_box(
         f"({'fitted to the spheres' if fitted else 'given'}); fit {result.fit_time:.2f} s"
     )
     for r_g, s in shapes.items():
-        say(_fit_line(r_g, s))
+        say(fit_line(r_g, s))
     xdmf_r_g = max(shapes) if xdmf_r_g is None else xdmf_r_g
     t1 = time.perf_counter()
     for r_g, s in shapes.items():
@@ -570,6 +577,6 @@ def run_calibration_box(
                 )
                 break
             result.cases.append(case)
-            say(_case_line(case))
+            say(case_line(case))
     result.fe_time = time.perf_counter() - t1
     return result

@@ -13,12 +13,24 @@ homogeneous state at the 0-D fabric, instead of raising. The probe
 (:func:`probe_fabric_fixed_point`) then measures the gain of the fixed point at
 the converged state (docs/validation.md, "The calibration box's fabric fixed
 point").
+
+Where the cheap local fixed point does not settle (it is unstable at most
+elongated states, gain > 1), the box falls back to the pseudo-time march of
+``SolverOptions(fabric_solver="pseudo_time")``
+(:func:`~granular_fem.fem.pseudo_time.march_to_steady`: the coupled transient
+marched to steady state) from the homogeneous flow at the 0-D fabric. Whether
+that steady state is stable is a question for the coupled dynamics, not for the
+fixed point (whose gain G relates to the transient's Jacobian J = ∂F/∂A (1 - G)
+only when the fabric relaxes at one scalar rate): :func:`probe_transient`
+perturbs the fabric by ε and marches the transient at a fixed strain step, and
+its growth rate per unit strain says whether the homogeneous state is stable
+(λ < 0) or a real instability of the coupled problem (λ > 0).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -30,10 +42,14 @@ __all__ = [
     "BOX_FABRIC_TOL",
     "PROBE_EPSILON",
     "PROBE_RTOL",
+    "PROBE_STRAIN_STEP",
+    "FabricMethod",
     "BoxFixedPoint",
     "box_fixed_point",
     "FixedPointProbe",
     "probe_fabric_fixed_point",
+    "TransientProbe",
+    "probe_transient",
 ]
 
 BOX_PETSC_OPTIONS = {"snes_force_iteration": True, "snes_atol": 1e-12}
@@ -51,56 +67,90 @@ PROBE_EPSILON = 1e-6
 PROBE_RTOL = 1e-4
 """The probe stops once the fabric change is below PROBE_RTOL · PROBE_EPSILON (it came back)."""
 
+PROBE_STRAIN_STEP = 0.5
+"""The strain step Δσ = Δt |γ̇_w| of the transient probe (:func:`probe_transient`)."""
+
+FabricMethod = Literal["local", "pseudo_time"]
+"""How the box's steady fabric was found: the local fixed point, or the pseudo-time march."""
+
 
 @dataclass(frozen=True)
 class BoxFixedPoint:
-    """The box's steady fabric fixed point (:func:`box_fixed_point`).
+    """The box's steady fabric (:func:`box_fixed_point`).
 
     Attributes:
-        converged: max |ΔA| ≤ :data:`BOX_FABRIC_TOL` was reached.
-        iterations: fabric updates made.
-        changes: max |ΔA| of each update.
+        converged: the local fixed point met max |ΔA| ≤ :data:`BOX_FABRIC_TOL`, or
+            the pseudo-time march passed its steady-state test.
+        iterations: fabric updates of the local fixed point.
+        changes: max |ΔA| of each of those updates.
         newton_iterations: Newton iterations of each momentum solve.
+        method: which one gave the fabric (``"pseudo_time"`` only where the local
+            fixed point did not settle).
+        final_change: max |ΔA| of the last fabric update (local) or of the last
+            pseudo-time step.
+        pseudo_time_steps: steps of the march (0 if not run).
+        failure: why the march failed, or None.
     """
 
     converged: bool
     iterations: int
     changes: list[float]
     newton_iterations: list[int]
+    method: FabricMethod = "local"
+    final_change: float = float("nan")
+    pseudo_time_steps: int = 0
+    failure: str | None = None
+
+
+def _restore(problem: SteadyFlow, w: np.ndarray, A: np.ndarray) -> None:
+    """Set the problem's (v, p) dof vector and fabric back to saved values."""
+    assert problem.fabric is not None
+    problem.fabric.set(A)
+    problem.w.x.array[:] = w
+    problem.w.x.scatter_forward()
 
 
 def box_fixed_point(problem: SteadyFlow, max_it: int = 25) -> BoxFixedPoint:
-    """The steady fabric fixed point of the box, from the fabric already set (the 0-D one).
+    """The steady fabric of the box, from the fabric already set (the 0-D one).
 
     Momentum solve (at least one Newton step, :data:`BOX_PETSC_OPTIONS`), then
     A ← A_ss(L) and another momentum solve, until max |ΔA| ≤ :data:`BOX_FABRIC_TOL`.
     It stops early when the change has grown three times in a row to 100 times the
     tolerance (the fixed point is unstable there, :func:`probe_fabric_fixed_point`;
-    below that the changes are round-off of the momentum solve), and then restores
-    the state of the first momentum solve (the homogeneous flow at the 0-D fabric),
-    so that the stresses reported are those, flagged as unconverged.
+    below that the changes are round-off of the momentum solve). It then restores
+    the state of the first momentum solve (the homogeneous flow at the 0-D fabric)
+    and marches the coupled transient from there to steady state
+    (:func:`~granular_fem.fem.pseudo_time.march_to_steady`, default
+    :class:`~granular_fem.fem.pseudo_time.PseudoTime`), followed by a steady
+    momentum solve at the marched fabric. If the march fails, the first momentum
+    solve's state is kept and the result is flagged unconverged.
     """
+    from ..fem.pseudo_time import PseudoTime, march_to_steady
+    from ..fem.solver import SolveError
+
     fabric = problem.fabric
     assert fabric is not None  # the box carries a fabric when its law needs one
     newton = [problem.solver.solve()]
     first_w, first_A = problem.w.x.array.copy(), fabric.values()
     changes: list[float] = []
-    converged = False
     for _ in range(max_it):
         change = problem.update_local_fabric()
         newton.append(problem.solver.solve())
         changes.append(change)
         if change <= BOX_FABRIC_TOL:
-            converged = True
-            break
+            return BoxFixedPoint(True, len(changes), changes, newton, "local", change)
         growing = len(changes) >= 4 and all(b > a for a, b in zip(changes[-4:-1], changes[-3:], strict=True))
         if growing and change > 100.0 * BOX_FABRIC_TOL:
             break
-    if not converged:
-        fabric.set(first_A)
-        problem.w.x.array[:] = first_w
-        problem.w.x.scatter_forward()
-    return BoxFixedPoint(converged, len(changes), changes, newton)
+    _restore(problem, first_w, first_A)
+    try:
+        march = march_to_steady(problem, PseudoTime())
+        newton.append(problem.solver.solve())
+    except SolveError as exc:
+        _restore(problem, first_w, first_A)
+        return BoxFixedPoint(False, len(changes), changes, newton, "pseudo_time", failure=str(exc))
+    final = march.fabric_change * march.strain_steps[-1]
+    return BoxFixedPoint(True, len(changes), changes, newton, "pseudo_time", final, march.steps)
 
 
 @dataclass(frozen=True)
@@ -209,3 +259,132 @@ def probe_fabric_fixed_point(problem: SteadyFlow, max_it: int = 8) -> FixedPoint
         gain = float("nan")
     stable = failure is None and (gain < 1.0 or changes[-1] < PROBE_RTOL * PROBE_EPSILON)
     return FixedPointProbe(float(gain), bool(stable), n, changes, float(multiplier), failure)
+
+
+@dataclass(frozen=True)
+class TransientProbe:
+    """The coupled transient linearised at the box's steady state (:func:`probe_transient`).
+
+    Attributes:
+        growth_rate: the largest real part of the Ritz growth rates λ (per unit
+            strain): λ > 0, the steady state is unstable under the coupled dynamics.
+        stable: growth_rate < 0, and no step failed.
+        rates: the Ritz growth rates λ = (1 - 1/μ)/Δσ, rightmost first, as
+            (real, imaginary) pairs (μ: the Ritz values of the step map).
+        residual: ‖(Φ' - μ) y‖ of the rightmost Ritz pair (unit y; the Arnoldi
+            estimate |h_{m+1,m} e_m·y|): how well its μ is converged.
+        steps: transient steps taken (the Krylov dimension, plus the base step).
+        failure: why the probe stopped (a step failed or was halved), or None.
+    """
+
+    growth_rate: float
+    stable: bool
+    rates: list[tuple[float, float]]
+    residual: float
+    steps: int
+    failure: str | None = None
+
+
+def _step_map(problem: SteadyFlow, rate: float):
+    """Φ(x): one BDF1 step of strain :data:`PROBE_STRAIN_STEP` of the transient twin, on scaled state vectors.
+
+    x = (w/s, A) over the owned dofs of the mixed (v, p) space and the owned fabric
+    nodes, s = max |w| at the steady state (v scaled to O(1), like A). Returns
+    (Φ, x_h, destroy): the map, the steady state's vector and the twin's clean-up.
+    """
+    from mpi4py import MPI
+
+    from ..fem.pseudo_time import transient_twin
+
+    twin = transient_twin(problem, advect=False)
+    fabric = twin.fabric
+    assert fabric is not None
+    n_w = twin.W.dofmap.index_map.size_local * twin.W.dofmap.index_map_bs
+    n_A, d = fabric.num_owned, fabric.dim
+    speed = float(np.abs(twin.w.x.array[:n_w]).max(initial=0.0))  # the largest of |v|, p: the wall speed
+    speed = problem.domain.comm.allreduce(speed, op=MPI.MAX) or 1.0
+    dt = PROBE_STRAIN_STEP / rate
+
+    def pack() -> np.ndarray:
+        return np.concatenate([twin.w.x.array[:n_w] / speed, fabric.values()[:n_A].ravel()])
+
+    def phi(x: np.ndarray) -> np.ndarray:
+        for dst in (twin.w, twin.w_n, twin.w_nm1):  # w_nm1 = w_n: the predictor starts from w_n
+            dst.x.array[:n_w] = x[:n_w] * speed
+            dst.x.scatter_forward()
+        A = fabric.values()
+        A[:n_A] = x[n_w:].reshape(n_A, d, d)
+        fabric.set(A)
+        info = twin.step(dt)
+        if info.halvings:
+            raise _ProbeStepError(f"the probe's step of strain {PROBE_STRAIN_STEP} was halved")
+        return pack()
+
+    return phi, pack(), twin.solver.destroy
+
+
+class _ProbeStepError(RuntimeError):
+    """A step of the transient probe failed or was not of the probe's size."""
+
+
+def probe_transient(problem: SteadyFlow, rate: float, krylov: int = 10) -> TransientProbe:
+    """The rightmost growth rates of the coupled transient at the box's steady state (Arnoldi).
+
+    The state x = (v, p, A) of the BDF1 transient twin
+    (:func:`~granular_fem.fem.pseudo_time.transient_twin`; no fabric transport: the
+    box is periodic and homogeneous) near the steady state x_h evolves as
+    δx_{k+1} = Φ' δx_k, Φ the step of strain Δσ = :data:`PROBE_STRAIN_STEP`
+    (Δt = Δσ/``rate``, ``rate`` = |γ̇_w|). Φ' is applied by finite differences,
+    Φ'q ≈ (Φ(x_h + εq) - Φ(x_h))/ε with ε = :data:`PROBE_EPSILON`, in ``krylov``
+    steps of Arnoldi (modified Gram-Schmidt, inner products over all ranks) from
+    the fixed-point probe's fabric perturbation. Each Ritz value μ gives the
+    growth rate λ = (1 - 1/μ)/Δσ of a mode e^{λσ} (BDF1: μ = 1/(1 - λΔσ), exact for
+    a linear mode), so the rates are those of the time-continuous dynamics (up to
+    the spatial discretisation); modes with λΔσ > 2 are damped by BDF1 and not
+    found. Unlike a power iteration, Arnoldi separates a weakly growing mode from
+    the slow decaying ones of the momentum diffusion. The problem is not changed.
+    """
+    from mpi4py import MPI
+
+    from ..fem.stepping import TransientError
+
+    comm = problem.domain.comm
+    assert problem.fabric is not None  # probed only where the box carries a fabric
+
+    def dot(a: np.ndarray, b: np.ndarray) -> float:
+        return comm.allreduce(float(a @ b), op=MPI.SUM)
+
+    phi, x_h, destroy = _step_map(problem, rate)
+    n_w = x_h.size - problem.fabric.num_owned * problem.fabric.dim**2
+    start = np.zeros_like(x_h)
+    start[n_w:] = _perturbation(problem)[: problem.fabric.num_owned].ravel()
+    V, H = [start / np.sqrt(dot(start, start))], np.zeros((krylov + 1, krylov))
+    failure, steps = None, 0
+    try:
+        base = phi(x_h)
+        steps = 1
+        for j in range(krylov):
+            w = (phi(x_h + PROBE_EPSILON * V[j]) - base) / PROBE_EPSILON
+            steps += 1
+            for i in range(j + 1):
+                H[i, j] = dot(w, V[i])
+                w = w - H[i, j] * V[i]
+            H[j + 1, j] = np.sqrt(dot(w, w))
+            if H[j + 1, j] < 1e-12:
+                break
+            V.append(w / H[j + 1, j])
+    except (TransientError, _ProbeStepError) as exc:
+        failure = f"transient step failed in the probe: {exc}"
+    finally:
+        destroy()
+    m = steps - 1
+    if m < 1:
+        return TransientProbe(float("nan"), False, [], float("nan"), steps, failure)
+    mu, Y = np.linalg.eig(H[:m, :m])
+    lam = (1.0 - 1.0 / mu) / PROBE_STRAIN_STEP
+    order = np.argsort(-lam.real)
+    k = int(order[0])
+    residual = float(abs(H[m, m - 1] * Y[m - 1, k]) / np.linalg.norm(Y[:, k]))
+    growth = float(lam[k].real)
+    rates = [(float(lam[i].real), float(lam[i].imag)) for i in order[:4]]
+    return TransientProbe(growth, failure is None and growth < 0.0, rates, residual, steps, failure)
