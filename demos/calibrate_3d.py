@@ -79,8 +79,8 @@ if comm.rank == 0:
     plot_calibration(result, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     methods = [c.fabric_method for c in result.cases]
-    transient = [c for c in result.cases if c.transient is not None]
-    probes = [c.transient for c in transient if c.transient is not None]
+    pairs = [(c, c.transient) for c in result.cases if c.transient is not None]
+    probes = [t for _, t in pairs]
     deficit = max(abs(r["T11_deficit"]) for s in summary["shapes"].values() for r in s["states"])
     print(
         f"{result.source['kind']} data: max |FE - 0-D| = {result.max_stress_difference:.1e} P_wall over "
@@ -94,9 +94,12 @@ if comm.rank == 0:
         "the 0-D fabric); fixed point unstable (probe gain > 1) at "
         f"{sum(c.fixed_point_stable is False for c in result.cases)} of "
         f"{sum(c.fixed_point_stable is not None for c in result.cases)} probed states; steady state "
-        f"unstable under the coupled transient at {sum(not t.stable for t in probes)} of {len(probes)} "
+        f"unstable under the coupled transient at {sum(t.stable is False for t in probes)} of {len(probes)} "
         "probed states"
-        + "".join(f" (r_g = {c.r_g:g}, I = {c.I:.3g}: λ = {c.transient.growth_rate:+.3g})" for c in transient)
+        + "".join(
+            f" (r_g = {c.r_g:g}, I = {c.I:.3g}: λ = {t.growth_rate:+.3g} ± {t.uncertainty:.1g})"
+            for c, t in pairs
+        )
         + f"; largest T11 deficit (N1/P the law cannot give) {deficit:.3f}; "
         f"fit {result.fit_time:.2f} s, FE {result.fe_time:.1f} s, total {wall:.1f} s"
     )

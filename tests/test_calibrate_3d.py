@@ -327,3 +327,62 @@ def test_box_starts_from_the_0d_fabric_and_the_probe_tells_stable_from_unstable(
     fit = cb.solve_box(s.law, state, config)
     assert s.law.eta == pytest.approx(-0.75) and fit.stress_difference < 1e-10
     assert fit.fixed_point_stable is False and fit.fixed_point_gain > 1.5 and fit.fixed_point_multiplier > 1.0
+
+
+def _median_box(config, r_g, eta=None):
+    """The box at the median-I state of the shape nearest ``r_g`` (its law's η replaced by ``eta``)."""
+    from granular_fem.material import Material
+    from granular_fem.shape import GrainShape
+
+    _, _, shapes = cb.calibrate(config)
+    s = shapes[min(shapes, key=lambda r: abs(r - r_g))]
+    law = s.law if eta is None else replace(s.law, eta=eta)
+    state = sorted(s.states, key=lambda t: t.I)[len(s.states) // 2]
+    problem = cb.build_calibration_box(config, Material.of_shape(law, GrainShape(state.r_g)), state)
+    _, gamma_w = cb.box_rate(law, state, config.P_wall)
+    return problem, law, state, abs(gamma_w)
+
+
+# serial values of the transient probe at r_g = 0.6, median I, n = 2, 12 Krylov steps (regression:
+# the 2-rank run must give them too; docs/validation.md checks the method against a long march)
+TRANSIENT_GROWTH = {"unstable": 0.52068455, "weak": -0.28831406}
+
+
+@pytest.mark.fem
+@pytest.mark.mpi
+def test_pseudo_time_fallback_converges_and_the_transient_probe_measures_the_growth():
+    """Where the local fixed point does not settle, the pseudo-time march gives the steady fabric.
+
+    Forced here (no local iteration) at the r_g = 0.6 fit (η = -3/4): the march from the
+    homogeneous flow at the 0-D fabric passes its steady-state test, the stress equals the 0-D
+    model's to round-off. The transient probe (Arnoldi on the linearised BDF1 step) finds a
+    growing mode there (the steady state is unstable under the coupled dynamics), and none for
+    the weakly anisotropic law (η = -0.05); the rates are those of the serial run on any ranks.
+    """
+    pytest.importorskip("dolfinx")
+    from mpi4py import MPI
+
+    config = cb.CalibrationBox(data=cb.REAL_DEM, n=2)
+    problem, law, state, rate = _median_box(config, 0.6)
+    fixed = cb.box_fixed_point(problem, max_it=0)
+    assert fixed.method == "pseudo_time" and fixed.converged and fixed.pseudo_time_steps >= 1
+    assert fixed.failure is None and min(fixed.newton_iterations) >= 1
+    T_0d = model_stress(law, state, gamma_dot=rate)
+    assert np.abs(problem.mean_stress() / config.P_wall - T_0d).max() < 1e-10
+    A = problem.fabric.values()[: problem.fabric.num_owned]
+    A0 = np.asarray(
+        problem.material.fabric.steady(np.array([[0, state.shear_sign * rate, 0], [0, 0, 0], [0, 0, 0]]))
+    )
+    deviation = MPI.COMM_WORLD.allreduce(float(np.abs(A - A0).max()), op=MPI.MAX)
+    assert deviation < 1e-9
+    unstable = cb.probe_transient(problem, rate, krylov=12)
+    assert unstable.failure is None and unstable.steps == 13
+    assert unstable.stable is False and unstable.growth_rate > 0.1 and unstable.residual < 0.1
+    problem.solver.destroy()
+    weak_problem, _, _, weak_rate = _median_box(config, 0.6, eta=-0.05)
+    assert cb.box_fixed_point(weak_problem).method == "local"
+    weak = cb.probe_transient(weak_problem, weak_rate, krylov=12)
+    assert weak.stable is True and weak.growth_rate < 0.0
+    weak_problem.solver.destroy()
+    assert unstable.growth_rate == pytest.approx(TRANSIENT_GROWTH["unstable"], rel=1e-4)
+    assert weak.growth_rate == pytest.approx(TRANSIENT_GROWTH["weak"], rel=1e-4)

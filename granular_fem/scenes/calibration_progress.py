@@ -49,8 +49,9 @@ def case_line(case: BoxCase) -> str:
         )
     if case.transient is not None:
         tp = case.transient
-        fp += f"; homogeneous state {'stable' if tp.stable else 'UNSTABLE'} under the coupled transient "
-        fp += f"(growth rate {tp.growth_rate:+.3g} per unit strain, Ritz residual {tp.residual:.1e})"
+        verdict = {True: "stable", False: "UNSTABLE", None: "undecided"}[tp.stable]
+        fp += f"; homogeneous state {verdict} under the coupled transient (growth rate "
+        fp += f"{tp.growth_rate:+.3g} ± {tp.uncertainty:.1g} per unit strain)"
     return (
         f"FE r_g = {case.r_g:<5g} I = {case.I:<6g} max|T_fe - T_0d| = {case.stress_difference:.1e}{fab} "
         f"(Newton {case.newton_iterations}, {case.dofs} dofs, {case.wall_time:.1f} s){fp}"

@@ -268,7 +268,10 @@ class TransientProbe:
     Attributes:
         growth_rate: the largest real part of the Ritz growth rates λ (per unit
             strain): λ > 0, the steady state is unstable under the coupled dynamics.
-        stable: growth_rate < 0, and no step failed.
+        uncertainty: |λ|'s error estimate, residual/(|μ|² Δσ) (dλ = dμ/(μ² Δσ),
+            |dμ| ≤ residual for a normal map).
+        stable: True if growth_rate + uncertainty < 0, False if growth_rate -
+            uncertainty > 0 or a step failed, None if the probe cannot tell.
         rates: the Ritz growth rates λ = (1 - 1/μ)/Δσ, rightmost first, as
             (real, imaginary) pairs (μ: the Ritz values of the step map).
         residual: ‖(Φ' - μ) y‖ of the rightmost Ritz pair (unit y; the Arnoldi
@@ -278,7 +281,8 @@ class TransientProbe:
     """
 
     growth_rate: float
-    stable: bool
+    uncertainty: float
+    stable: bool | None
     rates: list[tuple[float, float]]
     residual: float
     steps: int
@@ -340,9 +344,13 @@ def probe_transient(problem: SteadyFlow, rate: float, krylov: int = 10) -> Trans
     the fixed-point probe's fabric perturbation. Each Ritz value μ gives the
     growth rate λ = (1 - 1/μ)/Δσ of a mode e^{λσ} (BDF1: μ = 1/(1 - λΔσ), exact for
     a linear mode), so the rates are those of the time-continuous dynamics (up to
-    the spatial discretisation); modes with λΔσ > 2 are damped by BDF1 and not
-    found. Unlike a power iteration, Arnoldi separates a weakly growing mode from
-    the slow decaying ones of the momentum diffusion. The problem is not changed.
+    the spatial discretisation). Ritz values |μ| < 1/2 are left out: they are the
+    fast-decaying modes, the pressure (no state of its own: μ = 0, where the
+    finite-difference noise would map to any λ) and modes with λΔσ > 3, which
+    BDF1 damps (|μ| < 1 for λΔσ > 2) and Arnoldi does not resolve; the probe
+    sees growth rates up to 3/Δσ = 6 per unit strain. Unlike a power iteration,
+    Arnoldi separates a weakly growing mode from the slow decaying ones of the
+    momentum diffusion. The problem is not changed.
     """
     from mpi4py import MPI
 
@@ -378,13 +386,20 @@ def probe_transient(problem: SteadyFlow, rate: float, krylov: int = 10) -> Trans
     finally:
         destroy()
     m = steps - 1
-    if m < 1:
-        return TransientProbe(float("nan"), False, [], float("nan"), steps, failure)
-    mu, Y = np.linalg.eig(H[:m, :m])
-    lam = (1.0 - 1.0 / mu) / PROBE_STRAIN_STEP
+    mu, Y = np.linalg.eig(H[:m, :m]) if m >= 1 else (np.zeros(0), np.zeros((0, 0)))
+    keep = np.flatnonzero(np.abs(mu) >= 0.5)
+    if keep.size == 0:
+        return TransientProbe(float("nan"), float("nan"), False, [], float("nan"), steps, failure)
+    lam = (1.0 - 1.0 / mu[keep]) / PROBE_STRAIN_STEP
     order = np.argsort(-lam.real)
-    k = int(order[0])
+    k = int(keep[order[0]])
     residual = float(abs(H[m, m - 1] * Y[m - 1, k]) / np.linalg.norm(Y[:, k]))
-    growth = float(lam[k].real)
+    growth = float(lam[order[0]].real)
+    uncertainty = residual / (abs(mu[k]) ** 2 * PROBE_STRAIN_STEP)
+    stable: bool | None = None
+    if failure is not None or growth - uncertainty > 0.0:
+        stable = False
+    elif growth + uncertainty < 0.0:
+        stable = True
     rates = [(float(lam[i].real), float(lam[i].imag)) for i in order[:4]]
-    return TransientProbe(growth, failure is None and growth < 0.0, rates, residual, steps, failure)
+    return TransientProbe(growth, uncertainty, stable, rates, residual, steps, failure)
