@@ -51,8 +51,8 @@ parser = argparse.ArgumentParser(
     "to the DEM data with the thesis's cost (2.34), then solves the steady FE sheared box at every DEM state "
     "and checks its stresses against the 0-D model (a box that does not converge is reported FAILED, and "
     "that shape's other states are skipped). Writes results/calibrate_3d/: summary.json, the charts of "
-    "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 50 s of CPU time serially with the shipped data "
-    "(19 boxes of 2312 unknowns; --quick: one coarse box per shape)."
+    "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 60 s of CPU time serially with the shipped data "
+    "(21 boxes of 2312 unknowns; --quick: one coarse box per shape)."
 )
 parser.add_argument("--quick", action="store_true", help="coarse box, one FE state per r_g, for tests")
 parser.add_argument("--data", default=None, help="DEM CSV (default: the Yade data if there, else synthetic)")
