@@ -72,6 +72,7 @@ from .fabric_fixed_point import (
     BoxFixedPoint,
     FixedPointProbe,
     TransientProbe,
+    TransientProbing,
     box_fixed_point,
     probe_fabric_fixed_point,
     probe_transient,
@@ -119,9 +120,6 @@ FeStates = Literal["all", "one"]
 
 Constraint = Literal["admissible", "none"]
 """The fit the FE box runs: inside the exact dissipation region, or unconstrained."""
-
-TransientProbing = Literal["fallback", "all", "none"]
-"""Where the transient stability probe runs: where pseudo-time gave the fabric, everywhere, nowhere."""
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ __all__ = [
     "PROBE_RTOL",
     "PROBE_STRAIN_STEP",
     "FabricMethod",
+    "TransientProbing",
     "BoxFixedPoint",
     "box_fixed_point",
     "FixedPointProbe",
@@ -72,6 +73,9 @@ PROBE_STRAIN_STEP = 0.5
 
 FabricMethod = Literal["local", "pseudo_time"]
 """How the box's steady fabric was found: the local fixed point, or the pseudo-time march."""
+
+TransientProbing = Literal["fallback", "all", "none"]
+"""Where the box runs :func:`probe_transient`: where pseudo-time gave the fabric, everywhere, nowhere."""
 
 
 @dataclass(frozen=True)
