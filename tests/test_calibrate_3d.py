@@ -136,6 +136,10 @@ def test_config_is_validated():
         cb.CalibrationBox(linear_solver="iterative")
     with pytest.raises(ValueError, match="fe_states"):
         cb.CalibrationBox(fe_states="some")
+    with pytest.raises(ValueError, match="probe_transient"):
+        cb.CalibrationBox(probe_transient="some")
+    with pytest.raises(ValueError, match="krylov"):
+        cb.CalibrationBox(krylov=0)
     with pytest.raises(ValueError, match="two or more"):
         cb.fit_friction([s for s in GEN.noiseless_states(PARAMS) if s.r_g == 0.0][:1])
 
