@@ -1,4 +1,4 @@
-"""Mesh convergence of the annular shear cell and the towed cylinder with elongated grains.
+"""Mesh convergence of the annular shear cell, the towed cylinder and the shear channel with elongated grains.
 
 Each scene is run on the Cauchy ladder h, h/√2, h/2 and compared between
 successive meshes: for a functional Q_h, the observed order is
@@ -13,7 +13,13 @@ Run (``PYTHONPATH=. .venv/bin/python benchmarks/convergence.py …``; the ladder
 * ``annulus --hs 0.2 0.1414 0.1 0.0707 0.05 --t_end 0.5``: the demo's rods;
 * ``annulus --friction barker_gray --phi 1.3513513513513513 --tau 0.45 --hs … --t_end 0.5``;
 * ``annulus --friction barker_gray --phi 1 --eta 0 --tau 0.6 …``: spheres (the control);
-* ``obstacle --hs 0.1 0.0707 0.05 0.0354 [--friction barker_gray]``: the drag;
+* ``annulus --friction barker_gray --phi 1.3513513513513513 --tau 0.45 --inner_ratio 0.0625
+  --grading 0.1 --hs 0.2 0.1414 0.1 0.0707 0.05 --t_end 0.5``: the same on meshes graded towards
+  the inner wall (size h/16 there, h from 0.1 m on);
+* ``obstacle --hs 0.1 0.0707 0.05 0.0354 0.025 [--friction barker_gray]``: the drag;
+* ``channel --nys 8 16 32 64 --ref_cells 32 64 128 256``: the shear channel from rest with the
+  well-posed rods (:func:`channel_material`), Δt = 0.4 h, the 1-D reference beside it (ratio 2);
+* ``--quick``: the short ladders of tests/test_wellposed_convergence.py;
 * ``--out FILE`` writes a ladder's rows as JSON; ``one --h H`` runs one annulus mesh.
 """
 
@@ -146,17 +152,23 @@ def run_annulus(
     steady_tol: float = 1e-3,
     comm: MPI.Comm = MPI.COMM_WORLD,
     angular_momentum: bool = False,
+    inner_ratio: float | None = None,
+    grading: float | None = None,
 ) -> dict:
     """Spin the cell up from rest (isotropic fabric, advected) until ω is steady; return the functionals.
 
     Steady-state test: |Δω|/(Δt |ω|) < steady_tol (1/s) over the last step.
+    With ``inner_ratio`` the mesh is graded towards the inner wall: size
+    h·inner_ratio there, h from the distance ``grading`` on
+    (:func:`granular_fem.fem.meshes.annulus`).
     With ``angular_momentum`` the history of J = ∫ ρ (x × v) dx is kept and
     ``dJ_dt`` (its BDF2 derivative at the end, the scheme's own) is returned:
     the torque balance is M_inner + M_outer = dJ/dt.
     """
     cfg = AnnularCell(h=h, tau_ratio=tau_ratio)
     stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True, coupling_tol=1e-8)
-    domain = annulus(comm, R_i=cfg.R_i, R_o=cfg.R_o, h=h)
+    h_inner = None if inner_ratio is None else inner_ratio * h
+    domain = annulus(comm, R_i=cfg.R_i, R_o=cfg.R_o, h=h, h_inner=h_inner, grading=grading)
     flow = build_annular_cell(cfg, material, stepping, domain=domain, comm=comm)
     flow.set_initial(pressure=cfg.P, fabric=np.eye(2) / 2 if material.needs_fabric else None)
     x = ufl.SpatialCoordinate(domain.mesh)
@@ -187,7 +199,14 @@ def run_annulus(
     except TransientError as exc:
         status = f"stopped at t = {flow.t:.4g}: {type(exc).__name__}: {str(exc)[:200]}"
     n_cells = comm.allreduce(domain.mesh.topology.index_map(2).size_local, op=MPI.SUM)
-    out = {"h": h, "cells": n_cells, "status": status, "t": flow.t, "steps": len(flow.history)}
+    out = {
+        "h": h,
+        "h_inner": h if h_inner is None else h_inner,
+        "cells": n_cells,
+        "status": status,
+        "t": flow.t,
+        "steps": len(flow.history),
+    }
     out |= annulus_functionals(flow, cfg)
     out["verdict"] = state_verdict(flow, material.law)
     out["cpu_s"] = comm.allreduce(time.process_time() - cpu, op=MPI.SUM)
@@ -233,6 +252,123 @@ def run_obstacle(
     return out
 
 
+#: Strains at which the channel's wall stress is compared (strain |ΔV| t/H; t = strain for the scene).
+CHANNEL_STRAINS = (0.5, 1.0, 2.5)
+
+
+def channel_material(d_g: float = 1.0, delta: float = 1e-3) -> Material:
+    """The shear channel's rods (r_g = 0.5, η = ν = -0.26) with φ = 1/(1 + η) and Barker–Gray μ(I).
+
+    The scene's thesis law (φ = 4.01/√2, constant μ) is ill-posed at fixed
+    fabric and softens with strain at a rate-independent stress, so its wall
+    stress from rest does not converge (docs/stability.md 9c). This one is
+    well-posed at every state of the run (``state_verdict``) and rate-dependent,
+    so the softening is bounded. d_g = 1 m: I = γ̇ d_g/√(P/ρ_s) ≈ 3 at the mean
+    shear rate of the scene (V = 1, H = 2, P = 0.1).
+    """
+    law = StressLaw.thesis_2d(WELL_POSED_FRICTION, 1 / 0.74, -0.26, delta=delta, d_g=d_g)
+    return Material.of_shape(law, GrainShape(0.5))
+
+
+def run_channel_rest(
+    ny: int,
+    material: Material,
+    dt: float = 0.05,
+    strains: tuple[float, ...] = CHANNEL_STRAINS,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+) -> dict:
+    """The shear channel (scenes.shear_channel, nx = 1) from rest on ny cells: wall T12/P at ``strains``.
+
+    Each accepted step whose strain reaches one of ``strains`` is tested with
+    :func:`state_verdict` (the law well-posed at the fabric and flow reached);
+    the largest ill-posed fraction over those states is returned.
+    """
+    from granular_fem.scenes.shear_channel import ShearChannel
+    from granular_fem.scenes.shear_channel import run_channel as run_fe
+
+    cfg = ShearChannel(r_g=0.5, ny=ny, nx=1, start="rest")
+    rate = abs(cfg.shear_rate)
+    verdicts: list[dict] = []
+    todo = sorted(strains)
+
+    def check(flow, info) -> None:
+        if todo and rate * flow.t >= todo[0] - 1e-9:
+            todo.pop(0)
+            verdicts.append(state_verdict(flow, material.law, n_max=200, n_directions=90))
+
+    cpu = time.process_time()
+    run = run_fe(
+        cfg,
+        TimeStepping(dt=dt, t_end=max(strains)),
+        max(strains),
+        material=material,
+        progress=check,
+        comm=comm,
+    )
+    h = run.arrays()
+    T12 = h["wall_T12"] / cfg.P_wall
+    A = h["A"]
+    out = {
+        "ny": ny,
+        "h": cfg.height / ny,
+        "dt": dt,
+        "status": run.status,
+        "events": [e.kind for e in run.events],
+    }
+    for e in strains:
+        out[f"T12/P({e:g})"] = float(np.interp(e, h["strain"], T12))
+        out[f"A12({e:g})"] = float(np.interp(e, h["strain"], A[:, 0, 1]))
+    out["ill_posed_fraction_max"] = max((v["ill_posed_fraction"] for v in verdicts), default=math.nan)
+    out["min_modulus"] = min((v["min_modulus"] for v in verdicts), default=math.nan)
+    out["cpu_s"] = comm.allreduce(time.process_time() - cpu, op=MPI.SUM)
+    return out
+
+
+def channel_reference(n_cells: int, material: Material, strains: tuple[float, ...] = CHANNEL_STRAINS) -> dict:
+    """The 1-D reference (granular_fem.channel1d, LSODA at rtol 1e-8) of :func:`run_channel_rest`."""
+    from granular_fem.channel1d import ChannelConfig
+    from granular_fem.channel1d import run_channel as run_1d
+    from granular_fem.scenes.shear_channel import ShearChannel
+
+    cfg = ShearChannel(r_g=0.5, start="rest")
+    assert material.fabric is not None
+    cpu = time.process_time()
+    res = run_1d(
+        ChannelConfig(
+            material.law,
+            material.fabric,
+            t_end=cfg.time_of_strain(max(strains)),
+            n_cells=n_cells,
+            height=cfg.height,
+            v_bottom=cfg.V_wall,
+            v_top=-cfg.V_wall,
+            p_wall=cfg.P_wall,
+            rho=cfg.density,
+            start="rest",
+            n_output=int(round(20 * max(strains))) + 1,
+        )
+    )
+    T12, A = res.T12_wall / cfg.P_wall, res.A.mean(axis=1)
+    out: dict = {"n_cells": n_cells}
+    for e in strains:
+        out[f"T12/P({e:g})"] = float(np.interp(e, res.strain, T12))
+        out[f"A12({e:g})"] = float(np.interp(e, res.strain, A[:, 0, 1]))
+    out["cpu_s"] = time.process_time() - cpu
+    return out
+
+
+def richardson(rows: list[dict], key: str, ratio: float) -> dict:
+    """The limit of Q from its last three values (mesh ratio ``ratio``), at the observed order.
+
+    p = log(|Q_1 - Q_2| / |Q_2 - Q_3|)/log(ratio); Q_∞ = Q_3 + (Q_3 - Q_2)/(ratio^p - 1); the error
+    estimate of Q_3 is |Q_∞ - Q_3|.
+    """
+    q1, q2, q3 = (r[key] for r in rows[-3:])
+    p = math.log(abs(q1 - q2) / abs(q2 - q3)) / math.log(ratio)
+    limit = q3 + (q3 - q2) / (ratio**p - 1)
+    return {"order": p, "limit": limit, "error_estimate": abs(limit - q3)}
+
+
 def scene_laws() -> dict:
     """The repository's scene laws as configured (and the well-posed alternatives): name -> (law, r_g)."""
     from granular_fem.friction import ConstantFriction
@@ -275,14 +411,14 @@ def well_posed_ranges(law: StressLaw, r_g: float, p: float = 1.0, n: int = 29) -
     return Is.tolist(), bad
 
 
-def observed_orders(rows: list[dict], keys: list[str]) -> dict:
-    """Cauchy differences |Q_k - Q_{k+1}| and the observed order from three meshes refined by √2."""
+def observed_orders(rows: list[dict], keys: list[str], ratio: float = math.sqrt(2)) -> dict:
+    """Cauchy differences |Q_k - Q_{k+1}| and the observed order from three meshes refined by ``ratio``."""
     out = {}
     for k in keys:
         q = [r[k] for r in rows]
         d = [abs(q[i] - q[i + 1]) for i in range(len(q) - 1)]
         order = [
-            math.log(d[i] / d[i + 1]) / math.log(math.sqrt(2)) if d[i + 1] > 0 else math.inf
+            math.log(d[i] / d[i + 1]) / math.log(ratio) if d[i + 1] > 0 else math.inf
             for i in range(len(d) - 1)
         ]
         out[k] = {"values": q, "differences": d, "order": order}
@@ -291,7 +427,7 @@ def observed_orders(rows: list[dict], keys: list[str]) -> dict:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("what", choices=["annulus", "obstacle", "wellposed", "one"])
+    parser.add_argument("what", choices=["annulus", "obstacle", "channel", "wellposed", "one"])
     parser.add_argument("--h", type=float, default=0.2)
     parser.add_argument("--phi", type=float, default=2.836)
     parser.add_argument("--eta", type=float, default=-0.26)
@@ -302,8 +438,18 @@ if __name__ == "__main__":
     parser.add_argument("--hs", type=float, nargs="+", default=[0.2, 0.2 / math.sqrt(2), 0.1])
     parser.add_argument("--friction", choices=sorted(FRICTIONS), default="power")
     parser.add_argument("--phi_obstacle", type=float, default=None)
+    parser.add_argument("--inner_ratio", type=float, default=None, help="annulus: h on the inner wall / h")
+    parser.add_argument("--grading", type=float, default=None, help="annulus: width of the grading (m)")
+    parser.add_argument("--nys", type=int, nargs="+", default=[8, 16, 32, 64], help="channel: cells across")
+    parser.add_argument("--d_g", type=float, default=1.0, help="channel: grain diameter (m)")
+    parser.add_argument("--dt_per_h", type=float, default=0.4, help="channel: Δt = this × h (0: --dt)")
+    parser.add_argument("--ref_cells", type=int, nargs="+", default=[32, 64, 128], help="channel: 1-D cells")
+    parser.add_argument("--quick", action="store_true", help="the tests' short ladders (a few seconds each)")
     parser.add_argument("--out", default=None, help="write the ladder's rows to this JSON file")
     args = parser.parse_args()
+    if args.quick:  # the ladders of tests/test_wellposed_convergence.py
+        args.hs, args.nys, args.ref_cells = [0.2, 0.2 / math.sqrt(2), 0.1], [8, 16, 32], [64]
+        args.t_end = min(args.t_end, 0.5) if args.what == "annulus" else args.t_end
     ladders = {
         "obstacle": lambda h: run_obstacle(
             h,
@@ -319,8 +465,16 @@ if __name__ == "__main__":
             args.tau,
             args.dt,
             args.t_end,
+            inner_ratio=args.inner_ratio,
+            grading=args.grading,
         ),
     }
+    if args.what == "channel":
+        material = channel_material(args.d_g, args.delta)
+        ladders["channel"] = lambda ny: run_channel_rest(
+            int(ny), material, args.dt_per_h * 2.0 / ny if args.dt_per_h > 0 else args.dt
+        )
+        args.hs = args.nys
     if args.what in ladders:
         rows = []
         for h in args.hs:
@@ -330,6 +484,12 @@ if __name__ == "__main__":
                 if args.out:
                     with open(args.out, "w") as fh:
                         json.dump({"args": vars(args), "rows": rows}, fh, indent=1, default=float)
+        if args.what == "channel" and MPI.COMM_WORLD.rank == 0:
+            keys = [k for k in rows[0] if k.startswith(("T12/P", "A12"))]
+            for k, o in observed_orders(rows, keys, ratio=2.0).items():
+                print(k, "differences", [f"{d:.2e}" for d in o["differences"]], "order", o["order"])
+            for n in args.ref_cells:
+                print(json.dumps({"reference_1d": channel_reference(n, material)}), flush=True)
     if args.what == "wellposed":
         for name, (law, r_g) in scene_laws().items():
             for p in (1.0, 40.0):

@@ -138,6 +138,22 @@ def _boundary_points(entity: tuple[int, int]) -> Iterator[tuple[int, Any]]:
         yield tag, gmsh.model.getValue(entity[0] - 1, tag, midpoint)
 
 
+def _graded_towards(curve: int, size_min: float, size_max: float, distance: float) -> None:
+    """A background size field: size_min on ``curve``, growing linearly to size_max at ``distance``."""
+    import gmsh
+
+    field = gmsh.model.mesh.field
+    dist = field.add("Distance")
+    field.setNumbers(dist, "CurvesList", [curve])
+    ramp = field.add("Threshold")
+    field.setNumber(ramp, "InField", dist)
+    field.setNumber(ramp, "SizeMin", size_min)
+    field.setNumber(ramp, "SizeMax", size_max)
+    field.setNumber(ramp, "DistMin", 0.0)
+    field.setNumber(ramp, "DistMax", distance)
+    field.setAsBackgroundMesh(ramp)
+
+
 def _name_groups(
     where: str, entity: tuple[int, int], facets: Mapping[str, int], names: Sequence[str]
 ) -> None:
@@ -157,24 +173,43 @@ def _name_groups(
 
 # -- the geometries ----------------------------------------------------------------
 def annulus_model(
-    h: float = ANNULUS_H, R_i: float = ANNULUS_R_I, R_o: float = ANNULUS_R_O, order: int = 2
+    h: float = ANNULUS_H,
+    R_i: float = ANNULUS_R_I,
+    R_o: float = ANNULUS_R_O,
+    order: int = 2,
+    h_inner: float | None = None,
+    grading: float | None = None,
 ) -> None:
     """Build and mesh the 2-D annular Couette cell R_i < r < R_o in the current gmsh session.
 
     Physical groups: curves "inner" (r = R_i, the rotating wall) and "outer"
-    (r = R_o), surface "granular". Unstructured triangles of size h.
+    (r = R_o), surface "granular". Unstructured triangles of size h, or, with
+    ``h_inner``, graded from h_inner on the inner wall to h at the distance
+    ``grading`` from it (a gmsh Distance/Threshold size field: the size grows
+    linearly with r - R_i). The torque-driven inner wall carries the thin shear
+    layer of a weakly rate-sensitive law; refining h and h_inner by the same
+    factor keeps the grading's shape, so the meshes form a refinement ladder.
 
     Args:
         h: mesh size (m).
         R_i: inner radius (m), > 0.
         R_o: outer radius (m), > R_i.
         order: 1 (straight edges) or 2 (edge mid-nodes on the circles).
+        h_inner: mesh size on the inner wall (m), <= h; default h (uniform).
+        grading: distance from the inner wall (m) over which the size grows from
+            h_inner to h; default (R_o - R_i)/2.
     """
     import gmsh
 
     if not 0 < R_i < R_o:
         raise ValueError(f"annulus: need 0 < R_i < R_o, got R_i = {R_i!r}, R_o = {R_o!r}")
-    mesh_options(h, order)
+    h_inner = h if h_inner is None else h_inner
+    grading = 0.5 * (R_o - R_i) if grading is None else grading
+    if not 0 < h_inner <= h:
+        raise ValueError(f"annulus: need 0 < h_inner <= h, got h_inner = {h_inner!r}, h = {h!r}")
+    if not 0 < grading:
+        raise ValueError(f"annulus: grading = {grading!r} must be positive")
+    mesh_options(h, order, h_min=h_inner)
     gmsh.model.add("annulus")
     occ = gmsh.model.occ
     disk = occ.addDisk(0.0, 0.0, 0.0, R_o, R_o)
@@ -183,6 +218,8 @@ def annulus_model(
     for curve, (x, y, _) in _boundary_points(surface):
         walls["inner" if abs(math.hypot(x, y) - R_i) < 1e-6 * R_o else "outer"] = curve
     _name_groups("annulus", surface, walls, ("inner", "outer"))
+    if h_inner != h:
+        _graded_towards(walls["inner"], h_inner, h, grading)
     gmsh.model.mesh.generate(2)
     gmsh.model.mesh.setOrder(order)
 
@@ -255,16 +292,7 @@ def obstacle_channel_model(
         shift = [1, 0, 0, length, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
         gmsh.model.mesh.setPeriodic(1, [curves["right"]], [curves["left"]], shift)
     if h_obstacle != h:
-        field = gmsh.model.mesh.field
-        dist = field.add("Distance")
-        field.setNumbers(dist, "CurvesList", [curves["obstacle"]])
-        ramp = field.add("Threshold")
-        field.setNumber(ramp, "InField", dist)
-        field.setNumber(ramp, "SizeMin", h_obstacle)
-        field.setNumber(ramp, "SizeMax", h)
-        field.setNumber(ramp, "DistMin", 0.0)
-        field.setNumber(ramp, "DistMax", 4 * radius)
-        field.setAsBackgroundMesh(ramp)
+        _graded_towards(curves["obstacle"], h_obstacle, h, 4 * radius)
     gmsh.model.mesh.generate(2)
     gmsh.model.mesh.setOrder(order)
 

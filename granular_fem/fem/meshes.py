@@ -284,6 +284,8 @@ def annulus(
     R_o: float = ANNULUS_R_O,
     h: float = ANNULUS_H,
     order: int = 2,
+    h_inner: float | None = None,
+    grading: float | None = None,
 ) -> Domain:
     """The 2-D annular Couette cell R_i < r < R_o (:func:`~granular_fem.fem.geometries.annulus_model`).
 
@@ -295,8 +297,12 @@ def annulus(
         R_o: outer radius (m), > R_i.
         h: mesh size (m).
         order: geometry order (1 straight edges, 2 curved).
+        h_inner: mesh size on the inner wall (m), graded to h; default h (uniform).
+        grading: distance from the inner wall over which the size reaches h (m);
+            default (R_o - R_i)/2.
     """
-    return gmsh_domain(annulus_model, comm, gdim=2, h=h, R_i=R_i, R_o=R_o, order=order)
+    graded = {} if h_inner is None else {"h_inner": h_inner, "grading": grading}
+    return gmsh_domain(annulus_model, comm, gdim=2, h=h, R_i=R_i, R_o=R_o, order=order, **graded)
 
 
 def obstacle_channel(
