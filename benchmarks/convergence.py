@@ -42,7 +42,7 @@ from granular_fem.friction import BarkerGrayFriction, FrictionLaw, PowerLawFrict
 from granular_fem.material import Material
 from granular_fem.scenes.annular_cell import AnnularCell, build_annular_cell
 from granular_fem.shape import GrainShape
-from granular_fem.stress import StressLaw
+from granular_fem.stress import StressLaw, phi_from_thesis
 from granular_fem.wellposed import short_wave_stability
 
 #: The friction of demos/custom_geometry.py and of the towed cylinder.
@@ -210,7 +210,7 @@ def run_annulus(
     out |= annulus_functionals(flow, cfg)
     out["verdict"] = state_verdict(flow, material.law)
     out["cpu_s"] = comm.allreduce(time.process_time() - cpu, op=MPI.SUM)
-    out["omega_history"] = hist["omega"][-5:]
+    out["omega_history"] = hist["omega"]
     if angular_momentum and len(hist["J"]) >= 3:
         J, dt_last = hist["J"], hist["t"][-1] - hist["t"][-2]
         out["dJ_dt"] = (3 * J[-1] - 4 * J[-2] + J[-3]) / (2 * dt_last)
@@ -371,7 +371,7 @@ def richardson(rows: list[dict], key: str, ratio: float) -> dict:
 
 def scene_laws() -> dict:
     """The repository's scene laws as configured (and the well-posed alternatives): name -> (law, r_g)."""
-    from granular_fem.friction import ConstantFriction
+    from granular_fem.friction import ConstantFriction, JopFriction
     from granular_fem.scenes.obstacle_channel import ObstacleChannel, channel_laws
     from granular_fem.scenes.shear_channel import ShearChannel, channel_law
 
@@ -385,8 +385,27 @@ def scene_laws() -> dict:
     out["rods, phi 1/(1+eta), Barker-Gray"] = (rods_material(1 / 0.74, friction=WELL_POSED_FRICTION).law, 0.5)
     wp = channel_laws(ObstacleChannel(friction=WELL_POSED_FRICTION))[0]
     out["obstacle_channel, Barker-Gray"] = (wp, 0.5)
-    out["shear_channel r_g=0.5, phi 1/(1+eta), Barker-Gray"] = (
-        StressLaw.thesis_2d(WELL_POSED_FRICTION, 1 / 0.74, -0.26, delta=1e-3),
+    out["shear_channel r_g=0.5, phi 1/(1+eta), Barker-Gray"] = (channel_material().law, 0.5)
+    # the inclined layers (granular_fem.verification.bagnold; tests/test_steady_fabric_layer.py)
+    jop = JopFriction(0.38, 0.64, 0.3)
+    out["inclined layer spheres (Jop)"] = (StressLaw.isotropic(jop, d_g=0.04, rho_s=1.0, delta=1e-4), 0.0)
+    out["inclined layer rods (phi_thesis 4.01, Jop)"] = (
+        StressLaw.thesis_2d(jop, phi_from_thesis(4.01), -0.26, d_g=0.04, rho_s=1.0, delta=1e-4),
+        0.5,
+    )
+    out["inclined layer rods, phi 1/(1+eta), Barker-Gray"] = (
+        StressLaw.thesis_2d(WELL_POSED_FRICTION, 1 / 0.74, -0.26, d_g=0.04, rho_s=1.0, delta=1e-4),
+        0.5,
+    )
+    # the 3-D calibration box's fit (docs/calibration.md, mu_p = 0.5, r_g = 0.5: phi 4.016, eta -3/4)
+    box = PowerLawFriction(0.333, 0.196, 0.4)
+    out["calibrate_3d box spheres (power law)"] = (StressLaw.isotropic(box, delta=1e-6, dim=3), 0.0)
+    out["calibrate_3d box r_g=0.5 (phi_thesis 4.016, eta -0.75)"] = (
+        StressLaw.thesis_3d(box, phi_from_thesis(4.016), -0.75, delta=1e-6),
+        0.5,
+    )
+    out["calibrate_3d box r_g=0.5, phi 1/(1+2eta/3), Barker-Gray"] = (
+        StressLaw.thesis_3d(WELL_POSED_FRICTION, 1 / (1 - 0.5), -0.75, delta=1e-6),
         0.5,
     )
     del ConstantFriction
@@ -400,14 +419,16 @@ def well_posed_ranges(law: StressLaw, r_g: float, p: float = 1.0, n: int = 29) -
 
     Is = np.logspace(-6, 1, n)
     bad = []
+    d = law.dim or 2
     for I in Is:
         gd = I * math.sqrt(p / law.rho_s) / law.d_g
-        L = np.array([[0.0, gd], [0.0, 0.0]])
+        L = np.zeros((d, d))
+        L[0, 1] = gd
         A = None
         if law.needs_fabric:
             shape = GrainShape(r_g)
             A = steady_fabric(L, shape.lam, shape.psi)
-        bad.append(not short_wave_stability(law, L, A, p, n_directions=180).well_posed)
+        bad.append(not short_wave_stability(law, L, A, p, n_directions=180 if d == 2 else 60).well_posed)
     return Is.tolist(), bad
 
 
@@ -488,8 +509,14 @@ if __name__ == "__main__":
             keys = [k for k in rows[0] if k.startswith(("T12/P", "A12"))]
             for k, o in observed_orders(rows, keys, ratio=2.0).items():
                 print(k, "differences", [f"{d:.2e}" for d in o["differences"]], "order", o["order"])
-            for n in args.ref_cells:
-                print(json.dumps({"reference_1d": channel_reference(n, material)}), flush=True)
+            refs = [channel_reference(n, material) for n in args.ref_cells]
+            for ref in refs:
+                print(json.dumps({"reference_1d": ref}), flush=True)
+            if args.out:
+                with open(args.out, "w") as fh:
+                    json.dump(
+                        {"args": vars(args), "rows": rows, "reference_1d": refs}, fh, indent=1, default=float
+                    )
     if args.what == "wellposed":
         for name, (law, r_g) in scene_laws().items():
             for p in (1.0, 40.0):

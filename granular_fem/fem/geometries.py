@@ -138,13 +138,22 @@ def _boundary_points(entity: tuple[int, int]) -> Iterator[tuple[int, Any]]:
         yield tag, gmsh.model.getValue(entity[0] - 1, tag, midpoint)
 
 
-def _graded_towards(curve: int, size_min: float, size_max: float, distance: float) -> None:
-    """A background size field: size_min on ``curve``, growing linearly to size_max at ``distance``."""
+def _graded_towards(
+    curve: int, size_min: float, size_max: float, distance: float, points: int | None = None
+) -> None:
+    """A background size field: size_min on ``curve``, growing linearly to size_max at ``distance``.
+
+    The distance is measured to ``points`` equally spaced points of the curve
+    (gmsh's default 20 if None); between them it is overestimated, so a
+    size_min finer than the points' spacing needs points ~ 2 x length/size_min.
+    """
     import gmsh
 
     field = gmsh.model.mesh.field
     dist = field.add("Distance")
     field.setNumbers(dist, "CurvesList", [curve])
+    if points is not None:
+        field.setNumber(dist, "NumPointsPerCurve", points)  # gmsh >= 4.11 also calls it "Sampling"
     ramp = field.add("Threshold")
     field.setNumber(ramp, "InField", dist)
     field.setNumber(ramp, "SizeMin", size_min)
@@ -219,7 +228,9 @@ def annulus_model(
         walls["inner" if abs(math.hypot(x, y) - R_i) < 1e-6 * R_o else "outer"] = curve
     _name_groups("annulus", surface, walls, ("inner", "outer"))
     if h_inner != h:
-        _graded_towards(walls["inner"], h_inner, h, grading)
+        _graded_towards(
+            walls["inner"], h_inner, h, grading, points=math.ceil(4 * math.pi * R_i / h_inner) + 1
+        )
     gmsh.model.mesh.generate(2)
     gmsh.model.mesh.setOrder(order)
 
