@@ -106,7 +106,7 @@ def test_the_inner_wall_layer_converges_under_wall_refinement():
     for k, v in o.items():
         print(k, v)
     assert o["omega_inner"]["order"][0] > 1.5, o["omega_inner"]
-    assert max(o["v_theta(1.05)"]["differences"]) < 1e-3, o["v_theta(1.05)"]  # the profile off the wall
+    assert max(o["v_theta(1.05)"]["differences"]) < 2e-4, o["v_theta(1.05)"]  # the profile off the wall
 
 
 def test_the_1d_reference_of_the_well_posed_channel_converges_at_second_order():

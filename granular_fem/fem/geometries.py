@@ -212,12 +212,12 @@ def annulus_model(
 
     if not 0 < R_i < R_o:
         raise ValueError(f"annulus: need 0 < R_i < R_o, got R_i = {R_i!r}, R_o = {R_o!r}")
+    if h_inner is not None and not 0 < h_inner <= h:
+        raise ValueError(f"annulus: need 0 < h_inner <= h, got h_inner = {h_inner!r}, h = {h!r}")
+    if grading is not None and not 0 < grading:
+        raise ValueError(f"annulus: grading = {grading!r} must be positive")
     h_inner = h if h_inner is None else h_inner
     grading = 0.5 * (R_o - R_i) if grading is None else grading
-    if not 0 < h_inner <= h:
-        raise ValueError(f"annulus: need 0 < h_inner <= h, got h_inner = {h_inner!r}, h = {h!r}")
-    if not 0 < grading:
-        raise ValueError(f"annulus: grading = {grading!r} must be positive")
     mesh_options(h, order, h_min=h_inner)
     gmsh.model.add("annulus")
     occ = gmsh.model.occ

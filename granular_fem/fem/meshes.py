@@ -301,8 +301,11 @@ def annulus(
         grading: distance from the inner wall over which the size reaches h (m);
             default (R_o - R_i)/2.
     """
-    graded = {} if h_inner is None else {"h_inner": h_inner, "grading": grading}
-    return gmsh_domain(annulus_model, comm, gdim=2, h=h, R_i=R_i, R_o=R_o, order=order, **graded)
+    if h_inner is None:  # uniform: no size field
+        return gmsh_domain(annulus_model, comm, gdim=2, h=h, R_i=R_i, R_o=R_o, order=order)
+    return gmsh_domain(
+        annulus_model, comm, gdim=2, h=h, R_i=R_i, R_o=R_o, order=order, h_inner=h_inner, grading=grading
+    )
 
 
 def obstacle_channel(
