@@ -13,9 +13,9 @@ Run (``PYTHONPATH=. .venv/bin/python benchmarks/convergence.py …``; the ladder
 * ``annulus --hs 0.2 0.1414 0.1 0.0707 0.05 --t_end 0.5``: the demo's rods;
 * ``annulus --friction barker_gray --phi 1.3513513513513513 --tau 0.45 --hs … --t_end 0.5``;
 * ``annulus --friction barker_gray --phi 1 --eta 0 --tau 0.6 …``: spheres (the control);
-* ``annulus --friction barker_gray --phi 1.3513513513513513 --tau 0.45 --inner_ratio 0.0625
-  --grading 0.1 --hs 0.2 0.1414 0.1 0.0707 0.05 --t_end 0.5``: the same on meshes graded towards
-  the inner wall (size h/16 there, h from 0.1 m on);
+* ``annulus --friction barker_gray --phi 1.3513513513513513 --tau 0.45 --inner_ratio 0.125
+  --grading 0.25 --hs 0.2 0.1414 0.1 0.0707 0.05 --t_end 0.5``: the same on meshes graded towards
+  the inner wall (size h/8 there, h from 0.25 m on);
 * ``obstacle --hs 0.1 0.0707 0.05 0.0354 0.025 [--friction barker_gray]``: the drag;
 * ``channel --nys 8 16 32 64 --ref_cells 32 64 128 256``: the shear channel from rest with the
   well-posed rods (:func:`channel_material`), Δt = 0.4 h, the 1-D reference beside it (ratio 2);
@@ -333,21 +333,19 @@ def channel_reference(n_cells: int, material: Material, strains: tuple[float, ..
     cfg = ShearChannel(r_g=0.5, start="rest")
     assert material.fabric is not None
     cpu = time.process_time()
-    res = run_1d(
-        ChannelConfig(
-            material.law,
-            material.fabric,
-            t_end=cfg.time_of_strain(max(strains)),
-            n_cells=n_cells,
-            height=cfg.height,
-            v_bottom=cfg.V_wall,
-            v_top=-cfg.V_wall,
-            p_wall=cfg.P_wall,
-            rho=cfg.density,
-            start="rest",
-            n_output=int(round(20 * max(strains))) + 1,
-        )
+    walls = {"v_bottom": cfg.V_wall, "v_top": -cfg.V_wall, "p_wall": cfg.P_wall, "rho": cfg.density}
+    t_end, n_output = cfg.time_of_strain(max(strains)), int(round(20 * max(strains))) + 1
+    one_d = ChannelConfig(
+        material.law,
+        material.fabric,
+        t_end,
+        n_cells,
+        height=cfg.height,
+        start="rest",
+        n_output=n_output,
+        **walls,
     )
+    res = run_1d(one_d)
     T12, A = res.T12_wall / cfg.P_wall, res.A.mean(axis=1)
     out: dict = {"n_cells": n_cells}
     for e in strains:
