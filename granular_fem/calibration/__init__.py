@@ -20,7 +20,10 @@ Modules, in the order the data flow:
 - :mod:`~granular_fem.calibration.fabric_fit`: λ, ψ of the fabric equation
   fitted to measured steady fabrics (:func:`fit_fabric_parameters`);
 - :mod:`~granular_fem.calibration.relaxation`: the strain scale of a
-  transient (:func:`fit_relaxation`).
+  transient (:func:`fit_relaxation`);
+- :mod:`~granular_fem.calibration.transient_fit`: λ, ψ and a rate factor k of
+  the fabric equation fitted to steady fabrics and transients together
+  (:func:`fit_transient_parameters`).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from .law_fit import FitResult, fit_by_shape, fit_parameters
 from .model import Normalisation, model_stress
 from .mu_of_I import MuIFit, fit_mu_of_I
 from .relaxation import RelaxationFit, fit_relaxation
+from .transient_fit import FabricTransient, TransientFit, fit_transient_parameters, load_dem_transients
 
 __all__ = [
     "DemState",
@@ -63,4 +67,8 @@ __all__ = [
     "fit_fabric_parameters",
     "RelaxationFit",
     "fit_relaxation",
+    "FabricTransient",
+    "TransientFit",
+    "fit_transient_parameters",
+    "load_dem_transients",
 ]
