@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
+from ..parameters import dem_fabric_fit
 from ..shape import GrainShape
 from ..validate import positive
 from .model import NadlerFabric
@@ -57,6 +58,20 @@ class RateFactorFabric(NadlerFabric):
         """The model of a grain shape (its λ, ψ) with rate factor k."""
         nadler = NadlerFabric.from_shape(shape)
         return cls(nadler.lam, nadler.psi, k)
+
+    @classmethod
+    def fitted(cls, r_g: float, friction: float = 0.0) -> RateFactorFabric:
+        """The model fitted to the project's DEM for shape ratio r_g and friction μ_p (3-D, simple shear).
+
+        λ, ψ, k from :data:`granular_fem.parameters.DEM_FABRIC_FITS` (steady
+        fabrics and the start-up transient together; ``docs/calibration.md``
+        section 7). Shapes r_g = 0.2, 1/3, 0.5, 0.6, 2/3; μ_p = 0 or 0.5.
+
+        Raises:
+            ValueError: no fit for that shape and friction.
+        """
+        fit = dem_fabric_fit(r_g, friction)
+        return cls(fit.lam, fit.psi, fit.k)
 
     @property
     def rate_factor(self) -> float:
