@@ -911,6 +911,301 @@ def reversal_markdown(rv: dict, fig: Path | None) -> str:
     return "\n".join(out) + "\n"
 
 
+# ----------------------------------------------------------------------------- transient fit (section 7)
+
+TF_REVERSAL_STRAIN = 11.0  # the 0-D reversal: shear from the isotropic fabric to this strain (the DEM stay's)
+TF_AFTER = 15.0  # then this strain reversed
+TF_CHANNEL_T = (6.0, 12.0)  # the 1-D channel: walls reversed at t = 6, end t = 12 (strain 2t)
+TF_TITLE = (
+    "From the isotropic start: DEM (dots); fitted to steady states and transient together, "
+    "(λ, ψ, k) (line) and (λ, ψ) (dotted)"
+)
+
+
+def _gamma95(lam: float, psi: float, k: float = 1.0) -> float:
+    """Strain to 95 % of A11's change from 1/3 to its steady value under k RHS_Nadler (Nadler's / k)."""
+    from granular_fem.calibration.transient_fit import strain_to_fraction
+
+    grid = np.arange(0.01, 40.0, 0.01)
+    a11 = model_transient(lam, psi, grid)[:, 0, 0]
+    return strain_to_fraction(grid, a11, 1.0 / 3.0, simple_shear_fabric(lam, psi)[0, 0]) / k
+
+
+def _after_reversal(strain: np.ndarray, r: np.ndarray, s_rev: float) -> dict:
+    """r before the reversal, its extremes after it (and where), the strain to within 1 % of the end."""
+    before, after = strain < s_rev - 1e-9, strain > s_rev + 1e-9
+    s, ra = strain[after] - s_rev, r[after]
+    far = np.nonzero(np.abs(ra - ra[-1]) > 0.01 * abs(ra[-1]))[0]
+    return {
+        "before": float(r[before][-1]),
+        "min": float(ra.min()),
+        "dip": float(r[before][-1] - ra.min()),
+        "at": float(s[int(np.argmin(ra))]),
+        "max": float(ra.max()),
+        "max_at": float(s[int(np.argmax(ra))]),
+        "recover": float(s[far[-1] + 1]) if far.size and far[-1] + 1 < s.size else float(s[0]),
+        "end": float(ra[-1]),
+    }
+
+
+def _reversal_0d(law, fabric) -> dict:
+    """The 0-D reversal at I ≈ 0.1 under T22 = -1 from the isotropic fabric (granular_fem.homogeneous)."""
+    from granular_fem.homogeneous import HomogeneousConfig, ShearReversal, run_homogeneous
+
+    gd = 0.1 * math.sqrt(1.0 / law.rho_s) / law.d_g
+    cfg = HomogeneousConfig(
+        law,
+        fabric,
+        ShearReversal(gd, reversal_strain=TF_REVERSAL_STRAIN, dim=3),
+        t_end=(TF_REVERSAL_STRAIN + TF_AFTER) / gd,
+        dt=0.01 / gd,
+        wall_pressure=1.0,
+    )
+    out = run_homogeneous(cfg)
+    return _after_reversal(out.strain, np.abs(out.T[:, 0, 1]), TF_REVERSAL_STRAIN)
+
+
+def _reversal_channel(fabric, mode: str = "field", n_cells: int = 40) -> dict:
+    """The 1-D channel (thesis Table 3.2 law, r_g = 0.5) reversed (granular_fem.channel1d)."""
+    from granular_fem.channel1d import ChannelConfig, run_channel, thesis_channel_law
+
+    law, _ = thesis_channel_law(0.5, "unit")
+    t_rev, t_end = TF_CHANNEL_T
+    cfg = ChannelConfig(
+        law,
+        fabric,
+        t_end=t_end,
+        t_reversal=t_rev,
+        reversal_mode=mode,
+        n_cells=n_cells,
+        n_output=1201,
+    )
+    res = run_channel(cfg)
+    row = _after_reversal(res.strain, res.wall_stress_ratio, float(np.interp(t_rev, res.t, res.strain)))
+    row["start_min"], row["start_at"] = res.minimum_wall_stress()
+    return row
+
+
+def transient_fit_markdown(res: dict, fig_dir: Path | None) -> str:
+    """Section 7: λ, ψ (and k) fitted to the steady fabrics and the start-up transients; what k changes."""
+    from granular_fem.calibration.transient_fit import (
+        fit_transient_parameters,
+        load_dem_transients,
+        transient_fabric,
+    )
+    from granular_fem.calibration.transient_fit import strain_to_fraction as _strain_to_fraction
+    from granular_fem.fabric import RateFactorFabric
+
+    groups, fabfits, series = res["groups"], res["fabric"], load_transients()
+    fits, sig, ratios, steady_from = {}, [], [], set()
+    for key, tr in load_dem_transients().items():
+        if key not in groups or key not in fabfits:
+            continue
+        ss = groups[key]
+        fits[key] = {
+            "two": fit_transient_parameters(ss, [tr], rate_factor=False),
+            "three": fit_transient_parameters(ss, [tr], rate_factor=True),
+            "tr": tr,
+            "state": min(ss, key=lambda s: abs(s.I - 0.1)),
+        }
+        d = series[key]
+        late = d["strain"] >= tr.strain[-1] + 1e-9
+        sig += list(tr.sigma)
+        st = fits[key]["state"]
+        ratios += [
+            tr.sigma[n] / math.sqrt(late.sum()) / st.stderr(c) for n, c in enumerate(("A11", "A12", "A22"))
+        ]
+        steady_from.add(float(d["strain"][late][0] - 0.125))
+    fit_rows, tau_rows, dAIC = [], [], []
+    for (mu_p, Q), f in sorted(fits.items()):
+        two, three = f["two"], f["three"]
+        e2, e3 = two.stderr, three.stderr
+        dAIC.append(three.aic - two.aic)
+        fit_rows.append(
+            f"| {mu_p:g} | {Q:g} | {two.n_data} | {_pm(two.lam, e2[0])} | {_pm(two.psi, e2[1])} | "
+            f"{two.chi2:.0f} | {two.chi2 / two.dof:.1f} | {two.aic:.0f} | {two.bic:.0f} | "
+            f"{_pm(three.lam, e3[0])} | {_pm(three.psi, e3[1])} | {_pm(three.k, e3[2])} | "
+            f"{three.chi2:.0f} ({three.chi2_steady:.0f} + {three.chi2_transient:.0f}) | "
+            f"{three.chi2 / three.dof:.1f} | {three.aic:.0f} | {three.bic:.0f} | "
+            f"{three.aic - two.aic:+.0f} | {three.bic - two.bic:+.0f} |"
+        )
+        d, shape, refit = series[(mu_p, Q)], fabfits[(mu_p, Q)]["nadler"], fabfits[(mu_p, Q)]["fit"]
+        g_dem = _strain_to_fraction(d["strain"], d["A11"], 1.0 / 3.0, float(f["state"].A[0, 0]))
+        g = [
+            _gamma95(shape.lam, shape.psi),
+            _gamma95(refit.lam, refit.psi),
+            _gamma95(two.lam, two.psi),
+            _gamma95(three.lam, three.psi, three.k),
+        ]
+        f["gamma95"] = (g_dem, *g)
+        tau_rows.append(
+            f"| {mu_p:g} | {Q:g} | {g_dem:.2f} | "
+            + " | ".join(f"{v:.2f}" for v in g)
+            + f" | {g_dem / g[3]:.2f} |"
+        )
+    ks = {k: f["three"].k for k, f in fits.items()}
+    slow = sorted(k for k, v in ks.items() if v < 1.0)
+    fast = sorted(set(ks) - set(slow))
+    dBIC = [f["three"].bic - f["two"].bic for f in fits.values()]
+    dlam = max(abs(f["three"].lam - f["two"].lam) for f in fits.values())
+    dpsi = max(abs(f["three"].psi - f["two"].psi) / f["two"].psi for f in fits.values())
+    c3 = [f["three"].chi2 / f["three"].dof for f in fits.values()]
+    fit_verdict = (
+        f"The rate factor pays by AIC for {sum(a < -2 for a in dAIC)} of {len(dAIC)} series "
+        f"(ΔAIC {max(dAIC):+.0f} to {min(dAIC):+.0f}) and by BIC for {sum(b < -2 for b in dBIC)}. "
+        f"k < 1 (the DEM slower than the equation with the same steady state) for {len(slow)} series, k = "
+        f"{min(ks[k] for k in slow):.2f}–{max(ks[k] for k in slow):.2f}; k > 1 for "
+        + (", ".join(f"μ_p = {m:g}, Q = {q:g} (k = {ks[(m, q)]:.2f})" for m, q in fast) or "none")
+        + f". Adding k moves λ by at most {dlam:.3f} and ψ by at most {100 * dpsi:.0f} %. With k, χ²/dof is "
+        f"{min(c3):.1f}–{max(c3):.1f}: the DEM's transient differs from the equation's in shape as well as "
+        "in speed, and the steady part alone is already χ²/dof ≫ 1 (section 2)."
+    )
+    rv_rows, g0 = [], []
+    for (mu_p, Q), r in sorted(reversals(fabfits).items()):
+        if (mu_p, Q) not in fits:
+            continue
+        m = fits[(mu_p, Q)]["three"].model()
+        A = transient_fabric(m, r["model_strain"], r["A0"], -1.0)
+        end = float(r["strain"].max())
+        cells = [r["dem_gamma0"], r["refit_gamma0"], zero_crossing(r["model_strain"], A[:, 0, 1])]
+        g0.append((cells[0], cells[2]))
+        rv_rows.append(
+            f"| {mu_p:g} | {Q:g} | "
+            + " | ".join(f"{v:.2f}" if math.isfinite(v) else f"> {end:.1f}" for v in cells)
+            + " |"
+        )
+    zero_d = [
+        "| μ_p | Q | r before: Nadler / refit / fit (λ, ψ, k) | greatest r after | its strain "
+        "| least r after | its strain | recover |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (mu_p, Q), f in sorted(fits.items()):
+        if (mu_p, False) not in res["cal_ok"]:
+            continue
+        shapes = res["cal_ok"][(mu_p, False)][1]
+        r_g = min(shapes, key=lambda x: abs(x - (Q - 1) / (Q + 1)))
+        shape, refit = fabfits[(mu_p, Q)]["nadler"], fabfits[(mu_p, Q)]["fit"]
+        models = (
+            RateFactorFabric(shape.lam, shape.psi),
+            RateFactorFabric(refit.lam, refit.psi),
+            f["three"].model(),
+        )
+        rr = [_reversal_0d(shapes[r_g].law, m) for m in models]
+        f["zero_d"] = rr
+        cols = (("before", 3), ("max", 3), ("max_at", 2), ("min", 3), ("at", 2), ("recover", 2))
+        zero_d.append(
+            f"| {mu_p:g} | {Q:g} | "
+            + " | ".join(" / ".join(f"{x[c]:.{nd}f}" for x in rr) for c, nd in cols)
+            + " |"
+        )
+    channel = [
+        "| fabric model (channel, 2-D) | λ, ψ, k | reversal, cells | start-up: least r (strain) | r before "
+        "| least r after (strain) | greatest r after (strain) | recover |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    shape05 = GrainShape(0.5)
+    ch_models = [("Nadler λ(0.5), ψ(0.5)", RateFactorFabric(shape05.lam, shape05.psi))]
+    ch_models += [
+        (f"fit μ_p = {mu_p:g}, Q = 3", fits[(mu_p, 3.0)]["three"].model())
+        for mu_p in (0.0, 0.5)
+        if (mu_p, 3.0) in fits
+    ]
+    ch, walls = [], []
+    runs = [(name, m, "field", 40) for name, m in ch_models] + [
+        (name, m, "walls", 40) for name, m in ch_models
+    ]
+    runs.append((ch_models[0][0], ch_models[0][1], "walls", 20))
+    for name, m, mode, n in runs:
+        x = _reversal_channel(m, mode, n)
+        (ch if mode == "field" else walls).append((name, m, x))
+        channel.append(
+            f"| {name} | {m.lam:.3f}, {m.psi:.3f}, {m.k:.3f} | {mode}, {n} | {x['start_min']:.3f} "
+            f"({x['start_at']:.2f}) | {x['before']:.3f} | {x['min']:.3f} ({x['at']:.2f}) | "
+            f"{x['max']:.3f} ({x['max_at']:.2f}) | {x['recover']:.2f} |"
+        )
+    z = [f["zero_d"] for f in fits.values() if "zero_d" in f]
+    early = sum(math.isfinite(d) and (not math.isfinite(g) or d < g) for d, g in g0)
+
+    def span(values, nd=2):
+        return f"{min(values):.{nd}f}–{max(values):.{nd}f}"
+
+    def ratio(values):
+        return f"{min(values):.2f}–{max(values):.2f} (median {np.median(values):.2f})"
+
+    zk = [f["three"].k for f in fits.values() if "zero_d" in f]
+    starts = " to ".join(f"{x['start_at']:.2f}" for _, _, x in ch)
+    dip_w = [x["before"] - x["min"] for _, _, x in walls[:-1]]
+    ddip = max(abs(v - dip_w[0]) for v in dip_w)
+
+    reversal_verdict = (
+        f"**Verdict.** The DEM's A12 changes sign before the fitted model's in {early} of {len(g0)} "
+        "reversals: the k < 1 fitted to the start-up delays the model's turn, so one rate factor cannot "
+        "make the equation align as slowly as the DEM from the isotropic start and also turn as early "
+        "after a reversal. In the 0-D model r jumps at the reversal (with A12 still of the old shear's "
+        "sign, the η-term's normal stress τ22 ∝ η N12 A12 changes sign, and with it the confined pressure "
+        "p and |T12|), peaks and relaxes back while the grains turn through the flow direction. Against "
+        "the steady refit (k = 1), "
+        "the fitted (λ, ψ, k) puts the peak at "
+        f"{ratio([x[2]['max_at'] / x[1]['max_at'] for x in z])} times the strain and lets r settle within "
+        f"1 % after {ratio([x[2]['recover'] / x[1]['recover'] for x in z])} times the strain (shapes with "
+        f"k < 1: {ratio([x[2]['recover'] / x[1]['recover'] for x, q in zip(z, zk, strict=True) if q < 1])}); "
+        "the peak's height above r before is "
+        f"{span([x[2]['max'] - x[2]['before'] for x in z], 3)} against "
+        f"{span([x[1]['max'] - x[1]['before'] for x in z], 3)}. In the channel (r_g = 0.5, 2-D, the "
+        "whole velocity field reversed, so the flow stays homogeneous) the fitted models against Nadler's "
+        "λ(0.5), ψ(0.5): greatest r after the reversal "
+        + ", ".join(f"{x['max']:.3f} at {x['max_at']:.2f}" for _, _, x in ch)
+        + ", strain to recover "
+        + ", ".join(f"{x['recover']:.2f}" for _, _, x in ch)
+        + f" ({'; '.join(n for n, _, _ in ch)}); the start-up's least r moves from strain {starts}. "
+        "Reversed by its walls instead, the channel's wall cells take the new shear first and the "
+        "interior keeps the old one for a while: the dip right after the reversal is then a wall layer "
+        "one cell thick (least r at strain "
+        f"{walls[-1][2]['at']:.2f} with 20 cells, {walls[0][2]['at']:.2f} with 40, Nadler's fabric), "
+        "a grid effect, not a property of the fabric model (the fitted models change that dip by at most "
+        f"{ddip:.3f})."
+    )
+    text = _filled(
+        "calibration_transient_fit.md",
+        steady_from=", ".join(f"{v:g}" for v in sorted(steady_from)),
+        sigma_range=f"{min(sig):.4f}–{max(sig):.4f}",
+        bin_ratio=f"{min(ratios):.2f}–{max(ratios):.2f} (median {np.median(ratios):.2f})",
+        fit_table="\n".join(fit_rows),
+        fit_verdict=fit_verdict,
+        tau_table="\n".join(tau_rows),
+        reversal_table="\n".join(rv_rows),
+        rev_strain=f"{TF_REVERSAL_STRAIN:g}",
+        rev_after=f"{TF_AFTER:g}",
+        ch_strain=f"{2 * TF_CHANNEL_T[0]:g}",
+        zero_d_table="\n".join(zero_d),
+        channel_table="\n".join(channel),
+        reversal_verdict=reversal_verdict,
+    )
+    out = [text]
+    if fig_dir is not None:
+        plt, colours = _series_chart_setup(fits)
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
+        for ax, mu_p in zip(axes, (0.0, 0.5), strict=True):
+            for (mp, Q), f in sorted(fits.items()):
+                if mp != mu_p:
+                    continue
+                d = series[(mp, Q)]
+                x = np.linspace(0.01, float(d["strain"].max()), 300)
+                a3 = transient_fabric(f["three"].model(), x)[:, 0, 0]
+                a2 = model_transient(f["two"].lam, f["two"].psi, x)[:, 0, 0]
+                _dem_against_models(ax, d["strain"], d["A11"], x, a3, a2, colours[Q], Q)
+            ax.set(
+                xlabel="shear strain γ from the start of the shear (I* = 0.1)",
+                ylabel="A11",
+                title=f"μ_p = {mu_p:g}",
+            )
+            ax.legend(fontsize=7, loc="lower right")
+        fig.suptitle(TF_TITLE, fontsize=9)
+        path = save_figure(fig, fig_dir / "calibration_transient_fit.png")
+        out += ["", f"![DEM fabric transient against the fitted equations](figures/{path.name})"]
+    return "\n".join(out) + "\n"
+
+
 def _fabric_verdict(rows) -> str:
     """A verdict on Nadler's correlations, from the numbers of the fabric table."""
     lines = ["**Are Nadler's correlations right for these grains?** (from the table above)"]
@@ -975,6 +1270,7 @@ def main(argv=None) -> int:
         markdown(res, figs)
         + ("\n" + transient_markdown(tr, tr_fig) if tr else "")
         + ("\n" + reversal_markdown(rv, rv_fig) if rv else "")
+        + ("\n" + transient_fit_markdown(res, None if args.print else FIG_DIR))
     )
     if args.print:
         print(text)
