@@ -916,6 +916,7 @@ def reversal_markdown(rv: dict, fig: Path | None) -> str:
 TF_REVERSAL_STRAIN = 11.0  # the 0-D reversal: shear from the isotropic fabric to this strain (the DEM stay's)
 TF_AFTER = 15.0  # then this strain reversed
 TF_CHANNEL_T = (6.0, 12.0)  # the 1-D channel: walls reversed at t = 6, end t = 12 (strain 2t)
+TF_XLABEL = "shear strain γ from the isotropic start (I* = 0.1)"
 TF_TITLE = (
     "From the isotropic start: DEM (dots); fitted to steady states and transient together, "
     "(λ, ψ, k) (line) and (λ, ψ) (dotted)"
@@ -1060,7 +1061,7 @@ def transient_fit_markdown(res: dict, fig_dir: Path | None) -> str:
         f"{min(c3):.1f}–{max(c3):.1f}: the DEM's transient differs from the equation's in shape as well as "
         "in speed, and the steady part alone is already χ²/dof ≫ 1 (section 2)."
     )
-    rv_rows, g0 = [], []
+    rv_rows, g0, g0_q = [], [], []
     for (mu_p, Q), r in sorted(reversals(fabfits).items()):
         if (mu_p, Q) not in fits:
             continue
@@ -1068,7 +1069,8 @@ def transient_fit_markdown(res: dict, fig_dir: Path | None) -> str:
         A = transient_fabric(m, r["model_strain"], r["A0"], -1.0)
         end = float(r["strain"].max())
         cells = [r["dem_gamma0"], r["refit_gamma0"], zero_crossing(r["model_strain"], A[:, 0, 1])]
-        g0.append((cells[0], cells[2]))
+        g0.append(tuple(v if math.isfinite(v) else end for v in cells))  # not reached: the run's end
+        g0_q.append(Q)
         rv_rows.append(
             f"| {mu_p:g} | {Q:g} | "
             + " | ".join(f"{v:.2f}" if math.isfinite(v) else f"> {end:.1f}" for v in cells)
@@ -1124,7 +1126,12 @@ def transient_fit_markdown(res: dict, fig_dir: Path | None) -> str:
             f"{x['max']:.3f} ({x['max_at']:.2f}) | {x['recover']:.2f} |"
         )
     z = [f["zero_d"] for f in fits.values() if "zero_d" in f]
-    early = sum(math.isfinite(d) and (not math.isfinite(g) or d < g) for d, g in g0)
+    early = sum(d < g for d, _, g in g0)
+    early_refit = sum(d < r for d, r, _ in g0)
+    closer = sum(abs(d - g) < abs(d - r) for d, r, g in g0)
+    late_q = ", ".join(f"{q:g}" for q in sorted({q for (d, r, _), q in zip(g0, g0_q, strict=True) if d > r}))
+    dip_f = [x["before"] - x["min"] for _, _, x in ch]
+    early_q = ", ".join(f"{q:g}" for q in sorted({q for (d, _, g), q in zip(g0, g0_q, strict=True) if d < g}))
 
     def span(values, nd=2):
         return f"{min(values):.{nd}f}–{max(values):.{nd}f}"
@@ -1138,10 +1145,12 @@ def transient_fit_markdown(res: dict, fig_dir: Path | None) -> str:
     ddip = max(abs(v - dip_w[0]) for v in dip_w)
 
     reversal_verdict = (
-        f"**Verdict.** The DEM's A12 changes sign before the fitted model's in {early} of {len(g0)} "
-        "reversals: the k < 1 fitted to the start-up delays the model's turn, so one rate factor cannot "
-        "make the equation align as slowly as the DEM from the isotropic start and also turn as early "
-        "after a reversal. In the 0-D model r jumps at the reversal (with A12 still of the old shear's "
+        f"**Verdict.** The DEM's A12 changes sign before the steady refit's in {early_refit} and before the "
+        f"fitted model's in {early} of {len(g0)} reversals (the DEM turns later for Q = {late_q}); "
+        f"the fitted γ₀ is the closer to the DEM's in {closer} of {len(g0)}. The k < 1 fitted to the "
+        "start-up delays the model's turn, so one rate factor cannot make the equation align as slowly "
+        f"as the DEM from the isotropic start and also turn as early as the DEM's Q = {early_q} grains "
+        "do after a reversal. In the 0-D model r jumps at the reversal (with A12 still of the old shear's "
         "sign, the η-term's normal stress τ22 ∝ η N12 A12 changes sign, and with it the confined pressure "
         "p and |T12|), peaks and relaxes back while the grains turn through the flow direction. Against "
         "the steady refit (k = 1), "
@@ -1153,11 +1162,18 @@ def transient_fit_markdown(res: dict, fig_dir: Path | None) -> str:
         f"{span([x[2]['max'] - x[2]['before'] for x in z], 3)} against "
         f"{span([x[1]['max'] - x[1]['before'] for x in z], 3)}. In the channel (r_g = 0.5, 2-D, the "
         "whole velocity field reversed, so the flow stays homogeneous) the fitted models against Nadler's "
-        "λ(0.5), ψ(0.5): greatest r after the reversal "
-        + ", ".join(f"{x['max']:.3f} at {x['max_at']:.2f}" for _, _, x in ch)
-        + ", strain to recover "
+        "λ(0.5), ψ(0.5): r jumps to "
+        + ", ".join(f"{x['max']:.3f}" for _, _, x in ch)
+        + ", then dips below r before by "
+        + ", ".join(f"{x['before'] - x['min']:.3f} (at {x['at']:.2f})" for _, _, x in ch)
+        + " and recovers within 1 % after "
         + ", ".join(f"{x['recover']:.2f}" for _, _, x in ch)
-        + f" ({'; '.join(n for n, _, _ in ch)}); the start-up's least r moves from strain {starts}. "
+        + f" ({'; '.join(n for n, _, _ in ch)}): the dip changes by at most "
+        f"{max(abs(v - dip_f[0]) for v in dip_f):.3f} and lasts about "
+        f"{min(x['recover'] for _, _, x in ch[1:]) / ch[0][2]['recover']:.1f}–"
+        f"{max(x['recover'] for _, _, x in ch[1:]) / ch[0][2]['recover']:.1f} times as long (k < 1 and "
+        "the fits' smaller ψ together); the start-up's least r moves from strain "
+        f"{starts}. "
         "Reversed by its walls instead, the channel's wall cells take the new shear first and the "
         "interior keeps the old one for a while: the dip right after the reversal is then a wall layer "
         "one cell thick (least r at strain "
@@ -1185,20 +1201,14 @@ def transient_fit_markdown(res: dict, fig_dir: Path | None) -> str:
     if fig_dir is not None:
         plt, colours = _series_chart_setup(fits)
         fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
+        for (mp, Q), f in sorted(fits.items()):
+            d = series[(mp, Q)]
+            x = np.linspace(0.01, float(d["strain"].max()), 300)
+            a3 = transient_fabric(f["three"].model(), x)[:, 0, 0]
+            a2 = model_transient(f["two"].lam, f["two"].psi, x)[:, 0, 0]
+            _dem_against_models(axes[int(mp > 0.0)], d["strain"], d["A11"], x, a3, a2, colours[Q], Q)
         for ax, mu_p in zip(axes, (0.0, 0.5), strict=True):
-            for (mp, Q), f in sorted(fits.items()):
-                if mp != mu_p:
-                    continue
-                d = series[(mp, Q)]
-                x = np.linspace(0.01, float(d["strain"].max()), 300)
-                a3 = transient_fabric(f["three"].model(), x)[:, 0, 0]
-                a2 = model_transient(f["two"].lam, f["two"].psi, x)[:, 0, 0]
-                _dem_against_models(ax, d["strain"], d["A11"], x, a3, a2, colours[Q], Q)
-            ax.set(
-                xlabel="shear strain γ from the start of the shear (I* = 0.1)",
-                ylabel="A11",
-                title=f"μ_p = {mu_p:g}",
-            )
+            ax.set(xlabel=TF_XLABEL, ylabel="A11", title=f"μ_p = {mu_p:g}")
             ax.legend(fontsize=7, loc="lower right")
         fig.suptitle(TF_TITLE, fontsize=9)
         path = save_figure(fig, fig_dir / "calibration_transient_fit.png")
