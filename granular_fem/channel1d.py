@@ -230,7 +230,7 @@ class _Semidiscrete:
 
     BAND = 3  # lower = upper bandwidth of the Jacobian in this ordering
 
-    def __init__(self, cfg: ChannelConfig):
+    def __init__(self, cfg: ChannelConfig) -> None:
         self.cfg = cfg
         self.N = cfg.n_cells
         self.h = cfg.h
@@ -249,7 +249,9 @@ class _Semidiscrete:
         y[0::3], y[1::3], y[2::3] = a11, a12, v_inner
         return y
 
-    def fields(self, y: np.ndarray, walls=None):
+    def fields(
+        self, y: np.ndarray, walls: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Node velocities (walls included), gradients and fabrics at the centres of states y (..., size).
 
         ``walls``: the wall velocities, (..., 2) (default: the current ones).
@@ -267,7 +269,7 @@ class _Semidiscrete:
         A[..., 0, 1] = A[..., 1, 0] = y[..., 1::3]
         return v, L, A
 
-    def stress(self, L: np.ndarray, A: np.ndarray):
+    def stress(self, L: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         S = deviatoric_stress(self.unit_law, L, A, 1.0)
         p = wall_pressure(self.law, L, A, self.cfg.p_wall, S=S, p0=None if self.constant_mu else self.p_guess)
         if not self.constant_mu:
@@ -317,10 +319,10 @@ class _Semidiscrete:
         N = self.N
         rows, cols = [], []
 
-        def cell(j):
+        def cell(j: int) -> list[int]:
             return [3 * j, 3 * j + 1]
 
-        def node(i):  # interior node entry, none for a wall
+        def node(i: int) -> list[int]:  # interior node entry, none for a wall
             return [3 * i - 1] if 1 <= i <= N - 1 else []
 
         for i in range(1, N):

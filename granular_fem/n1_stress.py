@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .backend import NUMPY, ArrayNamespace, Scalar, Tensor
 from .kinematics import regularised_norm, strain_rate
@@ -88,7 +89,9 @@ def work_free_term(D: Tensor, A: Tensor, delta: float, xp: ArrayNamespace = NUMP
     return xp.smul(scale, num)
 
 
-def potential_bracket(D: Tensor, A: Tensor, eta: float, nu: float, delta: float, xp: ArrayNamespace = NUMPY):
+def potential_bracket(
+    D: Tensor, A: Tensor, eta: float, nu: float, delta: float, xp: ArrayNamespace = NUMPY
+) -> Tensor:
     """∂Ψ/∂D = 𝒞[D]/sqrt(D:𝒞[D] + δ²), 𝒞[X] = 𝒜[X] + ν (A^dev:X) A^dev (module docstring).
 
     Where D:𝒞[D] < 0 (outside the region) there is no real potential: the root is then taken of 0.
@@ -100,7 +103,7 @@ def potential_bracket(D: Tensor, A: Tensor, eta: float, nu: float, delta: float,
     return xp.smul(1.0 / xp.sqrt(xp.max(xp.inner(D, CD), 0.0) + delta**2), CD)
 
 
-def potential_nu_min(eta):
+def potential_nu_min(eta: ArrayLike) -> float | np.ndarray:
     """The smallest admissible ν of the potential form at η: -(3/2)(1 + 4η/3) (η ≤ 0), -3/2 above.
 
     Exact for -3/4 ≤ η ≤ 0 (module docstring), sufficient for η > 0; NaN below -3/4.
@@ -110,7 +113,7 @@ def potential_nu_min(eta):
     return float(out) if out.ndim == 0 else out
 
 
-def n1_dissipation_margin(form: N1Form, eta, nu):
+def n1_dissipation_margin(form: N1Form, eta: ArrayLike, nu: ArrayLike) -> float | np.ndarray:
     """A lower bound (exact for η ≤ 0) of the least dissipation factor over every fabric and isochoric flow.
 
     The factor is T:D/(c p μ φ |D|²/|D|_δ) in the rate-independent limit; ≥ 0 ⇔ T:D ≥ 0

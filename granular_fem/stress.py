@@ -78,10 +78,12 @@ import math
 import numbers
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .backend import NUMPY
+from .backend import NUMPY, ArrayNamespace, Scalar, Tensor
 from .friction import FrictionLaw
 from .kinematics import inertial_number, regularised_norm, shear_rate, strain_rate
 from .options import NuWeight
@@ -127,7 +129,7 @@ def phi_from_thesis(phi_thesis: float, c: float = SQRT2) -> float:
     return phi_thesis / c
 
 
-def _real(name: str, value) -> float:
+def _real(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"StressLaw: {name} = {value!r} must be a real number")
     value = float(value)
@@ -219,13 +221,13 @@ class StressLaw:
             )
 
     @classmethod
-    def isotropic(cls, friction: FrictionLaw, **kw) -> StressLaw:
+    def isotropic(cls, friction: FrictionLaw, **kw: Any) -> StressLaw:
         """The isotropic μ(I) law (spheres, r_g = 0): φ = 1, η = ν = 0; τ = μ p 2D/(sqrt(2)|D|_δ)."""
         _no_overrides("isotropic", kw, ("phi", "eta", "nu"))
         return cls(friction, phi=1.0, eta=0.0, nu=0.0, **kw)
 
     @classmethod
-    def thesis_3d(cls, friction: FrictionLaw, phi: float, eta: float, **kw) -> StressLaw:
+    def thesis_3d(cls, friction: FrictionLaw, phi: float, eta: float, **kw: Any) -> StressLaw:
         """The thesis's 3-D law (eq. 2.29): ν = 0; φ in library units (φ_thesis/sqrt(2))."""
         _no_overrides("thesis_3d", kw, ("nu",))
         kw.setdefault("dim", 3)
@@ -233,7 +235,7 @@ class StressLaw:
 
     @classmethod
     def thesis_2d(
-        cls, friction: FrictionLaw, phi: float, eta: float, nu_weight: NuWeight = "unit", **kw
+        cls, friction: FrictionLaw, phi: float, eta: float, nu_weight: NuWeight = "unit", **kw: Any
     ) -> StressLaw:
         """The thesis's 2-D law (eq. 3.12): ν = η (eq. 3.11); φ in library units (φ_thesis/sqrt(2)).
 
@@ -264,7 +266,7 @@ class StressLaw:
         return self.eta != 0.0 or self.nu != 0.0
 
 
-def _no_overrides(method: str, kw: dict, fixed: tuple[str, ...]) -> None:
+def _no_overrides(method: str, kw: dict[str, Any], fixed: tuple[str, ...]) -> None:
     clash = [k for k in fixed if k in kw]
     if clash:
         raise ValueError(
@@ -272,19 +274,19 @@ def _no_overrides(method: str, kw: dict, fixed: tuple[str, ...]) -> None:
         )
 
 
-def _shape(T) -> tuple[int, ...]:
+def _shape(T: Tensor) -> tuple[int, ...]:
     shape = getattr(T, "ufl_shape", None)
     return tuple(shape) if shape is not None else np.shape(T)
 
 
-def _dimension(L) -> int:
+def _dimension(L: Tensor) -> int:
     shape = _shape(L)
     if len(shape) < 2 or shape[-1] != shape[-2] or shape[-1] not in (2, 3):
         raise ValueError(f"velocity gradient L has shape {shape}; expected (..., d, d) with d = 2 or 3")
     return shape[-1]
 
 
-def _fabric(law: StressLaw, A, d: int):
+def _fabric(law: StressLaw, A: Tensor | None, d: int) -> Tensor | None:
     """A, checked; ``None`` is accepted only when the law does not depend on A."""
     if A is None:
         if law.needs_fabric:
@@ -297,18 +299,18 @@ def _fabric(law: StressLaw, A, d: int):
     return A
 
 
-def _check_pressure(p, xp) -> None:
+def _check_pressure(p: Scalar, xp: ArrayNamespace) -> None:
     if xp is NUMPY and not np.all(np.asarray(p) > 0.0):
         raise ValueError("pressure p must be positive (> 0) everywhere: I = γ̇ d_g/sqrt(p/ρ_s) needs p > 0")
 
 
-def _flow_norm(D, xp):
+def _flow_norm(D: Tensor, xp: ArrayNamespace) -> Scalar:
     """|D| = sqrt(D:D), written so that its UFL derivative at rest is 0 instead of 0/0."""
     DD = xp.inner(D, D)
     return xp.where(xp.gt(DD, 0.0), xp.sqrt(DD), 0.0)
 
 
-def nu_term_weight(law: StressLaw, L, xp=NUMPY):
+def nu_term_weight(law: StressLaw, L: Tensor, xp: ArrayNamespace = NUMPY) -> Scalar:
     """Weight w of the ν-term: |D|/|D|_δ ("unit") or |D|/γ̇_ref ("rate"); ``MODEL.md`` section 3.
 
     The "rate" weight is the thesis's ``‖D‖`` in front of ``ν A^dev`` (eqs. 2.20, 3.10, 3.12).
@@ -319,7 +321,7 @@ def nu_term_weight(law: StressLaw, L, xp=NUMPY):
     return _flow_norm(D, xp) / law.gamma_dot_ref
 
 
-def inertial_number_of(law: StressLaw, L, p, xp=NUMPY):
+def inertial_number_of(law: StressLaw, L: Tensor, p: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
     """I = γ̇ d_g/sqrt(p/ρ_s) with γ̇ = sqrt(2)|D|_δ (``MODEL.md`` section 1; Jop et al. 2006).
 
     The thesis's eq. 1.5 uses |D^dev| in place of γ̇, smaller by sqrt(2).
@@ -329,7 +331,9 @@ def inertial_number_of(law: StressLaw, L, p, xp=NUMPY):
     return inertial_number(shear_rate(D, law.delta, xp), p, law.d_g, law.rho_s, xp)
 
 
-def deviatoric_stress(law: StressLaw, L, A, p, xp=NUMPY):
+def deviatoric_stress(
+    law: StressLaw, L: Tensor, A: Tensor | None, p: Scalar, xp: ArrayNamespace = NUMPY
+) -> Tensor:
     """τ = c p μ(I) φ [N + η (N A + A N - (2/d)(N:A) 1) + ν w (A - 1/d)] (thesis 2.20, 2.29, 3.12).
 
     τ is traceless and objective (τ(Q L Qᵀ, Q A Qᵀ) = Q τ Qᵀ for orthogonal Q).
@@ -361,13 +365,17 @@ def deviatoric_stress(law: StressLaw, L, A, p, xp=NUMPY):
     return xp.smul(law.c * law.phi * p * mu, bracket)
 
 
-def cauchy_stress(law: StressLaw, L, A, p, xp=NUMPY):
+def cauchy_stress(
+    law: StressLaw, L: Tensor, A: Tensor | None, p: Scalar, xp: ArrayNamespace = NUMPY
+) -> Tensor:
     """T = -p 1 + τ (thesis 2.16); arguments as :func:`deviatoric_stress`."""
     d = _dimension(L)
     return deviatoric_stress(law, L, A, p, xp) - xp.smul(p, xp.identity(d))
 
 
-def dissipation_density(law: StressLaw, L, A, p, xp=NUMPY):
+def dissipation_density(
+    law: StressLaw, L: Tensor, A: Tensor | None, p: Scalar, xp: ArrayNamespace = NUMPY
+) -> Scalar:
     """T:D = c p μ φ [|D|²/|D|_δ + 2η (D²:A)/|D|_δ + ν w (A - 1/d):D] (``MODEL.md`` 3; thesis 2.23, 3.14).
 
     The closed formula equals T:D for isochoric flow (tr D = 0), where the
@@ -390,7 +398,7 @@ def dissipation_density(law: StressLaw, L, A, p, xp=NUMPY):
     return law.c * law.phi * p * mu * value
 
 
-def stress_over_pressure(law: StressLaw, L, A, p: float = 1.0) -> np.ndarray:
+def stress_over_pressure(law: StressLaw, L: ArrayLike, A: ArrayLike | None, p: float = 1.0) -> np.ndarray:
     """T/p on NumPy arrays (L, A of shape (..., d, d)); p enters through I = γ̇ d_g/sqrt(p/ρ_s)."""
     L = np.asarray(L, dtype=float)
     A = None if A is None else np.asarray(A, dtype=float)
@@ -413,7 +421,9 @@ def _check_region_args(d: int, nu_weight: NuWeight) -> None:
         )
 
 
-def dissipation_margin(eta, nu=0.0, d: int = 3, omega=1.0):
+def dissipation_margin(
+    eta: ArrayLike, nu: ArrayLike = 0.0, d: int = 3, omega: ArrayLike = 1.0
+) -> float | np.ndarray:
     """The minimum of F over every unit-trace PSD fabric A and isochoric flow direction N̂ (module docstring).
 
     F = A:(1 + 2η N̂² + ν ω N̂) = T:D / (c p μ φ |D|²/|D|_δ), so T:D ≥ 0 for every
@@ -467,7 +477,7 @@ class DissipationRegion:
         """The smallest admissible η (reached with ν = 0): -3/4 in 3-D, -1 in 2-D."""
         return ETA_MIN[self.d]
 
-    def nu_max(self, eta):
+    def nu_max(self, eta: ArrayLike) -> float | np.ndarray:
         """The largest admissible |ν| at η (NaN below :attr:`eta_min`).
 
         3-D "unit": √(3/2)(1 + 4η/3) for η ≤ 3/4, √(8η) beyond (the two meet at
@@ -486,7 +496,7 @@ class DissipationRegion:
         value = np.where(eta >= self.eta_min, value, np.nan)
         return float(value) if value.ndim == 0 else value
 
-    def contains(self, eta, nu=0.0, tol: float = 0.0):
+    def contains(self, eta: ArrayLike, nu: ArrayLike = 0.0, tol: float = 0.0) -> bool | np.ndarray:
         """Whether (η, ν) lies in the region (margin ≥ -tol; "rate": ν = 0 and η ≥ η_min)."""
         if self.nu_weight == "rate":
             ok = (np.asarray(nu) == 0.0) & (np.asarray(eta, dtype=float) >= self.eta_min - tol)
@@ -517,7 +527,7 @@ def is_dissipative(eta: float, nu: float = 0.0, d: int = 3, nu_weight: NuWeight 
     return bool(dissipation_region(d, nu_weight).contains(eta, nu))
 
 
-def eta_min_at_fabric(A):
+def eta_min_at_fabric(A: ArrayLike) -> float | np.ndarray:
     """The smallest η (ν = 0) for which T:D ≥ 0 for every isochoric flow at the fabric A.
 
     3-D: η ≥ -3/(2(1 + S_e)), S_e = √(3/2)|A^dev| (0 isotropic, 1 fully aligned), since

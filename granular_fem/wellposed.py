@@ -52,6 +52,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .confinement import confining_pressure
 from .friction import FrictionLaw, bisect_log, illposedness_coefficient
@@ -88,7 +89,7 @@ _RATE_TOL = 1e-8  # |γ̇ τ_γ̇/τ12| below this: rate-independent (marginal)
 # ---------------------------------------------------------------------------
 
 
-def barker_coefficient(friction: FrictionLaw, I) -> np.ndarray:
+def barker_coefficient(friction: FrictionLaw, I: ArrayLike) -> np.ndarray:
     """C(I) = 4ν̂² - 4ν̂ + μ²(1 - ν̂/2)², ν̂ = I μ'(I)/μ (Barker et al. 2015; Barker & Gray 2017 eq. 3.9).
 
     Args:
@@ -103,7 +104,7 @@ def barker_coefficient(friction: FrictionLaw, I) -> np.ndarray:
     return illposedness_coefficient(mu, I * friction.dmu_dI(I) / mu)
 
 
-def is_well_posed(friction: FrictionLaw, I) -> np.ndarray:
+def is_well_posed(friction: FrictionLaw, I: ArrayLike) -> np.ndarray:
     """Boolean array: True where the isotropic μ(I) law is well-posed (C ≤ 0) at inertial number I."""
     return barker_coefficient(friction, I) <= 0.0
 
@@ -177,14 +178,16 @@ def _check_hold(hold: Hold) -> None:
         raise ValueError(f"hold = {hold!r} is unknown; valid: {', '.join(map(repr, HOLDS))}")
 
 
-def _plane_shear_tau12(law: StressLaw, A, p, gamma_dot: float, d: int, hold: Hold):
+def _plane_shear_tau12(
+    law: StressLaw, A: np.ndarray | None, p: float | np.ndarray, gamma_dot: float, d: int, hold: Hold
+) -> tuple[np.ndarray, float | np.ndarray]:
     L = simple_shear_gradient(gamma_dot, d)
     if hold == "T22":
         p = confining_pressure(law, L, A, p)
     return deviatoric_stress(law, L, A, p)[..., 0, 1], p
 
 
-def _dim_of(A, d: int | None) -> int:
+def _dim_of(A: ArrayLike | None, d: int | None) -> int:
     if A is not None:
         return int(np.shape(A)[-1])
     return 2 if d is None else int(d)
@@ -222,7 +225,7 @@ class PlaneShearSensitivity:
 
 def shear_rate_sensitivity(
     law: StressLaw,
-    A,
+    A: ArrayLike | None,
     p: float = 1.0,
     gamma_dot: float = 1.0,
     *,
@@ -251,12 +254,12 @@ def shear_rate_sensitivity(
     positive("shear_rate_sensitivity", "gamma_dot", gamma_dot)
     dim = _dim_of(A, d)
     A = None if A is None else np.asarray(A, dtype=float)
-    tau12, p_state = _plane_shear_tau12(law, A, p, gamma_dot, dim, hold)
+    tau12_at, p_state = _plane_shear_tau12(law, A, p, gamma_dot, dim, hold)
     h = _FD * gamma_dot
     tp, _ = _plane_shear_tau12(law, A, p, gamma_dot + h, dim, hold)
     tm, _ = _plane_shear_tau12(law, A, p, gamma_dot - h, dim, hold)
     slope = float((tp - tm) / (2.0 * h))
-    tau12 = float(tau12)
+    tau12 = float(tau12_at)
     relative = gamma_dot * slope / tau12 if tau12 != 0.0 else math.copysign(math.inf, slope) if slope else 0.0
     at = "fixed fabric and pressure" if hold == "p" else "fixed fabric and normal stress -T22"
     if relative < -_RATE_TOL:
@@ -340,14 +343,16 @@ def _tangent_basis(K: np.ndarray) -> np.ndarray:
     return np.stack([t1, t2], axis=1)
 
 
-def _tau(law: StressLaw | N1StressLaw, L, A, p):
+def _tau(law: StressLaw | N1StressLaw, L: np.ndarray, A: np.ndarray | None, p: float) -> np.ndarray:
     """τ of a StressLaw, or of a law with its own ``deviatoric_stress(L, A, p)`` (granular_fem.n1_stress)."""
     if isinstance(law, StressLaw):
         return deviatoric_stress(law, L, A, p)
     return law.deviatoric_stress(L, A, p)
 
 
-def _growth_moduli(law: StressLaw | N1StressLaw, L, A, p: float, K: np.ndarray):
+def _growth_moduli(
+    law: StressLaw | N1StressLaw, L: np.ndarray, A: np.ndarray | None, p: float, K: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Smallest Re eig G for each k in K (unscaled), and the pressure denominators 1 - k·τ_p k."""
     T = _tangent_basis(K)  # (n, d-1, d)
     X = T[:, :, :, None] * K[:, None, None, :]  # v̂ ⊗ k, (n, d-1, d, d)
@@ -368,7 +373,12 @@ def _growth_moduli(law: StressLaw | N1StressLaw, L, A, p: float, K: np.ndarray):
 
 
 def short_wave_stability(
-    law: StressLaw | N1StressLaw, L, A, p: float, n_directions: int = 720, tol: float = 1e-7
+    law: StressLaw | N1StressLaw,
+    L: ArrayLike,
+    A: ArrayLike | None,
+    p: float,
+    n_directions: int = 720,
+    tol: float = 1e-7,
 ) -> ShortWaveStability:
     """Hadamard stability of a homogeneous state (L, A, p) at fixed fabric, over all wave directions.
 
@@ -475,8 +485,8 @@ class FabricSoftening:
 
 def fabric_softening_modulus(
     law: StressLaw,
-    strain,
-    A_path,
+    strain: ArrayLike,
+    A_path: ArrayLike,
     p: float = 1.0,
     gamma_dot: float = 1.0,
     *,

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -35,7 +35,7 @@ Normalisation = Literal["T22", "p"]
 """How the model stress is compared with the data (:func:`model_stress`)."""
 
 
-def _quiet_replace(law: StressLaw, **changes) -> StressLaw:
+def _quiet_replace(law: StressLaw, **changes: Any) -> StressLaw:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NonDissipativeWarning)
         return replace(law, **changes)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from ..friction import PowerLawFriction
@@ -48,7 +49,7 @@ class MuIFit:
         """Standard errors of (μ_s, μ_1, α) (0 for a fixed α)."""
         return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
 
-    def __call__(self, I) -> np.ndarray:
+    def __call__(self, I: ArrayLike) -> np.ndarray:
         """μ at I."""
         return self.mu_s + self.mu_1 * np.asarray(I, dtype=float) ** self.alpha
 
@@ -57,7 +58,9 @@ class MuIFit:
         return PowerLawFriction(self.mu_s, self.mu_1, self.alpha)
 
 
-def fit_mu_of_I(I, mu, mu_se=None, alpha: float | None = 0.4) -> MuIFit:
+def fit_mu_of_I(
+    I: ArrayLike, mu: ArrayLike, mu_se: ArrayLike | None = None, alpha: float | None = 0.4
+) -> MuIFit:
     """Fit μ(I) = μ_s + μ_1 I^α by (weighted) least squares.
 
     With α fixed the model is linear in (μ_s, μ_1): weighted linear least squares,
@@ -112,7 +115,7 @@ def fit_mu_of_I(I, mu, mu_se=None, alpha: float | None = 0.4) -> MuIFit:
         cov[:2, :2] = cov2
     else:
 
-        def res(x):
+        def res(x: np.ndarray) -> np.ndarray:
             return (x[0] + x[1] * I ** x[2] - mu) / sig
 
         best = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["RelaxationFit", "fit_relaxation"]
 
@@ -40,12 +41,12 @@ class RelaxationFit:
     rms: float
     resolved: bool
 
-    def __call__(self, strain):
+    def __call__(self, strain: ArrayLike) -> np.ndarray:
         """The fitted curve at the given strain(s)."""
         return self.y_inf + self.dy * np.exp(-(np.asarray(strain, dtype=float) - self.start) / self.gamma_r)
 
 
-def fit_relaxation(strain, y, start: float = 0.0) -> RelaxationFit:
+def fit_relaxation(strain: ArrayLike, y: ArrayLike, start: float = 0.0) -> RelaxationFit:
     """Fit ``y(γ) = y_inf + dy exp(-(γ - start)/γ_r)`` to the points with γ >= start (least squares).
 
     Used for the fabric and μ of the DEM shear runs along their strain (how far a
@@ -74,7 +75,7 @@ def fit_relaxation(strain, y, start: float = 0.0) -> RelaxationFit:
         raise ValueError(f"fit_relaxation: needs >= 4 finite points past strain {start}; got {x.size}")
     span = float(x.max() - x.min())
 
-    def model(g, y_inf, dy, gamma_r):
+    def model(g: np.ndarray, y_inf: float, dy: float, gamma_r: float) -> np.ndarray:
         return y_inf + dy * np.exp(-(g - start) / gamma_r)
 
     p0 = (v[-1], v[0] - v[-1], max(0.3 * span, 1e-3))

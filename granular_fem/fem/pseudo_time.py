@@ -49,12 +49,17 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mpi4py import MPI
 
 from .. import _compat as C
 from .solver import SolveError
+
+if TYPE_CHECKING:
+    from .steady import SteadyFlow
+    from .transient import TransientFlow
 
 __all__ = ["PseudoTime", "PseudoTimeResult", "march_to_steady", "transient_twin"]
 
@@ -115,18 +120,22 @@ class PseudoTimeResult:
     strain_steps: list[float] = dataclasses.field(default_factory=list)
 
 
-def _rate_scale(problem) -> float:
+def _rate_scale(problem: SteadyFlow | TransientFlow) -> float:
     """γ̇_c = max over the fabric nodes of |L| (1/s), reduced over ranks."""
-    L = problem.fabric.velocity_gradient()[: problem.fabric.num_owned]
+    fabric = problem.fabric
+    assert fabric is not None  # the march and the twin are for problems with fabric
+    L = fabric.velocity_gradient()[: fabric.num_owned]
     local = float(np.sqrt(np.einsum("nij,nij->n", L, L)).max(initial=0.0))
     return problem.domain.comm.allreduce(local, op=MPI.MAX)
 
 
-def _norm2(x: np.ndarray, comm) -> float:
+def _norm2(x: np.ndarray, comm: Any) -> float:
     return math.sqrt(comm.allreduce(float(x @ x), op=MPI.SUM))
 
 
-def transient_twin(steady, advect: bool, inflow_fabric: np.ndarray | None = None):
+def transient_twin(
+    steady: SteadyFlow, advect: bool, inflow_fabric: np.ndarray | None = None
+) -> TransientFlow:
     """The BDF1 transient twin of ``steady`` (a SteadyFlow with fabric), started from its v, p and A.
 
     Same mesh, material, conditions, body force, density and options (the
@@ -164,7 +173,7 @@ def transient_twin(steady, advect: bool, inflow_fabric: np.ndarray | None = None
     return twin
 
 
-def march_to_steady(steady, settings: PseudoTime) -> PseudoTimeResult:
+def march_to_steady(steady: SteadyFlow, settings: PseudoTime) -> PseudoTimeResult:
     """March ``steady`` (a SteadyFlow with fabric) to steady state in pseudo-time; update it in place.
 
     The transient twin of ``steady`` (same mesh, material, conditions, body

@@ -174,7 +174,8 @@ def fit_friction(states: list[DemState], alpha: float = 0.4) -> PowerLawFriction
             "give CalibrationBox(friction=...) instead"
         )
     se = [s.stderr("T12") for s in spheres]
-    fit = fit_mu_of_I(I, [abs(s.T12) for s in spheres], None if None in se else se, alpha)
+    known = [e for e in se if e is not None]  # weighted only when every state has its error
+    fit = fit_mu_of_I(I, [abs(s.T12) for s in spheres], known if len(known) == len(se) else None, alpha)
     return PowerLawFriction(float(max(fit.mu_s, 0.0)), float(max(fit.mu_1, 0.0)), alpha)
 
 
