@@ -27,9 +27,12 @@ Without standard errors the parameters' covariance uses the residual scatter.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from ..friction import FrictionLaw
@@ -274,7 +277,7 @@ def fit_parameters(
     if lo[1] >= hi[1]:
         raise ValueError(f"fit_parameters: the bounds on eta [{lo[1]:g}, {hi[1]:g}] are empty")
 
-    def params(x):
+    def params(x: np.ndarray) -> tuple[float, float, float]:
         phi, eta = x[0], x[1]
         if through_t:
             nu = x[2] * region.nu_max(eta)
@@ -282,7 +285,7 @@ def fit_parameters(
             nu = x[2] if fit_nu else (eta if d == 2 else 0.0)
         return phi, eta, nu
 
-    def residual_p(phi, eta, nu):
+    def residual_p(phi: float, eta: float, nu: float) -> np.ndarray:
         out = []
         for S, (t11, t12, t33), sc in zip(bases, data, scale, strict=True):
             d_ = S.shape[-1]
@@ -294,10 +297,10 @@ def fit_parameters(
                 out.append(sw[2] * (T[2, 2] - t33) / sc[2])
         return np.array(out)
 
-    def residual(x):
+    def residual(x: np.ndarray) -> np.ndarray:
         return residual_p(*params(x))
 
-    def start(s):
+    def start(s: Sequence[float]) -> np.ndarray:
         x = np.array(s[:nx], dtype=float)
         if through_t:
             x[2] = x[2] / max(region.nu_max(float(np.clip(x[1], lo[1], hi[1]))), 1e-12)
@@ -402,7 +405,7 @@ def fit_parameters(
     )
 
 
-def _jacobian(f, p, h: float = 1e-7) -> np.ndarray:
+def _jacobian(f: Callable[..., np.ndarray], p: ArrayLike, h: float = 1e-7) -> np.ndarray:
     """Central-difference Jacobian of the residual f(φ, η, ν) in (φ, η, ν)."""
     p = np.asarray(p, dtype=float)
     cols = []
@@ -414,7 +417,7 @@ def _jacobian(f, p, h: float = 1e-7) -> np.ndarray:
 
 
 def fit_by_shape(
-    rows: list[DemState], law_template: StressLaw | FrictionLaw | None = None, **kwargs
+    rows: list[DemState], law_template: StressLaw | FrictionLaw | None = None, **kwargs: Any
 ) -> dict[float, FitResult]:
     """Fit φ, η per shape ratio (the thesis's procedure, section 2.3): {r_g: FitResult}.
 

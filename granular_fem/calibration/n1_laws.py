@@ -38,8 +38,9 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -94,7 +95,7 @@ def information_criteria(objective: float, k: int, n: int) -> tuple[float, float
 
 
 def build_law(
-    name: LawName, friction: FrictionLaw, phi: float, eta: float, nu: float = 0.0, **kw
+    name: LawName, friction: FrictionLaw, phi: float, eta: float, nu: float = 0.0, **kw: Any
 ) -> StressLaw | N1StressLaw:
     """The law ``name`` with parameters (φ, η, ν) (ν ignored for "thesis"); kw go to StressLaw."""
     check_choice("build_law", "name", name, LawName)
@@ -264,11 +265,11 @@ def fit_n1_law(
     unit = ConstantFriction(1.0)
     eta_lo, eta_hi = -0.75, 5.0
 
-    def params(x):
+    def params(x: np.ndarray) -> tuple[float, float, float]:
         lo, hi = _nu_range(name, x[1], nu_cap)
         return x[0], x[1], lo + x[2] * (hi - lo)
 
-    def model(phi, eta, nu):
+    def model(phi: float, eta: float, nu: float) -> np.ndarray:
         law = build_law(name, unit, 1.0, eta, nu, allow_non_dissipative=True)
         tau = (
             law.deviatoric_stress(Ls, As, 1.0)
@@ -278,13 +279,13 @@ def fit_n1_law(
         T = -np.eye(3) + (phi * mu)[:, None, None] * tau  # T/p with μ(I) of each state
         return T / -np.minimum(T[:, 1:2, 1:2], -1e-3)  # T22 = -1 (kept finite where T22 >= 0)
 
-    def components(T):
+    def components(T: np.ndarray) -> np.ndarray:
         return np.stack([T[:, 0, 0], T[:, 0, 1], T[:, 2, 2]], axis=-1)
 
-    def residual(x):
+    def residual(x: np.ndarray) -> np.ndarray:
         return (sw * (components(model(*params(x))) - data) / sigma).ravel()
 
-    def start(s):
+    def start(s: Sequence[float]) -> np.ndarray:
         lo, hi = _nu_range(name, float(np.clip(s[1], eta_lo, eta_hi)), nu_cap)
         t = 0.5 if hi <= lo else (float(np.clip(s[2], lo, hi)) - lo) / (hi - lo)
         return np.clip([s[0], s[1], t], [0.0, eta_lo, 0.0], [1e3, eta_hi, 1.0])
@@ -324,17 +325,21 @@ def fit_n1_law(
     )
 
 
-def _reachable(law_at, rows: list[DemState], shape: GrainShape) -> tuple[int, int]:
+def _reachable(
+    law_at: Callable[[DemState], StressLaw | N1StressLaw], rows: list[DemState], shape: GrainShape
+) -> tuple[int, int]:
     """(well-posed, total) over the reachable fabrics × flows × the states' I."""
     fabrics = [A for _, A in reachable_fabrics(shape)]
     counts = [count_well_posed(law_at(r), fabrics, unit_rate_flows().values()) for r in rows]
     return sum(c[0] for c in counts), sum(c[1] for c in counts)
 
 
-def _law_at_state(name: LawName, friction: FrictionLaw, phi: float, eta: float, nu: float):
+def _law_at_state(
+    name: LawName, friction: FrictionLaw, phi: float, eta: float, nu: float
+) -> Callable[[DemState], StressLaw | N1StressLaw]:
     """State -> the law with its μ(I), d_g = I so that unit-rate flows at p = 1 have the state's I."""
 
-    def law_at(state: DemState):
+    def law_at(state: DemState) -> StressLaw | N1StressLaw:
         assert state.I is not None  # fit_n1_law requires it
         return build_law(name, friction, phi, eta, nu, d_g=float(state.I), allow_non_dissipative=True)
 
@@ -348,7 +353,7 @@ def fit_well_posed(
     *,
     steps: int = 10,
     free: N1Fit | None = None,
-    **kwargs,
+    **kwargs: Any,
 ) -> N1Fit | None:
     """The fit with the largest |ν| cap that is well-posed at every calibration state (bisection), or None.
 

@@ -23,6 +23,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..fabric import FabricError
 from ..kinematics import regularised_norm, strain_rate
@@ -45,7 +46,7 @@ _TOL = 1e-7  # a modulus below -_TOL (relative to η_eff) counts as negative
 _N_DIRECTIONS = 300
 
 
-def _tau(law: StressLaw | N1StressLaw, L, A, p):
+def _tau(law: StressLaw | N1StressLaw, L: np.ndarray, A: np.ndarray, p: float) -> np.ndarray:
     """τ of either kind of law."""
     return law.deviatoric_stress(L, A, p) if isinstance(law, N1StressLaw) else deviatoric_stress(law, L, A, p)
 
@@ -87,7 +88,7 @@ def _traceless_basis() -> np.ndarray:
 _BASIS = _traceless_basis()
 
 
-def tangent_modulus(law: StressLaw | N1StressLaw, L, A, p: float = 1.0) -> float:
+def tangent_modulus(law: StressLaw | N1StressLaw, L: ArrayLike, A: np.ndarray, p: float = 1.0) -> float:
     """Least eigenvalue of sym(∂τ/∂D) on traceless symmetric tensors (fixed A, p) over η_eff = |τ|/(2|D|_δ).
 
     > 0: the law is strictly monotone at that state (fixed fabric); central differences.
@@ -102,7 +103,9 @@ def tangent_modulus(law: StressLaw | N1StressLaw, L, A, p: float = 1.0) -> float
     return float(np.linalg.eigvalsh(0.5 * (M + M.T)).min()) / eta_eff
 
 
-def check_well_posed(law: StressLaw | N1StressLaw, L, A, p: float = 1.0) -> WellPosedness:
+def check_well_posed(
+    law: StressLaw | N1StressLaw, L: ArrayLike, A: np.ndarray, p: float = 1.0
+) -> WellPosedness:
     """:class:`WellPosedness` of the homogeneous state (L, A, p) (``law`` with its real μ(I))."""
     sw = short_wave_stability(law, L, A, p, n_directions=_N_DIRECTIONS)
     return WellPosedness(tangent_modulus(law, L, A, p), sw.min_modulus, sw.well_posed)

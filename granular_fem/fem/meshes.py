@@ -87,7 +87,7 @@ _FACET_WORD = {2: "line cells", 3: "triangle or quadrilateral cells"}
 
 
 # -- gmsh builders on one rank ----------------------------------------------------
-def _check_model(gmsh, gdim: int) -> None:
+def _check_model(gmsh: Any, gdim: int) -> None:
     """Raise unless the current model has named facet groups and a mesh of dimension gdim."""
     model = gmsh.model
     cells = model.getPhysicalGroups(dim=gdim)
@@ -165,7 +165,7 @@ def _domain_on_rank(
     build: Callable[[], int],
     where: str,
     prefix_build_errors: bool = False,
-    **arrays,
+    **arrays: Any,
 ) -> Domain:
     """Build a gmsh model on ``rank``, check its mesh there, and convert it on every rank.
 
@@ -225,7 +225,7 @@ class _GmshSession:
     load; a running session's models are lost then.
     """
 
-    def __init__(self, gmsh):
+    def __init__(self, gmsh: Any) -> None:
         self.gmsh = gmsh
         self.started = _gmsh_start(gmsh)
         gmsh.option.setNumber("General.Terminal", 0)
@@ -247,7 +247,7 @@ class _GmshSession:
             gmsh.model.setCurrent(self.current)
 
 
-def _describe(model) -> str:
+def _describe(model: Callable[..., object]) -> str:
     """'gmsh builder geometries.py: annulus_model' for a builder defined in geometries.py."""
     code = getattr(model, "__code__", None)
     where = f"{pathlib.Path(code.co_filename).name}: " if code is not None else ""
@@ -362,7 +362,7 @@ def annular_cell_3d(
 
 
 # -- files through meshio -------------------------------------------------------------
-def _facet_tag_field(mesh, facet_blocks: list[int], tag_field: str | None, path) -> str:
+def _facet_tag_field(mesh: Any, facet_blocks: list[int], tag_field: str | None, path: pathlib.Path) -> str:
     fields = sorted(mesh.cell_data)
     if tag_field is not None:
         if tag_field not in mesh.cell_data:
@@ -371,7 +371,7 @@ def _facet_tag_field(mesh, facet_blocks: list[int], tag_field: str | None, path)
             )
         return tag_field
 
-    def integer(name):
+    def integer(name: str) -> bool:
         return all(np.issubdtype(np.asarray(mesh.cell_data[name][i]).dtype, np.integer) for i in facet_blocks)
 
     preferred = [f for f in _TAG_FIELDS if f in mesh.cell_data and integer(f)]
@@ -392,7 +392,9 @@ def _facet_tag_field(mesh, facet_blocks: list[int], tag_field: str | None, path)
     )
 
 
-def _boundary_names(mesh, fdim: int, tags: np.ndarray, names: Mapping[str, int] | None) -> dict[str, int]:
+def _boundary_names(
+    mesh: Any, fdim: int, tags: np.ndarray, names: Mapping[str, int] | None
+) -> dict[str, int]:
     if names is not None:
         names = {str(k): int(v) for k, v in names.items()}
         absent = {k: v for k, v in names.items() if v not in tags}
@@ -411,7 +413,13 @@ def _boundary_names(mesh, fdim: int, tags: np.ndarray, names: Mapping[str, int] 
     return found
 
 
-def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> int:
+def _meshio_to_gmsh(
+    gmsh: Any,
+    path: pathlib.Path,
+    gdim: int | None,
+    tag_field: str | None,
+    names: Mapping[str, int] | None,
+) -> int:
     """Read ``path`` with meshio into a discrete gmsh model; return its dimension.
 
     The gmsh element tags are the cells' indices in the file plus one, so the
@@ -476,7 +484,7 @@ def _meshio_to_gmsh(gmsh, path, gdim, tag_field, names) -> int:
     body = gmsh.model.addDiscreteEntity(tdim)
     gmsh.model.mesh.addNodes(tdim, body, np.arange(1, len(points) + 1), points.ravel())
 
-    def add(entity, cell_type, cells, ids):
+    def add(entity: int, cell_type: str, cells: np.ndarray, ids: np.ndarray) -> None:
         element = _MESHIO_TO_GMSH[cell_type][1]
         gmsh.model.mesh.addElementsByType(entity, element, ids + 1, (cells + 1).ravel())
 

@@ -39,7 +39,7 @@ class AnnularCell:
     def conditions(self) -> list:
         """The inner wall pushed with P and driven with τ_w e_θ; the outer wall at rest."""
 
-        def drive(x):
+        def drive(x: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
             return self.tau_ratio * self.P * ufl.as_vector([-x[1], x[0]]) / ufl.sqrt(x[0] ** 2 + x[1] ** 2)
 
         return [NormalStress("inner", self.P), Traction("inner", drive), Velocity("outer", (0.0, 0.0))]
@@ -66,15 +66,14 @@ def build_annular_cell(
 def annular_cell_probes(material: Material) -> list[Probe]:
     """The inner wall's angular velocity v_θ/r, and the mean anisotropy λ1 - λ2 of A if there is a fabric."""
 
-    def omega(flow):
+    def omega(flow: SteadyFlow | TransientFlow) -> ufl.core.expr.Expr:
         x, v = ufl.SpatialCoordinate(flow.domain.mesh), ufl.split(flow.w)[0]
         return (x[0] * v[1] - x[1] * v[0]) / (x[0] ** 2 + x[1] ** 2)
 
-    def anisotropy(flow):
+    def anisotropy(flow: SteadyFlow | TransientFlow) -> ufl.core.expr.Expr:
+        assert flow.fabric is not None  # the probe is made only for a material with fabric
         A = flow.fabric.A
         return 2 * ufl.sqrt(((A[0, 0] - A[1, 1]) / 2) ** 2 + A[0, 1] ** 2)
 
-    probes: list[Probe] = [BoundaryMean("inner wall ω [rad/s]", boundary="inner", expression=omega)]
-    if material.needs_fabric:
-        probes.append(VolumeMean("mean λ1 - λ2 of A [1]", expression=anisotropy))
-    return probes
+    fabric = [VolumeMean("mean λ1 - λ2 of A [1]", expression=anisotropy)] if material.needs_fabric else []
+    return [BoundaryMean("inner wall ω [rad/s]", boundary="inner", expression=omega), *fabric]

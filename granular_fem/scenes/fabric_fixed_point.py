@@ -29,6 +29,7 @@ its growth rate per unit strain says whether the homogeneous state is stable
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
@@ -293,7 +294,9 @@ class TransientProbe:
     failure: str | None = None
 
 
-def _step_map(problem: SteadyFlow, rate: float):
+def _step_map(
+    problem: SteadyFlow, rate: float
+) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray, Callable[[], None]]:
     """Φ(x): one BDF1 step of strain :data:`PROBE_STRAIN_STEP` of the transient twin, on scaled state vectors.
 
     x = (w/s, A) over the owned dofs of the mixed (v, p) space and the owned fabric
