@@ -7,7 +7,9 @@ component by its standard error where the data give them.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -142,7 +144,12 @@ def steady_fabric_data(
     return SteadyFabricData(tuple(rows), tuple(components), data, sig, bool(use_se), Ls)
 
 
-def least_squares_from_starts(residual, starts, lower, upper):
+def least_squares_from_starts(
+    residual: Callable[[np.ndarray], np.ndarray],
+    starts: Sequence[Sequence[float | None]],
+    lower: Sequence[float],
+    upper: Sequence[float],
+) -> Any:
     """The best of bounded least-squares solves (scipy ``least_squares``, tolerances 1e-12) from starts.
 
     Each start is clipped into the bounds; the solution of least cost is returned
@@ -195,7 +202,7 @@ def fit_fabric_parameters(
     """
     data = steady_fabric_data(rows, components, use_se, "fit_fabric_parameters")
 
-    def residual(x):
+    def residual(x: np.ndarray) -> np.ndarray:
         return data.residual(float(x[0]), float(x[1]))
 
     s0 = GrainShape(float(np.mean([r.r_g for r in data.rows])))

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..fabric import RateFactorFabric, isotropic_fabric
 from ..shape import GrainShape
@@ -94,10 +95,10 @@ class FabricTransient:
     @classmethod
     def from_series(
         cls,
-        strain,
-        values,
+        strain: ArrayLike,
+        values: ArrayLike,
         steady_from: float,
-        A0=None,
+        A0: ArrayLike | None = None,
         shear_sign: float = 1.0,
     ) -> FabricTransient:
         """The bins before ``steady_from``, with σ the per-bin scatter (std, ddof 1) of the bins from it on.
@@ -125,7 +126,7 @@ class FabricTransient:
                 f"from strain {steady_from}; need >= 2 and >= 3"
             )
         sigma = v[late].std(axis=0, ddof=1)
-        return cls(x[~late], v[~late], sigma, A0, shear_sign)
+        return cls(x[~late], v[~late], sigma, None if A0 is None else np.asarray(A0, dtype=float), shear_sign)
 
     @property
     def size(self) -> int:
@@ -133,7 +134,9 @@ class FabricTransient:
         return int(self.values.size)
 
 
-def transient_fabric(model: RateFactorFabric, strain, A0=None, shear_sign: float = 1.0) -> np.ndarray:
+def transient_fabric(
+    model: RateFactorFabric, strain: ArrayLike, A0: ArrayLike | None = None, shear_sign: float = 1.0
+) -> np.ndarray:
     """A(γ) of the model in simple shear ``v = sign γ̇ x2 e1`` (γ̇ = 1) from A0 (default 1/3): (n, 3, 3).
 
     Stepped from strain to strain with the model's exact exponential update
@@ -257,7 +260,7 @@ def fit_transient_parameters(
     lo = [-1.0, 1e-3, K_BOUNDS[0]][:p]
     hi = [1.0, 5.0, K_BOUNDS[1]][:p]
 
-    def parts(x) -> tuple[np.ndarray, np.ndarray]:
+    def parts(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lam, psi = float(x[0]), float(x[1])
         k = float(x[2]) if rate_factor else 1.0
         r_s = steady.residual(lam, psi)
@@ -266,7 +269,7 @@ def fit_transient_parameters(
         model = RateFactorFabric(lam, psi, k)
         return r_s, np.concatenate([_series_residual(model, t) for t in transients])
 
-    def residual(x):
+    def residual(x: np.ndarray) -> np.ndarray:
         return np.concatenate(parts(x))
 
     if x0 is not None:
@@ -297,7 +300,9 @@ def fit_transient_parameters(
     )
 
 
-def strain_to_fraction(strain, y, y0: float, y_inf: float, fraction: float = 0.95) -> float:
+def strain_to_fraction(
+    strain: ArrayLike, y: ArrayLike, y0: float, y_inf: float, fraction: float = 0.95
+) -> float:
     """First strain at which y has made ``fraction`` of its change from y0 to y_inf (linear between points).
 
     The transient's time constant in strain: for an exponential relaxation of

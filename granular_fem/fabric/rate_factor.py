@@ -65,7 +65,7 @@ class RateFactorFabric(NadlerFabric):
 
         λ, ψ, k from :data:`granular_fem.parameters.DEM_FABRIC_FITS` (steady
         fabrics and the start-up transient together; ``docs/calibration.md``
-        section 7). Shapes r_g = 0.2, 1/3, 0.5, 0.6, 2/3; μ_p = 0 or 0.5.
+        section 8). Shapes r_g = 0.2, 1/3, 0.5, 0.6, 2/3; μ_p = 0 or 0.5.
 
         Raises:
             ValueError: no fit for that shape and friction.

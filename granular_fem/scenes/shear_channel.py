@@ -206,10 +206,10 @@ def build_shear_channel(
     )
     H = cfg.height
 
-    def linear(xx):
+    def linear(xx: np.ndarray) -> np.ndarray:
         return np.vstack([V * (1.0 - 2.0 * (xx[1] - y0) / H), np.zeros_like(xx[0])])
 
-    def rest(xx):
+    def rest(xx: np.ndarray) -> np.ndarray:
         v = np.zeros((2, xx.shape[1]))
         v[0] = np.where(np.isclose(xx[1], y0), V, np.where(np.isclose(xx[1], y0 + H), -V, 0.0))
         return v
@@ -327,7 +327,7 @@ def run_channel(
 
     wall, fabric = WallTraction("top wall mean T n [Pa]", boundary="top"), MeanFabric("mean fabric")
 
-    def record(f: TransientFlow, info) -> None:
+    def record(f: TransientFlow, info: StepInfo | None) -> None:
         tr = np.asarray(wall.record(f))
         run.t.append(f.t)
         run.strain.append(rate * f.t)
@@ -341,7 +341,7 @@ def run_channel(
         if writer is not None and info is not None and f.step_count % write_every == 0:
             writer.write(f.t)
 
-    def steady(f: TransientFlow, info) -> bool:
+    def steady(f: TransientFlow, info: StepInfo) -> bool:
         """Steady, or one strain unit past the breakdown (later values would be grid-dependent)."""
         h = run.arrays()
         if steady_state(h["strain"], h["wall_T12"] / cfg.P_wall, h["A"], h["strain"][-1])["reached"]:
