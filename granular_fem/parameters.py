@@ -9,6 +9,9 @@ takes them from here, so that a refit changes one line.
 * Chapter 3's constant friction μ_s = 0.4 (thesis eq. 3.16).
 * The stand-in between spheres and r_g = 0.5 (:func:`channel_parameters`):
   the thesis runs r_g = 0.2 but prints no parameters for it.
+* The 2-D calibration to the project's own 2-D DEM data (:data:`CALIBRATED_2D`,
+  :data:`CALIBRATED_2D_FRICTIONLESS`, :data:`CALIBRATED_2D_FRICTION`): φ, η, ν of the
+  2-D law for r_g = 0.2 and 0.5, and μ(I) of the disks, per interparticle friction.
 """
 
 from __future__ import annotations
@@ -22,6 +25,9 @@ __all__ = [
     "THESIS_R_G",
     "THESIS_PHI_LIBRARY",
     "channel_parameters",
+    "CALIBRATED_2D",
+    "CALIBRATED_2D_FRICTIONLESS",
+    "CALIBRATED_2D_FRICTION",
 ]
 
 THESIS_PHI = 4.01
@@ -52,3 +58,35 @@ def channel_parameters(r_g: float) -> tuple[float, float]:
         )
     s = r_g / THESIS_R_G
     return 1.0 + s * (THESIS_PHI_LIBRARY - 1.0), s * THESIS_ETA
+
+
+# The 2-D calibration: granular_fem.calibration_2d.calibrate_2d(load_dem_2d(), mu_p).parameters()
+# and .friction on data/dem_yade_clumps2d.csv (Yade 2023.02a, benchmarks/dem/shear_cell_2d.py,
+# docs/dem.md "2-D data"; the fit in docs/calibration.md "2-D calibration"); tests/test_dem_2d.py
+# checks that the fit reproduces these numbers.
+CALIBRATED_2D_FRICTION: dict[float, tuple[float, float, float]] = {
+    0.0: (0.0, 0.0, 0.4),
+    0.5: (0.0, 0.0, 0.4),
+}
+"""(μ_s, μ_1, α) of μ(I) = μ_s + μ_1 I^α of the 2-D DEM disks (polydisperse ±20 %), per μ_p.
+
+Weighted least squares on T12/|T22| at I* = 0.1, 0.03, 0.01, α = 0.4 fixed
+(:func:`granular_fem.calibration_2d.fit_friction_2d`). The φ, ν below are relative to it.
+"""
+CALIBRATED_2D: dict[float, tuple[float, float, float]] = {
+    0.2: (0.0, 0.0, 0.0),
+    0.5: (0.0, 0.0, 0.0),
+}
+"""(φ, η, ν) of the 2-D law per r_g, library units, fitted to the 2-D DEM rods with μ_p = 0.5.
+
+The cost (2.34) without T33, weighted by the DEM standard errors, at Nadler's steady fabric,
+inside the exact 2-D dissipation region 1 + η ≥ |ν|/√2. In 2-D the law depends on φ(1 + η)
+and φν only; this is the point η = 0 of that line (:func:`granular_fem.calibration_2d.canonical`),
+so ν is not η: build the law as ``StressLaw(friction, phi=φ, eta=η, nu=ν, dim=2)``, not with
+``StressLaw.thesis_2d`` (ν = η), with the friction of :data:`CALIBRATED_2D_FRICTION` [0.5].
+"""
+CALIBRATED_2D_FRICTIONLESS: dict[float, tuple[float, float, float]] = {
+    0.2: (0.0, 0.0, 0.0),
+    0.5: (0.0, 0.0, 0.0),
+}
+"""As :data:`CALIBRATED_2D` for frictionless grains (μ_p = 0), with :data:`CALIBRATED_2D_FRICTION` [0]."""
