@@ -123,14 +123,14 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
     meta += ["ladder_strain_to", "n_samples", "cpu_s", "A33_max", "asym_T12_T21"]
     trends = [c for c in analysis.TREND_COLS]
     cols = meta + [f"{q}{sfx}" for q in QUANTITIES_2D for sfx in ("", "_se")] + trends + ["stationary"]
+    note = (
+        "# NOT in the calibration schema: means and standard errors (_se); slope_q = d/d(strain) of a line "
+        "through the 5 block values, slope_q_se its standard error, drift_q = slope_q * window; stationary = "
+        "|slope| < 3.18 slope_se for mu and A11; S2 = 2 lambda_1 - 1; A33_max = largest |A33| in the window "
+        "(0: grains in the plane); asym_T12_T21 = window mean of (T12 - T21)/P"
+    )
     with stats_path.open("w", newline="") as fh:
-        fh.write(
-            "\n".join(head[:8]) + "\n# NOT in the calibration schema: means and standard errors (_se); "
-            "slope_q = d/d(strain) of a line through the 5 block values, slope_q_se its standard error, "
-            "drift_q = slope_q * window; stationary = |slope| < 3.18 slope_se for mu and A11; "
-            "S2 = 2 lambda_1 - 1; A33_max = largest |A33| in the window (0: grains in the plane); "
-            "asym_T12_T21 = window mean of (T12 - T21)/P\n"
-        )
+        fh.write("\n".join([*head[:8], note]) + "\n")
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(cols)
         for r in results:
@@ -147,14 +147,15 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
     return main_path, stats_path
 
 
+def _pm(r: dict, q: str, nd: int = 3) -> str:
+    return "–" if q not in r else f"{r[q][0]:.{nd}f} ± {r[q][1]:.{nd}f}"
+
+
 def markdown(results: list[dict]) -> str:
-    """The 2-D tables of docs/dem.md (value ± standard error)."""
-
-    def pm(r, q, nd=3):
-        return f"{r[q][0]:.{nd}f} ± {r[q][1]:.{nd}f}" if q in r else "–"
-
+    """The 2-D tables of docs/dem.md (value ± standard error): friction, then I* downwards, then Q."""
+    pm = _pm
     rows = sorted(
-        results, key=lambda r: (r["meta"]["case"]["mu_p"], -r["meta"]["case"]["I"], r["meta"]["case"]["Q"])
+        results, key=lambda r: tuple(s * r["meta"]["case"][k] for s, k in ((1, "mu_p"), (-1, "I"), (1, "Q")))
     )
     out = [
         "| μ_p | I* | Q | r_g | I | μ = T12/P | N1/P | φ (area) | window | dμ/dγ | dA11/dγ "

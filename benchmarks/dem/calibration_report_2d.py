@@ -21,18 +21,6 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent.parent
-sys.path.insert(0, str(REPO))
-from granular_fem.calibration_2d import (  # noqa: E402
-    calibrate_2d,
-    canonical,
-    load_dem_2d,
-    products,
-    trulsson_comparison,
-)
-from granular_fem.friction import ConstantFriction  # noqa: E402
-from granular_fem.parameters import THESIS_ETA, THESIS_MU_S, THESIS_PHI_LIBRARY  # noqa: E402
-from granular_fem.stress import StressLaw  # noqa: E402
-
 DOC = REPO / "docs" / "calibration.md"
 MARK = "calibration2d"
 
@@ -42,6 +30,12 @@ def _pm(v: float, e: float, nd: int = 3) -> str:
 
 
 def section(states) -> tuple[str, dict]:
+    """The Markdown of the section and the parameter sets {mu_p: {"friction", "shapes"}}."""
+    from granular_fem.calibration_2d import calibrate_2d, canonical, products, trulsson_comparison
+    from granular_fem.friction import ConstantFriction
+    from granular_fem.parameters import THESIS_ETA, THESIS_MU_S, THESIS_PHI_LIBRARY
+    from granular_fem.stress import StressLaw
+
     frictions = sorted({s.mu_p for s in states})
     cals = {
         (mu_p, m): calibrate_2d(states, mu_p, measured_fabric=m) for mu_p in frictions for m in (False, True)
@@ -151,6 +145,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--print", action="store_true", help="print the section and the parameter sets only")
     args = ap.parse_args(argv)
+    sys.path.insert(0, str(REPO))
+    from granular_fem.calibration_2d import load_dem_2d
+
     text, params = section(load_dem_2d())
     if args.print:
         print(text)

@@ -80,15 +80,20 @@ def use_2d_script() -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--run-dir", type=Path, default=RUN_DIR)
-    ap.add_argument("--smoke", action="store_true", help="run the tiny CI case only")
-    ap.add_argument("--list", action="store_true")
-    ap.add_argument("--Q", type=float, nargs="*")
-    ap.add_argument("--mu", type=float, nargs="*")
-    ap.add_argument("--I", type=float, nargs="*", help="the rungs wanted (their parents run first)")
-    ap.add_argument(
-        "--deadline", help="UTC time HH:MM; no case starts whose estimated run time would end past it"
+    options = (
+        ("--run-dir", dict(type=Path, default=RUN_DIR)),
+        ("--smoke", dict(action="store_true", help="run the tiny CI case only")),
+        ("--list", dict(action="store_true", help="list the selected cases, and which are done")),
+        ("--Q", dict(type=float, nargs="*", help="aspect ratios (default: all)")),
+        ("--mu", dict(type=float, nargs="*", help="interparticle frictions (default: all)")),
+        ("--I", dict(type=float, nargs="*", help="the rungs wanted (their parents run first)")),
+        (
+            "--deadline",
+            dict(help="UTC time HH:MM; no case starts whose estimated run time would end past it"),
+        ),
     )
+    for flag, kw in options:
+        ap.add_argument(flag, **kw)
     args = ap.parse_args(argv)
     use_2d_script()
     if args.smoke:

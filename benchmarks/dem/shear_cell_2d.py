@@ -28,23 +28,9 @@ import sys
 import time
 
 import numpy as np
+import yade
 import yade.config
-from yade import (
-    Bo1_Sphere_Aabb,
-    ForceResetter,
-    FrictMat,
-    Ig2_Sphere_Sphere_ScGeom,
-    InsertionSortCollider,
-    InteractionLoop,
-    Ip2_FrictMat_FrictMat_MindlinPhys,
-    Law2_ScGeom_MindlinPhys_Mindlin,
-    Matrix3,
-    NewtonIntegrator,
-    O,
-    PyRunner,
-    Vector3,
-    utils,
-)
+from yade import O, utils
 
 with open(sys.argv[1]) as _fh:
     CASE = json.load(_fh)
@@ -56,11 +42,10 @@ POLY = float(CASE["polydispersity"])
 
 
 def axis_offsets(Q, spacing_max):
-    """Member centres on the axis of a unit-diameter grain of tip-to-tip length Q."""
-    if Q <= 1.0:
-        return np.zeros(1)
-    n = int(math.ceil((Q - 1.0) / spacing_max - 1e-9)) + 1
-    return np.linspace(-(Q - 1.0) / 2.0, (Q - 1.0) / 2.0, n)
+    """Member centres on the axis of a unit-diameter grain of tip-to-tip length Q (spacing <= spacing_max)."""
+    half = 0.5 * (Q - 1.0)
+    n = 1 + max(0, math.ceil(2.0 * half / spacing_max - 1e-9))
+    return np.linspace(-half, half, n) if n > 1 else np.zeros(1)
 
 
 def lamina(z):
@@ -111,7 +96,7 @@ def build(rng):
     O.periodic = True
     O.cell.setBox(L, L, LZ)
     mat = O.materials.append(
-        FrictMat(
+        yade.FrictMat(
             young=2.0 * (1.0 - CASE["poisson"] ** 2) * E_STAR,
             poisson=CASE["poisson"],
             density=1.0,
@@ -139,21 +124,23 @@ def build(rng):
         st = O.bodies[bid].state
         st.mass = AREA1 * s**2  # rho_2 = 1: the lamina's area
         J = POLAR1 * s**4
-        st.inertia = Vector3(J, J, J)  # only the z moment acts: the in-plane rotations are blocked
+        st.inertia = yade.Vector3(J, J, J)  # only the z moment acts: the in-plane rotations are blocked
         st.blockedDOFs = "zXY"
 
 
 def engines():
+    """Contacts (Hertz-Mindlin with viscous damping), the stress controller, the integrator."""
+    mindlin = yade.Ip2_FrictMat_FrictMat_MindlinPhys(en=CASE["e_n"], es=CASE["e_n"])
+    loop = yade.InteractionLoop(
+        [yade.Ig2_Sphere_Sphere_ScGeom()], [mindlin], [yade.Law2_ScGeom_MindlinPhys_Mindlin()]
+    )
+    every = int(CASE["control_every"])
     return [
-        ForceResetter(),
-        InsertionSortCollider([Bo1_Sphere_Aabb()], verletDist=CASE.get("verlet_dist", -0.5)),
-        InteractionLoop(
-            [Ig2_Sphere_Sphere_ScGeom()],
-            [Ip2_FrictMat_FrictMat_MindlinPhys(en=CASE["e_n"], es=CASE["e_n"])],
-            [Law2_ScGeom_MindlinPhys_Mindlin()],
-        ),
-        PyRunner(command="control()", iterPeriod=int(CASE["control_every"]), label="controller"),
-        NewtonIntegrator(damping=0.0),
+        yade.ForceResetter(),
+        yade.InsertionSortCollider([yade.Bo1_Sphere_Aabb()], verletDist=CASE.get("verlet_dist", -0.5)),
+        loop,
+        yade.PyRunner(command="control()", iterPeriod=every, label="controller"),
+        yade.NewtonIntegrator(damping=0.0),
     ]
 
 
@@ -198,11 +185,11 @@ def control():
         rate = CASE["compress_rate"]
         tau = CASE["control_tau"] * DT
         r = -rate * min(1.0, -e) if e < 0 else min(rate, e * P / (KN * tau))
-        O.cell.velGrad = Matrix3(r, 0, 0, 0, r, 0, 0, 0, 0)
+        O.cell.velGrad = yade.Matrix3(r, 0, 0, 0, r, 0, 0, 0, 0)
         return
     rmax = CASE["max_dilation_rate"] * RATE
     r = max(-rmax, min(rmax, CASE["control_gain"] * RATE * (-S[1, 1] - STATE["yy_target"]) / P))
-    O.cell.velGrad = Matrix3(0, GDOT, 0, 0, r, 0, 0, 0, 0)
+    O.cell.velGrad = yade.Matrix3(0, GDOT, 0, 0, r, 0, 0, 0, 0)
     if not upright_and_small(O.cell.hSize):
         O.cell.flipCell()
 
@@ -213,7 +200,7 @@ def strain():
 
 def begin_shear():
     STATE.update(phase="shear", t_shear=O.time)
-    O.cell.velGrad = Matrix3(0, GDOT, 0, 0, 0, 0, 0, 0, 0)
+    O.cell.velGrad = yade.Matrix3(0, GDOT, 0, 0, 0, 0, 0, 0, 0)
 
 
 COLS = (
@@ -290,7 +277,7 @@ def main():
     t0 = time.time()
     n_rows, cpu_before = start()
     find_grains()
-    old = [e for e in O.engines if isinstance(e, NewtonIntegrator)]
+    old = [e for e in O.engines if isinstance(e, yade.NewtonIntegrator)]
     O.engines = engines()
     if old:  # a fresh integrator would apply the whole velGrad at its first step (homoDeform)
         O.engines[-1].prevVelGrad = old[0].prevVelGrad
