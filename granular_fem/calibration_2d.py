@@ -171,15 +171,23 @@ def canonical(fit: FitResult) -> tuple[float, float, float]:
     return p1, 0.0, p2 / p1
 
 
-def trulsson_comparison(law: StressLaw, path: str | Path = TRULSSON_2018) -> dict[str, float]:
-    """The law's quasi-static stress (μ = μ_s, Nadler's steady fabric) at Trulsson's DEM state.
+def trulsson_comparison(
+    law: StressLaw, path: str | Path = TRULSSON_2018, I: float | None = None
+) -> dict[str, float]:
+    """The law's stress in simple shear (Nadler's steady fabric) at Trulsson's DEM state.
 
     Trulsson 2018 (thesis Table 3.1): 2-D ellipses of aspect ratio 3 (r_g = 0.5), μ_p = 0.4,
-    T11/|T22| = -1.14, T12/|T22| = -0.49 (the thesis shears with ∂v1/∂x2 < 0).
+    quasi-static, T11/|T22| = -1.14, T12/|T22| = -0.49 (the thesis shears with ∂v1/∂x2 < 0).
+
+    Args:
+        law: the 2-D law.
+        path: the state's file.
+        I: the inertial number at which the law's μ(I) is taken; None: the quasi-static
+            μ(0) = μ_s, as the state (which gives no I).
 
     Returns:
         {"T11", "T12"} of the model (normalised by its |T22|) and of the data ("T11_dem", "T12_dem").
     """
     (state,) = [s for s in load_dem_csv(path) if s.dim == 2]
-    T = np.asarray(model_stress(law, state))
+    T = np.asarray(model_stress(law, replace(state, I=I)))
     return {"T11": float(T[0, 0]), "T12": float(T[0, 1]), "T11_dem": state.T11, "T12_dem": state.T12}
