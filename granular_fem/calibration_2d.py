@@ -121,6 +121,19 @@ class Calibration2D:
         """{r_g: (φ, 0, ν)}: the canonical point of each admissible fit, library normalisation."""
         return {r_g: canonical(f) for r_g, f in self.fits.items()}
 
+    def thesis_parameters(self) -> dict[float, tuple[float, float, float]]:
+        """{r_g: (φ, η, η)}: the thesis's form ν = η of the fits whose line of equal cost contains it.
+
+        That point is the same law as :meth:`parameters` (φ = φ(1 + η) - φν > 0); shapes whose
+        fit has φν ≥ φ(1 + η) have none and are left out.
+        """
+        out = {}
+        for r_g, fit in self.fits.items():
+            th = self.thesis_form[r_g]
+            if math.isclose(th.cost, fit.cost, rel_tol=1e-6, abs_tol=1e-12) and not th.at_bound:
+                out[r_g] = (th.phi, th.eta, th.nu)
+        return out
+
     def law(self, r_g: float) -> StressLaw:
         """The calibrated 2-D law of shape r_g (canonical parameters, the disks' μ(I))."""
         phi, eta, nu = canonical(self.fits[r_g])

@@ -65,8 +65,8 @@ def channel_parameters(r_g: float) -> tuple[float, float]:
 # docs/dem.md "2-D data"; the fit in docs/calibration.md "2-D calibration"); tests/test_dem_2d.py
 # checks that the fit reproduces these numbers.
 CALIBRATED_2D_FRICTION: dict[float, tuple[float, float, float]] = {
-    0.0: (0.0, 0.0, 0.4),
-    0.5: (0.0, 0.0, 0.4),
+    0.0: (0.08084452910652988, 0.3942619476690024, 0.4),
+    0.5: (0.202120287227593, 0.4717324043420453, 0.4),
 }
 """(μ_s, μ_1, α) of μ(I) = μ_s + μ_1 I^α of the 2-D DEM disks (polydisperse ±20 %), per μ_p.
 
@@ -74,19 +74,28 @@ Weighted least squares on T12/|T22| at I* = 0.1, 0.03, 0.01, α = 0.4 fixed
 (:func:`granular_fem.calibration_2d.fit_friction_2d`). The φ, ν below are relative to it.
 """
 CALIBRATED_2D: dict[float, tuple[float, float, float]] = {
-    0.2: (0.0, 0.0, 0.0),
-    0.5: (0.0, 0.0, 0.0),
+    0.2: (1.2055964383135562, 0.002659512482823322, 0.002659512482823322),
+    0.5: (1.0588619307121605, 0.43730098687872926, 0.43730098687872926),
 }
-"""(φ, η, ν) of the 2-D law per r_g, library units, fitted to the 2-D DEM rods with μ_p = 0.5.
+"""(φ, η, ν = η) of the thesis's 2-D law per r_g, library units, fitted to the 2-D DEM rods with μ_p = 0.5.
 
 The cost (2.34) without T33, weighted by the DEM standard errors, at Nadler's steady fabric,
 inside the exact 2-D dissipation region 1 + η ≥ |ν|/√2. In 2-D the law depends on φ(1 + η)
-and φν only; this is the point η = 0 of that line (:func:`granular_fem.calibration_2d.canonical`),
-so ν is not η: build the law as ``StressLaw(friction, phi=φ, eta=η, nu=ν, dim=2)``, not with
-``StressLaw.thesis_2d`` (ν = η), with the friction of :data:`CALIBRATED_2D_FRICTION` [0.5].
+and φν only; for both shapes that line holds the thesis's form ν = η (eq. 3.11), which is
+stored here (:meth:`granular_fem.calibration_2d.Calibration2D.thesis_parameters`), so
+``StressLaw.thesis_2d(friction, φ, η)`` (and ``ShearChannel(phi=φ, eta=η)``) is the
+calibrated law; its μ(I) is :data:`CALIBRATED_2D_FRICTION` [0.5] (the thesis's channel
+uses a constant μ_s instead).
 """
 CALIBRATED_2D_FRICTIONLESS: dict[float, tuple[float, float, float]] = {
-    0.2: (0.0, 0.0, 0.0),
-    0.5: (0.0, 0.0, 0.0),
+    0.2: (1.026759836141842, 0.0, 1.1953694466534082),
+    0.5: (0.6156204498101921, 0.0, 1.4142135623730947),
 }
-"""As :data:`CALIBRATED_2D` for frictionless grains (μ_p = 0), with :data:`CALIBRATED_2D_FRICTION` [0]."""
+"""(φ, η, ν) of the 2-D law per r_g fitted as :data:`CALIBRATED_2D` to the frictionless rods (μ_p = 0).
+
+Their normal-stress difference is larger than the shear term (φν > φ(1 + η)), so the line
+of equal cost has no point ν = η: stored is its point η = 0
+(:func:`granular_fem.calibration_2d.canonical`); build the law as
+``StressLaw(friction, phi=φ, eta=η, nu=ν, dim=2)`` with :data:`CALIBRATED_2D_FRICTION` [0].
+For r_g = 0.5 ν sits on the dissipation bound |ν| = √2 (1 + η).
+"""

@@ -80,21 +80,23 @@ def test_shipped_2d_stats_pressure_planarity_and_stationarity_flags():
         assert r["stationary"] == str(int(steady))
 
 
-@pytest.mark.parametrize(
-    ("mu_p", "stored"), [(0.5, CALIBRATED_2D), (0.0, CALIBRATED_2D_FRICTIONLESS)], ids=["mu_p=0.5", "mu_p=0"]
-)
-def test_2d_calibration_reproduces_the_stored_parameter_sets(mu_p, stored):
+@pytest.mark.parametrize("mu_p", [0.5, 0.0], ids=["mu_p=0.5", "mu_p=0"])
+def test_2d_calibration_reproduces_the_stored_parameter_sets(mu_p):
     cal = calibrate_2d(load_dem_2d(DEM_2D_CSV), mu_p)
     friction = CALIBRATED_2D_FRICTION[mu_p]
     assert (cal.friction.mu_s, cal.friction.mu_1, cal.friction.alpha) == pytest.approx(friction, rel=1e-6)
-    got = cal.parameters()
+    got, stored = (
+        (cal.thesis_parameters(), CALIBRATED_2D) if mu_p else (cal.parameters(), CALIBRATED_2D_FRICTIONLESS)
+    )
     assert set(got) == set(stored) == {0.2, 0.5}
     for r_g, (phi, eta, nu) in stored.items():
         assert got[r_g] == pytest.approx((phi, eta, nu), rel=1e-5, abs=1e-7)
-        assert eta == 0.0, "the canonical point of the line of equal cost"
+        assert nu == eta if mu_p else eta == 0.0, "the thesis's form nu = eta; else the point eta = 0"
         assert is_dissipative(eta, nu, 2) and cal.fits[r_g].dissipative
-        # the shipped table's standard errors weight the fit
         assert cal.fits[r_g].se_weighted and math.isfinite(cal.fits[r_g].reduced_chi2)
+        # the stored point is the fitted law (the same products)
+        p1, p2, _ = products(cal.fits[r_g])
+        assert (phi * (1.0 + eta), phi * nu) == pytest.approx((p1, p2), rel=1e-5, abs=1e-6)
 
 
 def test_2d_law_depends_only_on_the_products():
