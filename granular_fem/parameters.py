@@ -89,7 +89,7 @@ uses a constant μ_s instead).
 """
 CALIBRATED_2D_FRICTIONLESS: dict[float, tuple[float, float, float]] = {
     0.2: (1.026759836141842, 0.0, 1.1953694466534082),
-    0.5: (0.6156204498101921, 0.0, 1.4142135623730947),
+    0.5: (0.6128260413312648, 0.0, 1.4142135623730951),
 }
 """(φ, η, ν) of the 2-D law per r_g fitted as :data:`CALIBRATED_2D` to the frictionless rods (μ_p = 0).
 

@@ -47,10 +47,11 @@ def test_shipped_2d_table_has_the_schema_and_standard_errors():
     shapes = {(s.mu_p, s.r_g) for s in states}
     assert {r for _, r in shapes} == {0.0, 0.2, 0.5}
     for mu_p, r_g in shapes:
-        # frictionless r_g = 0.5 stops at I* = 0.03 (docs/dem.md, "2-D data", what is left)
         n_I = len({s.I for s in states if (s.mu_p, s.r_g) == (mu_p, r_g)})
-        assert n_I >= (2 if (mu_p, r_g) == (0.0, 0.5) else 3), f"mu_p = {mu_p}, r_g = {r_g}: {n_I} I"
-    assert {s.mu_p for s in states} == {0.0, 0.5}
+        assert n_I >= 3, f"mu_p = {mu_p}, r_g = {r_g}: {n_I} inertial numbers"
+    # mu_p = 0.4 (Trulsson's friction) only for disks and r_g = 0.5
+    assert {s.mu_p for s in states} == {0.0, 0.4, 0.5}
+    assert {s.r_g for s in states if s.mu_p == 0.4} == {0.0, 0.5}
     for s in states:
         assert s.dim == 2 and s.T33 is None
         assert s.T22 == -1.0 and s.pressure_scale == 1.0

@@ -101,6 +101,17 @@ def header(results: list[dict]) -> list[str]:
     ]
 
 
+def _schema_row(r: dict) -> list:
+    """One row of the calibration CSV: dim = 2, T/|T22|, A renormalised to A11 + A22 = 1, errors."""
+    fmt, c = analysis._fmt, r["meta"]["case"]
+    tr = r["A11"][0] + r["A22"][0] if c["Q"] > 1.0 else float("nan")
+    fabric = [f"{r[a][0] / tr:.9f}" if c["Q"] > 1.0 else "" for a in ("A11", "A12", "A22")]
+    values = [
+        fmt(v) for v in ((c["Q"] - 1) / (c["Q"] + 1), c["Q"], c["mu_p"], r["I"][0], r["T11"][0], r["T12"][0])
+    ]
+    return [2, *values, "-1", *fabric, *(fmt(r[q][1]) if q in r else "" for q in SE_2D)]
+
+
 def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, Path]:
     """The calibration CSV (dim = 2 schema of granular_fem.calibration) and the stats CSV."""
     head = header(results)
@@ -108,17 +119,8 @@ def write_tables(results: list[dict], data_dir: Path = DATA_DIR) -> tuple[Path, 
     main_path, stats_path = data_dir / CSV_NAME, data_dir / STATS_NAME
     with main_path.open("w", newline="") as fh:
         fh.write("\n".join(head) + "\n")
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(list(SCHEMA_2D) + [f"{q}_se" for q in SE_2D])
-        for r in results:
-            c = r["meta"]["case"]
-            grains = c["Q"] > 1.0
-            row = [2, fmt((c["Q"] - 1) / (c["Q"] + 1)), fmt(c["Q"]), fmt(c["mu_p"]), fmt(r["I"][0])]
-            row += [fmt(r["T11"][0]), fmt(r["T12"][0]), "-1"]
-            tr = r["A11"][0] + r["A22"][0] if grains else 1.0
-            row += [f"{r[a][0] / tr:.9f}" if grains else "" for a in ("A11", "A12", "A22")]
-            row += [fmt(r[q][1]) if q in r else "" for q in SE_2D]
-            w.writerow(row)
+        first = [*SCHEMA_2D, *(f"{q}_se" for q in SE_2D)]
+        csv.writer(fh, lineterminator="\n").writerows([first, *(_schema_row(r) for r in results)])
     meta = ["aspect_ratio", "r_g", "mu_p", "I_target", "n_grains", "n_members", "ladder_strain_from"]
     meta += ["ladder_strain_to", "n_samples", "cpu_s", "A33_max", "asym_T12_T21"]
     trends = [c for c in analysis.TREND_COLS]
@@ -173,11 +175,8 @@ def markdown(results: list[dict]) -> str:
             f"{pm(r, 'mu')} | {pm(r, 'N1_over_P')} | {pm(r, 'phi')} | {analysis.window_label(r)} | {trend} | "
             f"{'yes' if r['stationary'] else '**no**'} | {r['meta']['done']['cpu_s']:.0f} |"
         )
-    out += [
-        "",
-        "| μ_p | I* | Q | A11 | A12 | θ (deg) | S = 2λ1 − 1 | max \\|A33\\| | (T12 − T21)/P |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    fabric_head = "| μ_p | I* | Q | A11 | A12 | θ (deg) | S = 2λ1 − 1 | max \\|A33\\| | (T12 − T21)/P |"
+    out.extend(["", fabric_head, "|" + "---|" * 9])
     for r in rows:
         c = r["meta"]["case"]
         fab = " | ".join(pm(r, q, nd) for q, nd in (("A11", 3), ("A12", 3), ("theta_deg", 1), ("S2", 3)))

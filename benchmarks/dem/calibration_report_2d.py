@@ -111,22 +111,19 @@ def section(states) -> tuple[str, dict]:
             for I in (None, I_low):
                 at = f"μ = μ_s = {cal.friction.mu_s:.3f}" if I is None else f"at I = {I:.3f}"
                 rows.append((f"this calibration, μ_p = {mu_p:g} ({at})", trulsson_comparison(law, I=I)))
-    dem = [s for s in states if s.r_g == 0.5 and s.mu_p == 0.5]
-    if dem:
-        low = min(dem, key=lambda s: s.I)
-        rows.append(
-            (
-                f"this DEM, Q = 3, μ_p = 0.5, I = {low.I:.3f} (no law)",
-                {"T11": low.T11, "T12": low.T12, "T11_dem": -1.14, "T12_dem": -0.49},
-            )
-        )
+    for mu_p in (0.4, 0.5):
+        dem = [s for s in states if s.r_g == 0.5 and s.mu_p == mu_p]
+        if dem:
+            low = min(dem, key=lambda s: s.I)
+            name = f"this DEM, Q = 3, μ_p = {mu_p:g}, I = {low.I:.3f} (no law)"
+            rows.append((name, {"T11": low.T11, "T12": low.T12, "T11_dem": -1.14, "T12_dem": -0.49}))
     out += [
         "",
         "At Trulsson's point (2-D ellipses, Q = 3, μ_p = 0.4, quasi-static; thesis Table 3.1: "
         "T11/|T22| = −1.14, |T12|/|T22| = 0.49), each law in simple shear at Nadler's steady fabric for "
         "r_g = 0.5, normalised by its own |T22|, quasi-static (μ = μ_s, the state's own regime, an "
         "extrapolation of the disks' μ(I)) and at the lowest DEM inertial number of r_g = 0.5; last "
-        "row: the DEM state itself.",
+        "rows: our DEM states themselves.",
         "",
         "| law | \\|T12\\|/\\|T22\\| | T11/\\|T22\\| | Trulsson \\|T12\\| | Trulsson T11 |",
         "|---|---|---|---|---|",

@@ -30,7 +30,7 @@ SCRIPT_2D = HERE / "shear_cell_2d.py"
 RUN_DIR = Path(os.environ.get("DEM_RUN_DIR_2D", "/work/dem-scratch/runs2d"))
 
 SHAPES = (1.0, 1.5, 3.0)  # r_g = 0, 0.2, 0.5
-FRICTIONS = (0.0, 0.5)
+FRICTIONS = (0.0, 0.5, 0.4)  # 0.4 (Trulsson 2018's friction): run for Q = 1 and 3 only
 LADDER = (0.1, 0.03, 0.01, 0.003)
 STRAIN_FIRST = (3.0, 3.0)  # (discarded, averaged) from the isotropic start
 STRAIN_RUNG = (1.0, 2.0)  # each lower rung, from the final state above

@@ -77,16 +77,18 @@ GRAINS = []  # (body id, in-plane axis in the clump's local frame or None, area)
 STATE = {}  # phase, t_shear, yy_target, ratio (saved in progress.json)
 
 
+def clump_axis(b):
+    """The unit vector between the two end members of a clump, in the clump's local frame."""
+    rel = [r for r, _ in b.shape.members.values()]
+    tip = max(rel, key=lambda r: (r - rel[0]).norm())
+    d = max(rel, key=lambda r: (r - tip).norm()) - tip
+    return d / d.norm()
+
+
 def find_grains():
-    del GRAINS[:]
-    for b in O.bodies:
-        if b.isClump:
-            rel = [r for r, _ in b.shape.members.values()]
-            e1 = max(rel, key=lambda r: (r - rel[0]).norm())
-            e2 = max(rel, key=lambda r: (r - e1).norm())
-            GRAINS.append((b.id, (e2 - e1) / (e2 - e1).norm(), b.state.mass))
-        elif not b.isClumpMember:
-            GRAINS.append((b.id, None, b.state.mass))
+    GRAINS[:] = [
+        (b.id, clump_axis(b) if b.isClump else None, b.state.mass) for b in O.bodies if not b.isClumpMember
+    ]
 
 
 def build(rng):
@@ -259,11 +261,12 @@ def start():
             fh.writelines(keep)
         print(f"[shear_cell_2d] resumed at iter {O.iter}")
         return p["n_samples"], p["cpu_s"]
-    if CASE.get("parent"):
-        O.load(os.path.join(CASE["parent"], "final.yade.gz"))
-        with open(os.path.join(CASE["parent"], "done.json")) as fh:
-            STATE["ratio"] = json.load(fh)["state"]["ratio"]
-        STATE["yy_target"] = P * STATE["ratio"]
+    parent = CASE.get("parent")
+    if parent:  # continue the parent's final state, with its controller's kinetic correction
+        O.load(os.path.join(parent, "final.yade.gz"))
+        with open(os.path.join(parent, "done.json")) as fh:
+            ratio = json.load(fh)["state"]["ratio"]
+        STATE.update(ratio=ratio, yy_target=P * ratio)
         begin_shear()
     else:
         build(np.random.default_rng(int(CASE["seed"])))
@@ -282,11 +285,9 @@ def main():
     if old:  # a fresh integrator would apply the whole velGrad at its first step (homoDeform)
         O.engines[-1].prevVelGrad = old[0].prevVelGrad
     O.dt = DT
-    per_sample = max(1, int(round(CASE["sample_strain"] / (RATE * DT))))
-    total = CASE["strain_transient"] + CASE["strain_average"]
-    next_ckpt = strain() + CASE["checkpoint_strain"]
-    c0 = cpu()
-    status = 0
+    per_sample = max(1, round(CASE["sample_strain"] / (RATE * DT)))
+    total, next_ckpt = CASE["strain_transient"] + CASE["strain_average"], strain() + CASE["checkpoint_strain"]
+    status, c0 = 0, cpu()
     with open(os.path.join(OUT, "samples.csv"), "a") as fh:
         while STATE["phase"] == "compress":
             O.run(200, True)
