@@ -60,10 +60,11 @@ def channel_parameters(r_g: float) -> tuple[float, float]:
     return 1.0 + s * (THESIS_PHI_LIBRARY - 1.0), s * THESIS_ETA
 
 
-# The 2-D calibration: granular_fem.calibration_2d.calibrate_2d(load_dem_2d(), mu_p).parameters()
-# and .friction on data/dem_yade_clumps2d.csv (Yade 2023.02a, benchmarks/dem/shear_cell_2d.py,
-# docs/dem.md "2-D data"; the fit in docs/calibration.md "2-D calibration"); tests/test_dem_2d.py
-# checks that the fit reproduces these numbers.
+# The 2-D calibration: cal = granular_fem.calibration_2d.calibrate_2d(load_dem_2d(), mu_p), then
+# cal.friction, cal.thesis_parameters() (mu_p = 0.5) and cal.parameters() (mu_p = 0), on
+# data/dem_yade_clumps2d.csv (Yade 2023.02a, benchmarks/dem/shear_cell_2d.py, docs/dem.md "2-D data";
+# the fit in docs/calibration.md "2-D calibration"); tests/test_dem_2d.py checks that the fit
+# reproduces these numbers.
 CALIBRATED_2D_FRICTION: dict[float, tuple[float, float, float]] = {
     0.0: (0.08084452910652988, 0.3942619476690024, 0.4),
     0.5: (0.202120287227593, 0.4717324043420453, 0.4),
