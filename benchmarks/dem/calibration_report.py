@@ -1343,6 +1343,21 @@ def n1_laws_markdown(cal: dict) -> str:
     )
 
 
+# ----------------------------------------------------------------------------- 2-D calibration (section 9)
+
+
+def calibration_2d_markdown() -> str:
+    """Section 9: the 2-D law fitted to the 2-D DEM data (tables from calibration_report_2d.section)."""
+    from calibration_report_2d import MARK, section
+
+    from granular_fem.calibration_2d import load_dem_2d
+
+    tables, _ = section(load_dem_2d())
+    head = (TEMPLATES / "calibration_2d_head.md").read_text()
+    tail = (TEMPLATES / "calibration_2d_tail.md").read_text()
+    return head + f"<!-- {MARK}:begin -->\n" + tables + f"\n<!-- {MARK}:end -->\n\n" + tail.rstrip("\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--print", action="store_true", help="print the page, write nothing")
@@ -1376,6 +1391,8 @@ def main(argv=None) -> int:
         + "\n"
         + n1_laws_markdown(res["cal_ok"])
         + ("\n" + transient_fit_markdown(res, None if args.print else FIG_DIR))
+        + "\n"
+        + calibration_2d_markdown()
     )
     if args.print:
         print(text)
