@@ -1355,7 +1355,7 @@ def calibration_2d_markdown() -> str:
     tables, _ = section(load_dem_2d())
     head = (TEMPLATES / "calibration_2d_head.md").read_text()
     tail = (TEMPLATES / "calibration_2d_tail.md").read_text()
-    return head + f"<!-- {MARK}:begin -->\n" + tables + f"\n<!-- {MARK}:end -->\n\n" + tail.rstrip("\n")
+    return head.rstrip("\n") + f"\n\n<!-- {MARK}:begin -->\n" + tables + f"\n<!-- {MARK}:end -->\n\n" + tail
 
 
 def main(argv=None) -> int:
