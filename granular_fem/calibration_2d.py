@@ -88,10 +88,10 @@ def fit_friction_2d(states: list[DemState], alpha: float = ALPHA) -> tuple[Power
         ValueError: fewer than two disk states with distinct I.
     """
     disks = [s for s in states if s.r_g == 0.0 and s.I is not None]
-    se = [s.stderr("T12") for s in disks]
-    fit = fit_mu_of_I(
-        [s.I for s in disks], [abs(s.T12) for s in disks], None if None in se or not se else se, alpha
-    )
+    I = [float(s.I) for s in disks if s.I is not None]
+    errors = [s.stderr("T12") for s in disks]
+    se = [e for e in errors if e is not None]
+    fit = fit_mu_of_I(I, [abs(s.T12) for s in disks], se if se and len(se) == len(errors) else None, alpha)
     return PowerLawFriction(max(fit.mu_s, 0.0), max(fit.mu_1, 0.0), alpha), fit
 
 

@@ -33,10 +33,10 @@ from ..fem.domain import Domain
 from ..fem.probes import MeanFabric, WallTraction
 from ..fem.stepping import StepInfo
 from ..fem.transient import TimeStepping, TransientFlow
-from ..friction import ConstantFriction
+from ..friction import ConstantFriction, PowerLawFriction
 from ..material import Material
 from ..options import NuWeight, check_choice
-from ..parameters import THESIS_ETA, THESIS_PHI, channel_parameters
+from ..parameters import CALIBRATED_2D, CALIBRATED_2D_FRICTION, THESIS_ETA, THESIS_PHI, channel_parameters
 from ..shape import GrainShape
 from ..stress import StressLaw
 from ..validate import positive_fields
@@ -44,6 +44,8 @@ from ..validate import positive_fields
 ChannelStart = Literal["linear", "rest"]
 """Initial state of :class:`ShearChannel`: the linear shear profile, or rest."""
 ChannelReversal = Literal["field", "walls"]
+#: The law's parameter set: the thesis's (Table 3.2, constant μ_s) or the 2-D DEM calibration's.
+ChannelParameters = Literal["thesis", "calibrated"]
 """How :class:`ShearChannel` reverses the shear: the whole field at once, or the walls only."""
 
 __all__ = [
@@ -96,6 +98,13 @@ class ShearChannel:
             interior (with ρ = 1, P_wall = 0.1 the layer takes ~ρVH/(μ_s P_wall)
             = 50 s to re-shear: the interior coasts meanwhile).
         reversal_strain: strain |ΔV| t/H at which the walls reverse; None for none.
+        parameters: "thesis" (default): φ, η of Table 3.2 (the stand-in at r_g = 0.2) with
+            the constant μ_s; "calibrated": φ, η = ν of
+            :data:`granular_fem.parameters.CALIBRATED_2D` (the 2-D DEM rods, μ_p = 0.5) with
+            the DEM disks' μ(I) = μ_s + μ_1 I^0.4 (:data:`~granular_fem.parameters.CALIBRATED_2D_FRICTION`),
+            for r_g = 0, 0.2, 0.5; then phi, eta and mu_s must not be given.
+        d_g: grain size (m) of the calibrated μ(I): I = γ̇ d_g/sqrt(P/ρ_s), 0.032 at the
+            channel's shear rate 1/s and P_wall = 0.1 (inside the DEM's 0.01-0.1).
         delta: the regularisation rate δ (1/s); 1e-3 of the wall shear rate by
             default: the homogeneous stress then differs from δ = 0 by a relative
             δ²/(2|D|²) ~ 1e-6, and Newton copes with the reversal, where the
@@ -118,9 +127,21 @@ class ShearChannel:
     reversal: ChannelReversal = "field"
     reversal_strain: float | None = None
     delta: float = 1e-3
+    parameters: ChannelParameters = "thesis"
+    d_g: float = 0.01
 
     def __post_init__(self) -> None:
         GrainShape(self.r_g)  # validates r_g
+        check_choice("ShearChannel", "parameters", self.parameters, ChannelParameters)
+        positive_fields(self, ("d_g",))
+        if self.parameters == "calibrated":
+            if self.phi is not None or self.eta is not None:
+                raise ValueError("ShearChannel: parameters='calibrated' sets phi and eta; pass neither")
+            if self.r_g != 0.0 and self.r_g not in CALIBRATED_2D:
+                raise ValueError(
+                    f"ShearChannel: no calibrated 2-D parameters for r_g = {self.r_g}; "
+                    f"they exist for 0 and {sorted(CALIBRATED_2D)} (docs/calibration.md section 9)"
+                )
         check_choice("ShearChannel", "reversal", self.reversal, ChannelReversal)
         check_choice("ShearChannel", "start", self.start, ChannelStart)
         positive_fields(self, ("V_wall", "P_wall", "height", "length", "density", "delta"))
@@ -143,6 +164,13 @@ class ShearChannel:
 def channel_law(cfg: ShearChannel) -> tuple[StressLaw, GrainShape]:
     """The stress law and the grain shape of the channel's grains."""
     shape = GrainShape(cfg.r_g)
+    if cfg.parameters == "calibrated":
+        calibrated = PowerLawFriction(*CALIBRATED_2D_FRICTION[0.5])
+        if cfg.r_g == 0.0:
+            return StressLaw.isotropic(calibrated, delta=cfg.delta, d_g=cfg.d_g), shape
+        phi, eta, _ = CALIBRATED_2D[cfg.r_g]
+        law = StressLaw.thesis_2d(calibrated, phi, eta, nu_weight=cfg.nu_weight, delta=cfg.delta, d_g=cfg.d_g)
+        return law, shape
     friction = ConstantFriction(cfg.mu_s)
     if cfg.r_g == 0.0 and cfg.phi is None:
         return StressLaw.isotropic(friction, delta=cfg.delta), shape
