@@ -27,6 +27,7 @@
 
 # %%
 import json
+import pathlib
 import time
 
 from mpi4py import MPI
@@ -46,6 +47,7 @@ from granular_fem.scenes.shear_channel import (
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
+OUT_DEFAULT = "results/shear_channel_2d"
 parser = demo_parser(
     description="The thesis's transient 2-D shear channel with shear reversal (chapter 3): ten cases, "
     "r_g = 0, and 0.2, 0.5 with both nu weights, from a linear and from a rest start, sheared to a "
@@ -53,11 +55,21 @@ parser = demo_parser(
     "converged. Writes results/shear_channel_2d/: an XDMF per case (velocity, pressure, fabric, "
     "stress, dissipation; ParaView), the charts of thesis Figs. 3.5-3.10 and summary.json. About 7 minutes "
     "serially on a 2-core machine (--quick: a coarser, shorter run of the same cases).",
-    out_default="results/shear_channel_2d",
+    out_default=OUT_DEFAULT,
+)
+parser.add_argument(
+    "--parameters",
+    choices=("thesis", "calibrated"),
+    default="thesis",
+    help="the law's parameters: the thesis's Table 3.2 with constant mu_s (default), or the 2-D DEM "
+    "calibration (docs/calibration.md section 9) with the disks' mu(I); calibrated writes to "
+    f"{OUT_DEFAULT}_calibrated unless --out is given",
 )
 args = parse_demo_args(parser)
 quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
 options = solver_options(args)
+if args.parameters == "calibrated" and args.out == pathlib.Path(OUT_DEFAULT):
+    out = out.with_name(out.name + "_calibrated")
 
 # %% parameters
 # The forward shear runs until the steady-state test passes (T12/P and the
@@ -76,7 +88,9 @@ refined = [] if quick else [(0.5, "unit")]
 
 def run_case(r_g: float, weight: str, start: str, ny: int) -> dict:
     """One channel run; its summary (values before the breakdown, steady only where the test passes)."""
-    cfg = ShearChannel(r_g=r_g, nu_weight=weight, start=start, ny=ny, reversal_strain=forward)
+    cfg = ShearChannel(
+        r_g=r_g, nu_weight=weight, start=start, ny=ny, reversal_strain=forward, parameters=args.parameters
+    )
     # the homogeneous linear start hides the rate weight's ill-posedness: continue and report it
     stepping = TimeStepping(dt=dt, t_end=1.0, on_ill_posed="warn" if start == "linear" else "stop")
     label = (f"r_g={r_g} {weight} {start}" if r_g else f"r_g=0 {start}") + (

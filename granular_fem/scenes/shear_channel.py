@@ -44,9 +44,9 @@ from ..validate import positive_fields
 ChannelStart = Literal["linear", "rest"]
 """Initial state of :class:`ShearChannel`: the linear shear profile, or rest."""
 ChannelReversal = Literal["field", "walls"]
-#: The law's parameter set: the thesis's (Table 3.2, constant μ_s) or the 2-D DEM calibration's.
-ChannelParameters = Literal["thesis", "calibrated"]
 """How :class:`ShearChannel` reverses the shear: the whole field at once, or the walls only."""
+ChannelParameters = Literal["thesis", "calibrated"]
+"""The law's parameter set: the thesis's (Table 3.2, constant μ_s) or the 2-D DEM calibration's."""
 
 __all__ = [
     "ShearChannel",
