@@ -373,8 +373,7 @@ def _iterative_markdown(it: dict, g) -> list[str]:
         "**The iterative option** (`SolverOptions(linear_solver='iterative')`: FGMRES with the Schur "
         "fieldsplit, AMG on the velocity, `granular_fem.fem.solver.ITERATIVE_OPTIONS`) is the alternative to "
         "MUMPS at large sizes (in 3-D it is, docs/steady_3d_scaling.md). On this 2-D layer it was tried on "
-        f"{it['n']} cells across, with the exact velocity on the x-ends instead of periodic sides (the "
-        "periodic constraint works with the direct solver only): "
+        f"{it['n']} cells across, with the exact velocity on the x-ends instead of periodic sides: "
         + "; ".join(parts)
         + ". "
         + (
@@ -534,8 +533,8 @@ def _limit_sentence(r1: dict, r2: dict, g) -> str:
     return (
         f"The limit is the sparse direct solver: MUMPS's numeric factorisation is {share} % of the "
         f"Newton time on one rank and speeds up only {gain}× on two (a direct LU of a 2-D "
-        "Taylor-Hood system scales poorly at 1e5 unknowns per rank), while the iterative option, "
-        "which would scale, does not converge for this law (above)."
+        "Taylor-Hood system scales poorly at 1e5 unknowns per rank); the iterative option, which "
+        "would scale, was tried only on the small layer above."
     )
 
 
