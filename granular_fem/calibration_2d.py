@@ -40,10 +40,10 @@ from .calibration import (
     DemState,
     FitResult,
     MuIFit,
-    fit_mu_of_I,
     fit_parameters,
     load_dem_csv,
     model_stress,
+    reference_friction,
 )
 from .friction import PowerLawFriction
 from .stress import StressLaw
@@ -87,12 +87,7 @@ def fit_friction_2d(states: list[DemState], alpha: float = ALPHA) -> tuple[Power
     Raises:
         ValueError: fewer than two disk states with distinct I.
     """
-    disks = [s for s in states if s.r_g == 0.0 and s.I is not None]
-    I = [float(s.I) for s in disks if s.I is not None]
-    errors = [s.stderr("T12") for s in disks]
-    se = [e for e in errors if e is not None]
-    fit = fit_mu_of_I(I, [abs(s.T12) for s in disks], se if se and len(se) == len(errors) else None, alpha)
-    return PowerLawFriction(max(fit.mu_s, 0.0), max(fit.mu_1, 0.0), alpha), fit
+    return reference_friction(states, alpha)
 
 
 @dataclass(frozen=True)

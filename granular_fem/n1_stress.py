@@ -51,7 +51,7 @@ from numpy.typing import ArrayLike
 from .backend import NUMPY, ArrayNamespace, Scalar, Tensor
 from .kinematics import regularised_norm, strain_rate
 from .options import check_choice
-from .stress import StressLaw, dissipation_margin, inertial_number_of
+from .stress import StressLaw, _flow_norm, dissipation_margin, inertial_number_of
 
 __all__ = [
     "N1Form",
@@ -65,11 +65,6 @@ __all__ = [
 
 N1Form = Literal["work_free", "potential"]
 """The form of the N1 term (module docstring)."""
-
-
-def _flow_norm(D: Tensor, xp: ArrayNamespace) -> Scalar:
-    DD = xp.inner(D, D)
-    return xp.where(xp.gt(DD, 0.0), xp.sqrt(DD), 0.0)
 
 
 def alignment_operator(X: Tensor, A: Tensor, eta: float, xp: ArrayNamespace = NUMPY) -> Tensor:

@@ -42,7 +42,7 @@ from .dem import (
 from .fabric_fit import FabricFit, fit_fabric_parameters
 from .law_fit import FitResult, fit_by_shape, fit_parameters
 from .model import Normalisation, model_stress
-from .mu_of_I import MuIFit, fit_mu_of_I
+from .mu_of_I import MuIFit, fit_mu_of_I, reference_friction
 from .relaxation import RelaxationFit, fit_relaxation
 from .transient_fit import FabricTransient, TransientFit, fit_transient_parameters, load_dem_transients
 
@@ -63,6 +63,7 @@ __all__ = [
     "fit_by_shape",
     "MuIFit",
     "fit_mu_of_I",
+    "reference_friction",
     "FabricFit",
     "fit_fabric_parameters",
     "RelaxationFit",

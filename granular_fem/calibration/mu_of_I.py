@@ -13,8 +13,9 @@ from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from ..friction import PowerLawFriction
+from .dem import DemState
 
-__all__ = ["MuIFit", "fit_mu_of_I"]
+__all__ = ["MuIFit", "fit_mu_of_I", "reference_friction"]
 
 
 @dataclass(frozen=True)
@@ -147,3 +148,20 @@ def fit_mu_of_I(
         mu=mu,
         mu_se=None if mu_se is None else sig,
     )
+
+
+def reference_friction(states: list[DemState], alpha: float = 0.4) -> tuple[PowerLawFriction, MuIFit]:
+    """μ(I) = μ_s + μ_1 I^α of the isotropic grains (r_g = 0) among ``states``, at fixed α.
+
+    :func:`fit_mu_of_I` on their T12 (= μ at T22 = -1), weighted by the standard
+    errors of T12 where every such state gives one; negative coefficients are
+    clipped to 0 (the law needs μ_s, μ_1 ≥ 0). Returns the friction law and the fit.
+    """
+    spheres = [s for s in states if s.r_g == 0.0 and s.I is not None]
+    I = [float(s.I) for s in spheres if s.I is not None]
+    se = [s.stderr("T12") for s in spheres]
+    known = [e for e in se if e is not None]  # weighted only when every state has its error
+    fit = fit_mu_of_I(
+        I, [abs(s.T12) for s in spheres], known if known and len(known) == len(se) else None, alpha
+    )
+    return PowerLawFriction(float(max(fit.mu_s, 0.0)), float(max(fit.mu_1, 0.0)), alpha), fit

@@ -26,7 +26,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..calibration import DATA_DIR, DemState, FitResult, fit_by_shape, fit_mu_of_I, load_dem_csv, model_stress
+from ..calibration import (
+    DATA_DIR,
+    DemState,
+    FitResult,
+    fit_by_shape,
+    load_dem_csv,
+    model_stress,
+    reference_friction,
+)
 from ..friction import FrictionLaw, PowerLawFriction
 from ..shape import GrainShape
 from ..stress import StressLaw, is_dissipative
@@ -173,10 +181,7 @@ def fit_friction(states: list[DemState], alpha: float = 0.4) -> PowerLawFriction
             "fit_friction: μ(I) needs sphere (r_g = 0) states at two or more inertial numbers; "
             "give CalibrationBox(friction=...) instead"
         )
-    se = [s.stderr("T12") for s in spheres]
-    known = [e for e in se if e is not None]  # weighted only when every state has its error
-    fit = fit_mu_of_I(I, [abs(s.T12) for s in spheres], known if len(known) == len(se) else None, alpha)
-    return PowerLawFriction(float(max(fit.mu_s, 0.0)), float(max(fit.mu_1, 0.0)), alpha)
+    return reference_friction(states, alpha)[0]
 
 
 def calibrate(
