@@ -68,6 +68,9 @@ def reference():
 
 A_SS, MU, S, I_REF = reference()
 LADDER, LADDER_UNSTRUCTURED = (8, 16, 32), (8, 12, 16, 24)
+# left diagonals: u_s is pre-asymptotic below 40 cells (orders 1.33 ... 1.40 from 16 to 40,
+# e ≈ a h^1.5 + b h² with b < 0; docs/validation.md); at 64 the march meets the growing mode
+LADDER_LEFT = (40, 48, 56)
 U_SCALE = 2.0 / 3.0 * I_REF / D_G * math.sqrt(G * math.cos(THETA) / (1 + S))
 
 
@@ -193,12 +196,8 @@ def errors(problem, res) -> dict[str, float]:
 
 
 def assert_orders(runs: list[dict[str, float]], ny: tuple[int, ...]) -> None:
-    """Observed orders between successive halvings of h: >= 1.4 for v, T11/T22 and A.
-
-    The surface velocity (mean over the top nodes) converges more slowly on left
-    diagonals (1.29, 1.35 from 8 to 32 cells; docs/validation.md), so its bound is 1.25.
-    """
-    for key, bound in (("velocity", 1.4), ("stress", 1.4), ("fabric", 1.4), ("surface", 1.25)):
+    """Observed orders between successive meshes: >= 1.4 for v, T11/T22, A and u_s."""
+    for key, bound in (("velocity", 1.4), ("stress", 1.4), ("fabric", 1.4), ("surface", 1.4)):
         e = np.array([r[key] for r in runs])
         rates = np.diff(-np.log(e)) / np.diff(np.log(ny))
         assert np.all(rates > bound), (key, e, rates)
@@ -221,15 +220,17 @@ def test_pseudo_time_converges_on_structured_meshes(cell, diagonal):
     """Pseudo-time steady fabric: v, T11/T22, A and u_s converge to the 1-D solution (order >= 1.4).
 
     8, 16, 32 cells across the depth: on 4 the stress error is pre-asymptotic (rate 1.2 from
-    4 to 8 on crossed triangles, docs/validation.md).
+    4 to 8 on crossed triangles, docs/validation.md). Left diagonals: 40, 48, 56 cells, where
+    the surface velocity's order has reached 1.4 (LADDER_LEFT).
     """
+    ladder = LADDER_LEFT if diagonal == "left" else LADDER
     runs = []
-    for ny in LADDER:
+    for ny in ladder:
         problem = build_layer(ny, cell=cell, diagonal=diagonal)
         res = problem.solve()
         assert res.pseudo_time.velocity_change < 1e-6 and res.pseudo_time.fabric_change < 1e-6
         runs.append(errors(problem, res))
-    assert_orders(runs, LADDER)
+    assert_orders(runs, ladder)
     assert runs[-1]["velocity"] < 2e-5 and runs[-1]["surface"] < 2e-4, runs
 
 
@@ -249,13 +250,18 @@ def test_pseudo_time_converges_on_an_unstructured_mesh():
 
 
 @pytest.mark.mpi
-def test_pseudo_time_layer_on_ranks():
-    """The same errors on any number of ranks (compared with a serial solve on COMM_SELF)."""
+@pytest.mark.parametrize("cell", ["triangle", "unstructured"])
+def test_pseudo_time_layer_on_ranks(cell):
+    """The same errors on any number of ranks (compared with a serial solve on COMM_SELF).
+
+    Crossed triangles and gmsh's unstructured triangles (h = H/8: the same gmsh mesh,
+    partitioned over the ranks or not).
+    """
     from mpi4py import MPI
 
-    problem = build_layer(8)
+    problem = build_layer(8, cell=cell)
     here = errors(problem, problem.solve())
-    serial = build_layer(8, comm=MPI.COMM_SELF)
+    serial = build_layer(8, cell=cell, comm=MPI.COMM_SELF)
     ref = errors(serial, serial.solve())
     for key in here:
         assert here[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-12), (key, here, ref)
