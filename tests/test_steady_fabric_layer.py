@@ -237,8 +237,9 @@ def test_pseudo_time_converges_on_structured_meshes(cell, diagonal):
 def test_pseudo_time_converges_on_an_unstructured_mesh():
     """The same on gmsh's Frontal-Delaunay triangles of size h = H/8 ... H/24.
 
-    Not H/32: there the march meets a growing mode (docs/validation.md, the law is
-    ill-posed at fixed fabric in this state) and stops with a SolveError.
+    Not H/32: there the march meets a growing mode (docs/validation.md: a mode of the
+    semi-discrete transient, growing at about 100/s there and 50/s on H/24, as the
+    law is ill-posed at fixed fabric in this state) and stops with a SolveError.
     """
     runs = []
     for ny in LADDER_UNSTRUCTURED:
