@@ -1,4 +1,4 @@
-"""Mesh ladders of the anisotropic inclined layer (tests/test_steady_fabric_layer.py's problem).
+"""Mesh ladders of the anisotropic inclined layer (granular_fem.verification.inclined_layer).
 
 Prints, per mesh, the errors against the 1-D solution (relative L2 of v and of
 (T11, T22), L2 of A, relative error of the mean surface velocity), the observed
@@ -21,11 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import pathlib
-import sys
 import time
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
 
 KINDS = {
     "crossed": ("triangle", "crossed"),
@@ -82,10 +78,10 @@ def trace_steps() -> None:
 def fixed_step_march(problem, args, ny: int) -> None:
     """March the pseudo-time twin with a constant Δt; print the rates of change every few steps."""
     import numpy as np
-    import test_steady_fabric_layer as layer
 
     from granular_fem import _compat as C
     from granular_fem.fem.pseudo_time import transient_twin
+    from granular_fem.verification import inclined_layer as layer
 
     twin = transient_twin(problem, True, layer.A_SS)
     _, vmap = C.collapse(twin.W.sub(0))
@@ -112,7 +108,7 @@ def fixed_step_march(problem, args, ny: int) -> None:
 def main() -> None:
     import dataclasses
 
-    import test_steady_fabric_layer as layer
+    from granular_fem.verification import inclined_layer as layer
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("mesh", choices=sorted(KINDS))
@@ -153,7 +149,7 @@ def main() -> None:
             print(f"{args.mesh} {ny}: FAILED after {time.process_time() - t0:.0f} s: {exc}", flush=True)
             prev = None
             continue
-        e = layer.errors(problem, res)
+        e = layer.layer_errors(problem, res)
         pt = res.pseudo_time
         row = " ".join(f"{k} {v:.3e}" for k, v in e.items())
         if prev is not None:
