@@ -16,7 +16,9 @@ Run (``PYTHONPATH=. .venv/bin/python benchmarks/convergence.py …``; the ladder
 * ``annulus --friction barker_gray --phi 1.3513513513513513 --tau 0.45 --inner_ratio 0.125
   --grading 0.25 --hs 0.2 0.1414 0.1 0.0707 0.05 --t_end 0.5``: the same on meshes graded towards
   the inner wall (size h/8 there, h from 0.25 m on);
-* ``obstacle --hs 0.1 0.0707 0.05 0.0354 0.025 [--friction barker_gray]``: the drag;
+* ``obstacle --hs 0.1 0.0707 0.05 0.0354 0.025 [--friction barker_gray]``: the drag (h on the
+  cylinder 0.3 h; ``--obstacle_ratio 0.15 --hs 0.1 0.0707 0.05 0.0354``: the ladder of
+  tests/test_convergence_obstacle.py);
 * ``channel --nys 8 16 32 64 --ref_cells 32 64 128 256``: the shear channel from rest with the
   well-posed rods (:func:`channel_material`), Δt = 0.4 h, the 1-D reference beside it (ratio 2);
 * ``--quick``: the short ladders of tests/test_wellposed_convergence.py;
@@ -223,9 +225,15 @@ def run_obstacle(
     dt: float = 0.1,
     t_end: float = 2.0,
     comm: MPI.Comm = MPI.COMM_WORLD,
+    verdict: bool = True,
     **cfg_kw,
 ) -> dict:
-    """The towed cylinder (demos/obstacle_channel.py's quick channel) on one mesh: the drag by reaction."""
+    """The towed cylinder (demos/obstacle_channel.py's quick channel) on one mesh: the drag by reaction.
+
+    ``drag_x_start`` is the drag of the steady start (the fresh, isotropic grains, t = 0),
+    ``drag_x`` the drag at ``t_end`` with the fabric advected; ``verdict`` (default on)
+    adds :func:`state_verdict` of the end state.
+    """
     from granular_fem.scenes.obstacle_channel import ObstacleChannel, channel_laws, run_obstacle_channel
 
     cfg = ObstacleChannel(h=h, h_obstacle=h_obstacle, **cfg_kw)
@@ -242,11 +250,12 @@ def run_obstacle(
         "drag_x": float(F[-1, 0]),
         "drag_y": float(F[-1, 1]),
         "drag_x_previous_step": float(F[-2, 0]) if len(F) > 1 else math.nan,
+        "drag_x_start": float(F[0, 0]),
         "traction_drag_x": run.traction_drag[0],
         "wake_S": run.final["wake"]["S"],
         "fabric_rate_end": run.fabric_rate,
         "cavity_fraction": run.cavity_fraction,
-        "verdict": state_verdict(flow, law),
+        "verdict": state_verdict(flow, law) if verdict else None,
         "cpu_s": comm.allreduce(time.process_time() - cpu, op=MPI.SUM),
     }
     return out
@@ -457,6 +466,7 @@ if __name__ == "__main__":
     parser.add_argument("--hs", type=float, nargs="+", default=[0.2, 0.2 / math.sqrt(2), 0.1])
     parser.add_argument("--friction", choices=sorted(FRICTIONS), default="power")
     parser.add_argument("--phi_obstacle", type=float, default=None)
+    parser.add_argument("--obstacle_ratio", type=float, default=0.3, help="obstacle: h on the cylinder / h")
     parser.add_argument("--inner_ratio", type=float, default=None, help="annulus: h on the inner wall / h")
     parser.add_argument("--grading", type=float, default=None, help="annulus: width of the grading (m)")
     parser.add_argument("--nys", type=int, nargs="+", default=[8, 16, 32, 64], help="channel: cells across")
@@ -472,7 +482,7 @@ if __name__ == "__main__":
     ladders = {
         "obstacle": lambda h: run_obstacle(
             h,
-            0.3 * h,
+            args.obstacle_ratio * h,
             args.dt,
             args.t_end,
             friction=FRICTIONS[args.friction],

@@ -22,9 +22,12 @@
 # fabric, Newton iterations, timing), and where pyvista renders off-screen
 # fabric_glyphs.png, pressure.png, speed.png.
 #
-# Run: `.venv/bin/python demos/obstacle_channel.py [--quick]`, or in parallel
-# `mpirun -n 2 .venv/bin/python demos/obstacle_channel.py`; the solver options
-# `--linear-solver iterative --petsc-option ksp_rtol=1e-8` reach every problem.
+# Run: `.venv/bin/python demos/obstacle_channel.py [--quick] [--friction barker-gray]`, or in
+# parallel `mpirun -n 2 .venv/bin/python demos/obstacle_channel.py`; the solver options
+# `--linear-solver iterative --petsc-option ksp_rtol=1e-8` reach every problem. The default
+# friction (a power law) is ill-posed at fixed fabric in part of the flow, so its drag is
+# grid-dependent; `--friction barker-gray` (Barker & Gray's μ(I)) is well-posed there and its
+# drag converges in h (docs/validation.md, the towed cylinder).
 
 # %%
 import json
@@ -37,7 +40,12 @@ from granular_fem.fem import abort_on_error, quicklook
 from granular_fem.fem.output import ProgressLine
 from granular_fem.fem.transient import TimeStepping
 from granular_fem.plots import fabric_figure
-from granular_fem.scenes.obstacle_channel import ObstacleChannel, fabric_samples, run_obstacle_channel
+from granular_fem.scenes.obstacle_channel import (
+    FRICTIONS,
+    ObstacleChannel,
+    fabric_samples,
+    run_obstacle_channel,
+)
 
 abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
@@ -51,6 +59,13 @@ parser = demo_parser(
     png=True,
 )
 parser.add_argument("--quiet", action="store_true", help="no progress lines")
+parser.add_argument(
+    "--friction",
+    choices=sorted(FRICTIONS),
+    default="power",
+    help="μ(I): power (0.4 + 0.5 I^0.4, the default; ill-posed in part of the flow, the drag is "
+    "grid-dependent) or barker-gray (well-posed; the drag converges in h, docs/validation.md)",
+)
 args = parse_demo_args(parser)
 quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
 
@@ -59,11 +74,12 @@ quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
 # lagged coupling (one momentum solve per step) is enough: on the quick case
 # the implicit fixed point (10 passes per step) changes the drag by 2e-5 and
 # the window means of the fabric by 1e-5, relatively.
+friction = FRICTIONS[args.friction]
 if quick:
-    cfg = ObstacleChannel()  # L = 2, H = 1, R = 0.1, h = 0.1 (0.03 on the cylinder)
+    cfg = ObstacleChannel(friction=friction)  # L = 2, H = 1, R = 0.1, h = 0.1 (0.03 on the cylinder)
     dt, t_end = 0.1, 2.0
 else:
-    cfg = ObstacleChannel(length=3.0, centre_x=0.8, h=0.05, h_obstacle=0.015)
+    cfg = ObstacleChannel(length=3.0, centre_x=0.8, h=0.05, h_obstacle=0.015, friction=friction)
     dt, t_end = 0.05, 3.5
 stepping = TimeStepping(dt=dt, t_end=t_end, convection=True, advect_fabric=True, coupling="lagged")
 
@@ -76,6 +92,7 @@ run, flow = run_obstacle_channel(
     cfg, stepping, options=options, writer_path=out / "fields.xdmf", write_every=5, progress=progress
 )
 summary = run.summary() | {"wall_time_s": time.perf_counter() - t0, "ranks": comm.size, "quick": quick}
+summary["friction"] = args.friction
 
 # %% outputs: the fabric map (matplotlib), pyvista quick-looks where VTK can render off-screen
 progress.phase("fabric map and quick-looks", comm)
@@ -92,7 +109,8 @@ if comm.rank == 0:
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     print(
         f"{run.status}: drag F_x = {summary['drag_N_per_m'][0]:.4g} N/m "
-        f"(F/(2RP) = {summary['drag_coefficient_F_over_2RP']:.3g}); order parameter S upstream "
+        f"(F/(2RP) = {summary['drag_coefficient_F_over_2RP']:.3g}; in h: "
+        f"{summary['converged_in_h']['drag'].split(':')[0]}); order parameter S upstream "
         f"{summary['upstream_S']:.3f}, wake {summary['wake_S']:.3f}, outlet {summary['outlet_S']:.3f}; "
         f"{summary['values_are']}; {summary['wall_time_s']:.1f} s. Wrote {out}/fields.xdmf, fabric.png, "
         "summary.json"

@@ -133,22 +133,36 @@ def test_convergence_flags_name_what_was_measured():
     from dataclasses import replace
 
     from granular_fem.friction import BarkerGrayFriction
-    from granular_fem.scenes.obstacle_channel import ObstacleChannel, channel_material, convergence_in_h
+    from granular_fem.scenes.obstacle_channel import (
+        FRICTIONS,
+        ObstacleChannel,
+        channel_material,
+        convergence_in_h,
+    )
 
     default = ObstacleChannel()
     flags = convergence_in_h(default, channel_material(default))
     assert flags["drag"].startswith("not converged") and flags["wake_S"] == "not checked"
+    # the stress-integral drag is a diagnostic for every law, measured or not
+    assert flags["traction_drag"].startswith("not converged (a diagnostic")
     # the demo's full channel (longer, finer) has the same grains and cross-section
     full = ObstacleChannel(length=3.0, centre_x=0.8, h=0.05, h_obstacle=0.015)
     assert convergence_in_h(full, channel_material(full))["drag"] == flags["drag"]
     bg = ObstacleChannel(friction=BarkerGrayFriction(0.342, 0.557, 0.05, 1.9, 0.069))
+    assert bg == ObstacleChannel(friction=FRICTIONS["barker-gray"])  # the demo's --friction barker-gray
     flags = convergence_in_h(bg, channel_material(bg))
-    assert flags["drag"].startswith("converging, not converged") and flags["wake_S"].startswith("converging")
+    # the drag converges, to a limit this mesh is not at; the wake's fabric at t = 2 is a transient
+    assert flags["drag"].startswith("converging, not converged on this mesh") and "3.35" in flags["drag"]
+    assert flags["wake_S"].startswith("not converged")
     assert flags["outlet_S"] == "not checked"
     # other grains, or a material passed beside the configuration: nothing was measured
     other = replace(default, eta=-0.2)
-    assert set(convergence_in_h(other, channel_material(other)).values()) == {"not checked"}
-    assert set(convergence_in_h(default, channel_material(other)).values()) == {"not checked"}
+    for flags in (
+        convergence_in_h(other, channel_material(other)),
+        convergence_in_h(default, channel_material(other)),
+    ):
+        assert flags.pop("traction_drag").startswith("not converged (a diagnostic")
+        assert set(flags.values()) == {"not checked"}
 
 
 def test_steady_test_states_its_window_and_tolerance():

@@ -66,6 +66,7 @@ from .verdict import NOT_CHECKED, event_records, steady_test
 __all__ = [
     "ObstacleChannel",
     "ObstacleRun",
+    "FRICTIONS",
     "WINDOWS",
     "STEADY_WINDOW",
     "STEADY_TOL",
@@ -83,6 +84,15 @@ __all__ = [
 #: Averaging windows, as x-intervals in units of R measured from the cylinder's centre
 #: (full channel height); "inlet" and "outlet" are measured from the channel's ends.
 WINDOWS = {"inlet": (0.0, 2.0), "upstream": (-5.0, -2.0), "wake": (2.0, 5.0), "outlet": (-3.0, 0.0)}
+
+#: The scene's friction laws by name (the demo's ``--friction``): "power", the default power law
+#: 0.4 + 0.5 I^0.4, ill-posed at fixed fabric in part of the flow; "barker-gray", Barker & Gray's
+#: regularised μ(I) (the OpenFOAM-muI values), well-posed at every state the runs reach and
+#: converging in h (docs/validation.md, the towed cylinder).
+FRICTIONS: dict[str, FrictionLaw] = {
+    "power": PowerLawFriction(0.4, 0.5, 0.4),
+    "barker-gray": BarkerGrayFriction(0.342, 0.557, 0.05, 1.9, 0.069),
+}
 
 #: The steady-state test of a run: over the last STEADY_WINDOW transit times L/U, the drag F_x
 #: and each window's mean order parameter vary by less than STEADY_TOL[quantity], relatively.
@@ -134,7 +144,7 @@ class ObstacleChannel:
     h_obstacle: float = 0.03
     U: float = 1.0
     P: float = 1.0
-    friction: FrictionLaw = field(default_factory=lambda: PowerLawFriction(0.4, 0.5, 0.4))
+    friction: FrictionLaw = field(default_factory=lambda: FRICTIONS["power"])
     r_g: float = 0.5
     eta: float = THESIS_ETA
     nu_weight: NuWeight = "unit"
@@ -298,27 +308,38 @@ def window_fabric(cfg: ObstacleChannel, flow: TransientFlow) -> dict:
 
 
 #: The scene's friction laws whose mesh convergence was measured (docs/validation.md, the towed
-#: cylinder: benchmarks/convergence.py obstacle, h = 0.1 … 0.035 on the quick channel).
+#: cylinder: benchmarks/convergence.py obstacle, h = 0.1 … 0.025 on the quick channel).
 MEASURED_IN_H = {
-    PowerLawFriction(0.4, 0.5, 0.4): {
+    FRICTIONS["power"]: {
         "drag": "not converged: the law is ill-posed at fixed fabric in 3-5 % of the shearing cells; drag "
         "differences 0.080, 0.124, 0.043 on h = 0.1 … 0.035 (docs/validation.md)",
     },
-    BarkerGrayFriction(0.342, 0.557, 0.05, 1.9, 0.069): {
-        "drag": "converging, not converged: differences 0.044, 0.045, 0.031 on h = 0.1 … 0.035, about "
-        "2 % from the Richardson limit (docs/validation.md)",
-        "wake_S": "converging: differences 5.5e-3, 1.6e-3, 3.8e-4 on h = 0.1 … 0.035 (docs/validation.md)",
+    FRICTIONS["barker-gray"]: {
+        "drag": "converging, not converged on this mesh: the reaction drag converges in h to "
+        "F_x = 3.35 ± 0.02 (Richardson on two ladders to h = 0.025, about first order); the quick "
+        "mesh (h = 0.1) is 5 % above it, h = 0.05 2.4 % (docs/validation.md)",
+        "wake_S": "not converged: at t = 2 the fabric still changes (max |ΔA|/Δt 0.07-0.22 /s); "
+        "0.360, 0.366, 0.367, 0.367, 0.359 on h = 0.1 … 0.025 (docs/validation.md)",
     },
 }
+
+#: The stress-integral drag is a diagnostic for every law (docs/validation.md, the towed cylinder).
+TRACTION_DRAG = (
+    "not converged (a diagnostic; the drag is drag_N_per_m, by reaction): the stress integrated on "
+    "the cylinder, the P1 pressure and the P2 velocity's gradient at the no-slip wall, is 4-11 % "
+    "below the reaction on h = 0.1 … 0.035, a gap closing at order 0.5-1 (docs/validation.md)"
+)
 
 
 def convergence_in_h(cfg: ObstacleChannel, material: Material) -> dict[str, str]:
     """What refinement measured of each summary quantity, or "not checked".
 
     A measurement applies to the channel's cross-section (H, R, U, P, ρ, the floor)
-    and grains as measured, at any length and mesh size.
+    and grains as measured, at any length and mesh size. The stress-integral drag
+    ("traction_drag") is flagged as a diagnostic for every configuration.
     """
-    out = {key: NOT_CHECKED for key in ["drag", "traction_drag"] + [f"{w}_S" for w in WINDOWS]}
+    out = {key: NOT_CHECKED for key in ["drag"] + [f"{w}_S" for w in WINDOWS]}
+    out["traction_drag"] = TRACTION_DRAG
     plain = replace(cfg, length=2.0, centre_x=0.6, h=0.1, h_obstacle=0.03)
     for friction, facts in MEASURED_IN_H.items():
         if plain == ObstacleChannel(friction=friction) and material == channel_material(cfg):
@@ -337,7 +358,8 @@ class ObstacleRun:
         status: "completed" or why the run stopped.
         t: times (s).
         drag: force on the cylinder (N/m), (nt, 2) (the :class:`Drag` probe, by reaction).
-        traction_drag: the same at the end, from the stress on the cylinder (less accurate).
+        traction_drag: the same at the end, from the stress on the cylinder: a diagnostic
+            (its shear part converges slowly, :data:`TRACTION_DRAG`), not the drag.
         S: window name -> mean order parameter per time.
         final: the windows' fabric at the end (:func:`window_fabric`).
         fabric_rate: max over the nodes of |ΔA|/Δt over the last step (1/s): how steady the fabric is.
