@@ -141,7 +141,10 @@ def test_barker_gray_drag_converges_under_refinement(barker_gray_ladder, key):
     estimate |Q_∞ - Q_3|), and the finest rung's two meshes differ by less than
     the last refinement changes the drag (the convergence is resolved above the
     mesh noise). A grid-dependent drag (the default law's differences 0.080, 0.124,
-    0.043 on h = 0.1 … 0.035) fails.
+    0.043 on h = 0.1 … 0.035) fails; on these meshes the default law's steady start
+    does not even converge at h = 0.05. Measured (docs/validation.md): start 4.5944,
+    4.4099, 4.3208 (order 1.05, limit 4.237 ± 0.083); t = 2: 3.5820, 3.4465, 3.3840
+    (order 1.12, limit 3.331 ± 0.053); finest-rung spreads 0.005, 0.006.
     """
     from granular_fem.scenes.obstacle_channel import STEADY_TOL
 
