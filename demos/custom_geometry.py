@@ -25,9 +25,11 @@
 #   (``advect_fabric``). As the grains align, they become easier to shear and
 #   the band widens.
 #
-# (The steady solver's fabric is the local equilibrium A_ss(L), which ignores
-# the transport (v·grad)A; in a rotating flow that is not the steady state,
-# so elongated grains are run transient here.)
+# (The steady solver's local-equilibrium fabric A_ss(L) ignores the transport
+# (v·grad)A; in a rotating flow that is not the steady state, so elongated
+# grains are run transient here, and their steady state, which is
+# one-dimensional, comes from the exact 1-D solution `granular_fem.annulus1d`
+# for a well-posed configuration of the same grains: section 6.)
 #
 # Run: `.venv/bin/python demos/custom_geometry.py [--quick] [--out DIR]`, or in
 # parallel `mpirun -n 2 .venv/bin/python demos/custom_geometry.py`. With
@@ -46,16 +48,17 @@ import numpy as np
 import ufl
 from mpi4py import MPI
 
+from granular_fem.annulus1d import ring_mean, steady_annulus
 from granular_fem.cli import demo_parser, parse_demo_args, solver_options
 from granular_fem.fem import ProgressLine, abort_on_error, fields, load_gmsh, load_mesh, quicklook, recorder
 from granular_fem.fem.meshes import ANNULUS_H, ANNULUS_R_I, ANNULUS_R_O, annulus
 from granular_fem.fem.output import FIELD_NAMES, XDMFSeries, inertial_number_field, output_fields
 from granular_fem.fem.transient import TimeStepping, TransientFlow
-from granular_fem.friction import PowerLawFriction
+from granular_fem.friction import BarkerGrayFriction, PowerLawFriction
 from granular_fem.material import Material
 from granular_fem.plots import history_chart
 from granular_fem.scenes.annular_cell import AnnularCell, annular_cell_probes, build_annular_cell
-from granular_fem.scenes.verdict import NOT_CHECKED, event_records, grid_dependent_from, steady_test
+from granular_fem.scenes.verdict import event_records, grid_dependent_from, steady_test
 from granular_fem.shape import GrainShape
 from granular_fem.stress import StressLaw
 
@@ -65,7 +68,7 @@ parser = demo_parser(
     description="The annular shear cell, a template for a geometry of your own: a steady solve (spheres) "
     "and a transient spin-up (rods, fabric advected) in the annulus 1 < r < 1.5 m. Writes "
     "results/custom_geometry/: summary.json, steady.xdmf, transient.xdmf, the history chart, PNG "
-    "quick-looks. About 15 s of CPU time on one core (968 cells; --quick: 252 cells, two steps).",
+    "quick-looks. About 20 s of CPU time on one core (968 cells; --quick: 252 cells, two steps).",
     out_default="results/custom_geometry",
     mesh="your own mesh file (boundaries 'inner' and 'outer'); on the annulus the rods' transient runs "
     "to h = 0.07 and fails at h = 0.05 (README)",
@@ -234,21 +237,72 @@ say(
 # test (here: ω and the mean λ1 - λ2 vary by less than 1e-3, relatively, over
 # the last 0.2 s), and only up to the first grid-scale growth or ill-posedness
 # the run recorded (`flow.events`). Whether a value converges in h is known
-# only from a refinement: `tests/test_convergence_annulus.py` measured that
-# the rods' law (φ = 2.836, power-law μ) is ill-posed at fixed fabric where
-# the cell shears, so its numbers are not converged; the spheres' were not
-# checked (docs/validation.md, docs/stability.md section 11).
+# only from a refinement (docs/validation.md, "The annular shear cell"):
+#
+# * the spheres' steady ω: 0.1293, 0.1297, 0.1310, 0.1312 on h = 0.2 … 0.071
+#   (uniform), 0.13077, 0.13071, 0.13096, 0.13119 on meshes graded to the
+#   inner wall; the differences (2e-4 on the finest steps) do not contract,
+#   so ω = 0.131 ± 0.3 % with no observed order; the torque balance
+#   M_inner = 2π R_i² τ_w = -M_outer holds to 1e-8 (steady);
+# * the rods' spin-up: not converged (the law, φ = 2.836 with a power-law μ,
+#   is ill-posed at fixed fabric in 62-70 % of the shearing cells) and not
+#   steady: a spin-up at t ≤ 0.6 s is far from the steady state. For the
+#   well-posed rods of docs/validation.md (φ = 1/(1 + η), Barker-Gray μ(I),
+#   τ_w = 0.45 P) ω is 0.159 at t = 0.5 s and 0.0898 in steady flow.
+#
+# The steady state of elongated grains in the cell is one-dimensional and is
+# computed exactly by `granular_fem.annulus1d.steady_annulus`: in the polar
+# frame the fabric is the same simple-shear A_ss at every radius (the
+# transport (v·∇)A turns Nadler's steady equation into simple shear's), the
+# shear stress is -τ_w R_i²/r² (torque balance), and ω follows by
+# integration. The 2-D march from rest reaches it only on the time scale
+# 1/|D| of the creeping outer region (10²-10³ s), so here it is the 1-D
+# reference that gives the converged steady number.
 
 # %%
 rods_steady = steady_test(record["t"], {probe.name: probe.data for probe in probes}, window=0.2, tol=1e-3)
+well_posed_rods = Material.of_shape(
+    StressLaw.thesis_2d(
+        BarkerGrayFriction(0.342, 0.557, 0.05, 1.9, 0.069),
+        phi=1 / 0.74,
+        eta=-0.26,
+        d_g=d_g,
+        rho_s=rho_s,
+        delta=delta,
+    ),
+    rods,
+)
+n_1d = 80 if quick else 640  # steps of the 1-D solve; ω's error O(1/n²), estimated from n/2
+reference = steady_annulus(well_posed_rods, R_i, R_o, P, tau_ratio=0.45, n=n_1d)
+coarser = steady_annulus(well_posed_rods, R_i, R_o, P, tau_ratio=0.45, n=n_1d // 2)
+omega_error = abs(reference.omega[0] - coarser.omega[0]) / 3  # Richardson at order 2
+A_polar = reference.fabric
+steady_rods_1d = {
+    "law": "thesis_2d phi = 1/(1 + eta), eta = -0.26, Barker-Gray mu(I), tau_w = 0.45 P",
+    "inner_wall_angular_velocity": float(reference.omega[0]),
+    "inner_wall_angular_velocity_error": float(omega_error),
+    "pressure": float(reference.pressure.mean()),
+    "fabric_polar": {"A_rr": float(A_polar[0, 0]), "A_rtheta": float(A_polar[0, 1])},
+    "v_theta": {f"{r_j}": ring_mean(reference, reference.v_theta, r_j, 0.03) for r_j in (1.05, 1.1, 1.2)},
+    "steps": n_1d,
+    "converged": f"yes: the exact 1-D steady state; ω to {omega_error:.1g} (Richardson, n/2 and n steps)",
+}
 converged_in_h = {
-    "steady_spheres": NOT_CHECKED,
+    "steady_spheres": "omega 0.131 within 0.3 % on uniform and graded ladders (differences 2e-4, not "
+    "contracting: no observed order); torque balance to 1e-8 (docs/validation.md)",
     "transient_rods": "not converged: the rods' law is ill-posed at fixed fabric in 62-70 % of the shearing "
-    "cells; ω differences 0.037, 0.033, 0.010 on h = 0.2 ... 0.071 at t = 0.5 (docs/validation.md)",
+    "cells; ω differences 0.037, 0.033, 0.010 on h = 0.2 ... 0.071 at t = 0.5 (docs/validation.md); and not "
+    "steady: a spin-up value, not the steady state",
+    "steady_rods_1d": steady_rods_1d["converged"],
 }
 say(
     f"transient: {'steady' if rods_steady['reached'] else 'NOT steady'} by the test "
     f"({rods_steady['test']}); state events: {[e.kind for e in flow.events] or 'none'}"
+)
+say(
+    f"steady rods (well-posed law, 1-D reference): inner wall at {reference.omega[0]:.6f} "
+    f"± {omega_error:.1g} rad/s, "
+    f"fabric A_rr = {A_polar[0, 0]:.4f}, A_rθ = {A_polar[0, 1]:.4f} in the polar frame"
 )
 
 # %% [markdown]
@@ -313,6 +367,7 @@ if comm.rank == 0:
             "events": event_records(flow.events),
             "grid_dependent_from_t": grid_dependent_from(flow.events),
         },
+        "steady_rods_1d": steady_rods_1d,
         "converged_in_h": converged_in_h,
         "history": record | {"newton_iterations": steps["newton_iterations"].tolist()},
         "fields": FIELD_NAMES,

@@ -9,10 +9,12 @@ difference in θ, the radial balance), then the 2-D graded meshes against it.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import pathlib
 
 import numpy as np
+import pytest
 
 from granular_fem.annulus1d import polar_fabric, ring_mean, steady_annulus
 from granular_fem.friction import BarkerGrayFriction
@@ -68,3 +70,28 @@ def test_the_1d_reference_balances_the_radial_stress_and_converges_at_second_ord
     assert abs(T_rr[0] + P) < 1e-12
     assert s.omega[-1] == 0.0 and np.all(np.diff(s.omega) < 0)
     assert ring_mean(s, s.v_theta, 1.05, 0.03) < s.v_theta[0]
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("annulus_steady_bench", _BENCH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.fem
+def test_the_graded_annulus_from_the_steady_fabric_passes_its_steady_test_near_the_1d_state():
+    """h = 0.2 (h/8 on the inner wall), marched 30 s from the 1-D steady fabric: steady, ω within 1.5 %.
+
+    Measured (docs/validation.md, "The annulus's steady state"): relative variations over the last
+    10 s 2.5e-4 (ω), 5.5e-4 (v_θ(1.05)), 3.6e-4 (A_rθ(1.05)) against the test's 1e-3; ω 0.6 % below
+    the 1-D reference; the outer wall's torque -2π R_i² τ_w to 1.4e-6.
+    """
+    row = _bench().march(0.2, t_end=30.0, window=10.0, tol=1e-3, polar_start=True)
+    assert row["steady_state"]["reached"], row["steady_state"]
+    reference = steady_annulus(_rods(), R_I, R_O, P, TAU, n=80)
+    assert abs(row["omega_inner"] / reference.omega[0] - 1) < 1.5e-2
+    imposed = 2 * math.pi * R_I**2 * TAU * P
+    assert abs(row["torque_inner"] / imposed - 1) < 1e-6
+    assert abs(row["torque_outer"] / imposed + 1) < 1e-5
+    assert row["verdict"]["ill_posed_fraction"] == 0.0
