@@ -95,7 +95,11 @@ def test_the_demo_writes_its_outputs(serial):
     assert rods["steady_state"]["reached"] is False and rods["events"] == []
     assert rods["grid_dependent_from_t"] is None
     assert summary["converged_in_h"]["transient_rods"].startswith("not converged")
-    assert summary["converged_in_h"]["steady_spheres"] == "not checked"
+    assert summary["converged_in_h"]["steady_spheres"].startswith("omega 0.131 within 0.3 %")
+    # the well-posed rods' exact steady state (annulus1d), with its error estimate
+    rods_1d = summary["steady_rods_1d"]
+    assert rods_1d["converged"].startswith("yes") and rods_1d["inner_wall_angular_velocity_error"] < 1e-4
+    assert rods_1d["inner_wall_angular_velocity"] > 0 and rods_1d["fabric_polar"]["A_rtheta"] < 0
     if quicklook.available() is None:
         import matplotlib.image
 
