@@ -65,7 +65,13 @@ def run_channel(spec: dict) -> dict:
     comm = MPI.COMM_WORLD
     PETSc.Log.begin()
     t0 = time.perf_counter()
-    cfg = ShearChannel(r_g=0.5, start=spec.get("start", "rest"), ny=spec["ny"], nx=spec["nx"])
+    cfg = ShearChannel(
+        r_g=0.5,
+        start=spec.get("start", "rest"),
+        ny=spec["ny"],
+        nx=spec["nx"],
+        parameters=spec.get("parameters", "thesis"),
+    )
     flow = build_shear_channel(
         cfg,
         TimeStepping(dt=spec.get("dt", 0.02), t_end=spec.get("dt", 0.02), scheme="bdf1"),

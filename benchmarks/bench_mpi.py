@@ -538,6 +538,337 @@ def _limit_sentence(r1: dict, r2: dict, g) -> str:
     )
 
 
+# ---------------------------------------------------------------------------
+# the iterative solver on 1 and 2 ranks (issue 16): the 3-D box and a channel step
+# ---------------------------------------------------------------------------
+
+#: the iterative cases: name -> (kind, size, timed repeats); ≥ 2e5 unknowns each
+ITERATIVE_CASES = {
+    "3-D box": ("box", 20, 2),  # 216,024 unknowns
+    "2-D channel step": ("channel", 304, 2),  # 304 x 38 squares, ~2.1e5 unknowns
+}
+
+#: PETSc events of the iterative profile (wall clock, per rank)
+ITERATIVE_EVENTS = (
+    ("residual assembly", "SNESFunctionEval"),
+    ("Jacobian + preconditioning matrix assembly", "SNESJacobianEval"),
+    ("AMG / fieldsplit set-up", "PCSetUp"),
+    ("Krylov solves (set-up included)", "KSPSolve"),
+    ("  of which preconditioner applications", "PCApply"),
+    ("  of which MatMult", "MatMult"),
+    ("all Newton solves", "SNESSolve"),
+)
+
+
+def iterative_worker(kind: str, size: int, repeats: int, out: str) -> None:
+    """Time ``repeats`` solves of one iterative case on this communicator; write the JSON (rank 0).
+
+    "box": the steady 3-D sheared box of ``benchmarks/steady_3d_scaling.py`` (n = ``size``
+    cells per side, r_g = 0.5, the calibration's law, fabric fixed point, perturbed start),
+    each solve from the same start (no untimed solve: one costs minutes; the JIT is cached and
+    GAMG rebuilds its hierarchy every Newton step, so the first solve does the same work).
+    "channel": the 2-D shear channel with the calibrated μ(I) (``parameters="calibrated"``,
+    r_g = 0.5, periodic sides), ``size`` x ``size/8`` squares, BDF1 steps of Δt = 0.02 from
+    the linear profile: one untimed step, then ``repeats`` timed ones in sequence.
+    """
+    import statistics
+
+    import bench_common  # noqa: F401  (paths, one thread per rank)
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from granular_fem.fem import SolverOptions
+
+    PETSc.Log.begin()
+    comm = MPI.COMM_WORLD
+    t_setup = time.perf_counter()
+    options = SolverOptions(linear_solver="iterative")
+    fabric_cpu = [0.0]
+    if kind == "box":
+        from steady_3d_scaling import _law, _perturbed
+
+        import granular_fem.fem.steady as steady_module
+        from granular_fem.scenes.sheared_layer import ShearedLayer, build_sheared_layer
+        from granular_fem.shape import GrainShape
+
+        local_update = steady_module.SteadyFlow.update_local_fabric
+
+        def timed_fabric(self):
+            c = time.process_time()
+            try:
+                return local_update(self)
+            finally:
+                fabric_cpu[0] += time.process_time() - c
+
+        steady_module.SteadyFlow.update_local_fabric = timed_fabric
+        cfg = ShearedLayer(dim=3, gamma_dot=1.0, P_wall=1.0, n=size, periodic=False)
+        problem = build_sheared_layer(cfg, _law(1e-6), GrainShape(0.5), options, comm)
+        problem.set_initial(velocity=_perturbed)
+        w0, A0 = problem.w.x.array.copy(), problem.fabric.values()
+        solver, W = problem.solver, problem.W
+
+        def one() -> int:
+            problem.w.x.array[:] = w0
+            problem.w.x.scatter_forward()
+            problem.fabric.set(A0)
+            return sum(problem.solve().newton_iterations)
+
+        warm = 0
+    else:
+        from granular_fem.fem.transient import TimeStepping
+        from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+        cfg = ShearChannel(r_g=0.5, start="linear", ny=size, nx=max(size // 8, 1), parameters="calibrated")
+        flow = build_shear_channel(cfg, TimeStepping(dt=0.02, t_end=1.0, scheme="bdf1"), options, comm=comm)
+        solver, W = flow.solver, flow.W
+
+        def one() -> int:
+            return flow.step().newton_iterations
+
+        warm = 1
+    dofs = int(W.dofmap.index_map.size_global * W.dofmap.index_map_bs)
+    setup = time.perf_counter() - t_setup
+
+    def events():
+        return {e: PETSc.Log.Event(e).getPerfInfo()["time"] for _, e in ITERATIVE_EVENTS}
+
+    walls, cpus, ratios, newton, krylov, profiles = [], [], [], [], [], []
+    for k in range(warm + repeats):
+        fabric_cpu[0] = 0.0
+        lin0 = PETSc.Log.Event("KSPSolve").getPerfInfo()["count"]
+        its0 = _krylov_total(solver)
+        comm.barrier()
+        e0 = events()
+        w, c = time.perf_counter(), time.process_time()
+        nit = one()
+        comm.barrier()
+        w, c = time.perf_counter() - w, time.process_time() - c
+        e1 = events()
+        if k < warm:
+            continue
+        walls.append(w)
+        cpus.append(max(comm.allgather(c)))
+        ratios.append(comm.allgather(c / w))
+        newton.append(int(nit))
+        krylov.append(_krylov_total(solver) - its0)
+        prof = {label: e1[e] - e0[e] for label, e in ITERATIVE_EVENTS}
+        prof["linear solves"] = PETSc.Log.Event("KSPSolve").getPerfInfo()["count"] - lin0
+        if kind == "box":
+            prof["fabric update (CPU)"] = fabric_cpu[0]
+        prof["outside the Newton solves (fabric, diagnostics, Python)"] = w - prof["all Newton solves"]
+        prof["whole solve"] = w
+        profiles.append(prof)
+    keys = list(profiles[0])
+    mine = {key: statistics.median(p[key] for p in profiles) for key in keys}
+    im = W.dofmap.index_map
+    mine["owned DOFs"] = int(im.size_local * W.dofmap.index_map_bs)
+    per_rank = comm.gather(mine, root=0)
+    from granular_fem import _compat as C
+
+    nrm = float(C.petsc_vec(problem.w if kind == "box" else flow.w).norm())
+    rss = comm.gather(_maxrss_mb(), root=0)
+    if comm.rank == 0:
+        Path(out).write_text(
+            json.dumps(
+                {
+                    "kind": kind,
+                    "size": size,
+                    "ranks": comm.size,
+                    "dofs": dofs,
+                    "setup_wall": setup,
+                    "wall": statistics.median(walls),
+                    "cpu_max_rank": statistics.median(cpus),
+                    "wall_all": walls,
+                    "cpu_all": cpus,
+                    "cpu_over_wall_per_rank": ratios,
+                    "newton": newton,
+                    "krylov": krylov,
+                    "profile_per_rank": per_rank,
+                    "norm_check": nrm,
+                    "maxrss_sum_MB": float(sum(rss)),
+                    "load_average": os.getloadavg()[0],
+                }
+            )
+        )
+
+
+def _krylov_total(solver) -> int:
+    """Krylov iterations of every linear solve so far (PETSc's KSPSolve event counts solves, not its)."""
+    ksp = solver.snes.getKSP()
+    if not hasattr(solver, "_bench_its"):
+        solver._bench_its = [0]
+
+        def monitor(k, it, rnorm):
+            if it > 0:
+                solver._bench_its[0] += 1
+
+        ksp.setMonitor(monitor)
+    return solver._bench_its[0]
+
+
+def _maxrss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _launch_iterative(ranks: int, kind: str, size: int, repeats: int, tmp: Path) -> dict:
+    out = tmp / f"mpi_iterative_{kind}_{size}_{ranks}.json"
+    env = dict(os.environ)
+    env.update(
+        OMPI_ALLOW_RUN_AS_ROOT="1",
+        OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+        OMP_NUM_THREADS="1",
+        OPENBLAS_NUM_THREADS="1",
+    )
+    cmd = [os.environ.get("GRANULAR_FEM_MPIEXEC", "mpirun"), "-n", str(ranks), sys.executable, str(HERE)]
+    cmd += ["--iterative-worker", kind, "--n", str(size), "--repeats", str(repeats), "--out", str(out)]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=3600)
+    if proc.returncode != 0 or not out.exists():
+        raise RuntimeError(f"MPI job failed ({' '.join(cmd)}):\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
+    return json.loads(out.read_text())
+
+
+def run_iterative(say=print) -> dict:
+    """Each iterative case on 1 then 2 ranks: {case name: {"1": record, "2": record}}."""
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="gf_mpi_it_"))
+    out = {}
+    for name, (kind, size, repeats) in ITERATIVE_CASES.items():
+        out[name] = {}
+        for ranks in (1, 2):
+            load0 = os.getloadavg()[0]
+            rec = _launch_iterative(ranks, kind, size, repeats, tmp)
+            rec["load_average_before"] = load0
+            out[name][str(ranks)] = rec
+            say(f"  mpi iterative {name}: {ranks} rank(s), {rec['dofs']} DOFs, wall {rec['wall']:.1f} s")
+    return out
+
+
+SPEEDUP_TARGET_ITERATIVE = 1.8
+ITERATIVE_HEADING = "### The iterative solver on 1 and 2 ranks"
+
+
+def iterative_markdown(cases: dict, g, table) -> tuple[list[str], list[dict]]:
+    """The iterative subsection of item 7 and its target rows, from :func:`run_iterative`'s data."""
+    from bench_common import target_row
+
+    md = [
+        ITERATIVE_HEADING,
+        "",
+        "`SolverOptions(linear_solver='iterative')` (FGMRES, Schur fieldsplit, GAMG on the node-blocked "
+        "velocity block with the rigid-body modes, `ITERATIVE_OPTIONS`), each case launched as "
+        "`mpirun -n 1|2` in a fresh process (`bench_mpi.py --iterative-worker`). The 3-D box: the steady "
+        "sheared box of docs/steady_3d_scaling.md (r_g = 0.5, the calibration's law, fabric fixed point, "
+        "perturbed start), each timed solve from the same start, no untimed solve before (GAMG rebuilds its "
+        "hierarchy every Newton step, so the first solve does the same work). The channel: the 2-D shear "
+        "channel with the calibrated μ(I) (`ShearChannel(parameters='calibrated')`; the constant-μ thesis "
+        "channel is not one the Krylov solver handles, section 8), BDF1 steps of Δt = 0.02 from the "
+        "linear profile, one untimed step and then the timed ones. Wall time between barriers, medians of "
+        "the timed repeats; CPU time / wall time per rank says what the machine gave each rank.",
+        "",
+    ]
+    targets = []
+    for name, runs in cases.items():
+        r1, r2 = runs["1"], runs["2"]
+        sw, sc = r1["wall"] / r2["wall"], r1["cpu_max_rank"] / r2["cpu_max_rank"]
+        ratio = {k: min(min(x) for x in r["cpu_over_wall_per_rank"]) for k, r in runs.items()}
+        quiet = min(ratio.values()) >= 0.9
+        md += [
+            f"**{name}**, {r1['dofs']:,} unknowns:",
+            "",
+            table(
+                [
+                    "ranks",
+                    "solve wall [s] (all)",
+                    "CPU max rank [s]",
+                    "CPU/wall (min over ranks)",
+                    "Newton",
+                    "Krylov",
+                    "peak mem sum [MB]",
+                    "load before",
+                ],
+                [
+                    [
+                        r["ranks"],
+                        f"{g(r['wall'])} ({', '.join(g(x) for x in r['wall_all'])})",
+                        r["cpu_max_rank"],
+                        ratio[k],
+                        str(r["newton"]),
+                        str(r["krylov"]),
+                        r["maxrss_sum_MB"],
+                        r["load_average_before"],
+                    ]
+                    for k, r in runs.items()
+                ],
+            ),
+            "",
+        ]
+        rows = []
+        for label in r1["profile_per_rank"][0]:
+            if label in ("owned DOFs", "linear solves"):
+                continue
+            a = r1["profile_per_rank"][0].get(label, 0.0)
+            bs = [p.get(label, 0.0) for p in r2["profile_per_rank"]]
+            rows.append([label, a, " / ".join(g(b) for b in bs), a / max(bs) if max(bs) > 0 else None])
+        md += [
+            table(
+                [
+                    "piece (wall unless marked)",
+                    "1 rank [s]",
+                    "2 ranks, rank 0 / rank 1 [s]",
+                    "1 rank / slowest of 2",
+                ],
+                rows,
+            ),
+            "",
+            f"Speed-up 1 → 2 ranks: **{g(sw)}×** (wall), {g(sc)}× (CPU, max rank); same answer: "
+            f"|w| = {r1['norm_check']:.10g} (1 rank), {r2['norm_check']:.10g} (2 ranks); Newton "
+            f"{r1['newton']} and {r2['newton']}, Krylov {r1['krylov']} and {r2['krylov']}; "
+            "owned DOFs per rank "
+            + " / ".join(str(p["owned DOFs"]) for p in r2["profile_per_rank"])
+            + ". "
+            + (
+                "Every rank got at least 0.9 of a core: the wall clock measures the code's scaling."
+                if quiet
+                else "A rank got less than 0.9 of a core: the wall-clock ratio is distorted by the load."
+            ),
+            "",
+        ]
+        targets.append(
+            target_row(
+                f"MPI, iterative solver: 1 → 2 ranks ≥ {SPEEDUP_TARGET_ITERATIVE}× on ≥ 2e5 unknowns, {name}",
+                f"≥ {SPEEDUP_TARGET_ITERATIVE}",
+                f"{g(sw)} (wall), {g(sc)} (CPU) on {r1['dofs']:,} unknowns",
+                sw >= SPEEDUP_TARGET_ITERATIVE and r1["dofs"] >= 2e5,
+                f"CPU/wall per rank ≥ {g(min(ratio.values()))}; load before {g(r1['load_average_before'])} / "
+                f"{g(r2['load_average_before'])}",
+            )
+        )
+    return md, targets
+
+
+def update_stored_summary(cases: dict, path: Path | None = None) -> Path:
+    """Put the iterative subsection and its targets into results/benchmarks/bench_mpi.json.
+
+    The direct solver's part of the stored section stays as it was measured; the
+    iterative subsection (and its data, ``iterative_data``) is replaced, so
+    ``run_all.py --from-results`` regenerates docs/benchmarks.md with it.
+    """
+    from bench_common import RESULTS, g, table
+
+    path = RESULTS / f"{NAME}.json" if path is None else path
+    stored = json.loads(path.read_text())
+    head = stored["markdown"].split(ITERATIVE_HEADING)[0].rstrip("\n")
+    md, targets = iterative_markdown(cases, g, table)
+    stored["markdown"] = head + "\n\n" + "\n".join(md)
+    stored["targets"] = [t for t in stored["targets"] if "iterative" not in t["target"]] + targets
+    stored["iterative_data"] = cases
+    path.write_text(json.dumps(stored, indent=1, default=float))
+    return path
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worker", action="store_true")
@@ -548,9 +879,20 @@ if __name__ == "__main__":
     ap.add_argument("--solver", choices=("direct", "iterative"), default="direct")
     ap.add_argument("--no-periodic", action="store_true", help="exact velocity on the x-ends instead")
     ap.add_argument("--petsc", nargs="*", default=[], help="extra PETSc options key=value (no prefix)")
+    ap.add_argument("--iterative-worker", choices=("box", "channel"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--iterative-only",
+        action="store_true",
+        help="run the iterative cases on 1 and 2 ranks and put them into results/benchmarks/bench_mpi.json",
+    )
     a = ap.parse_args()
     sys.path.insert(0, str(HERE.parent))
-    if a.worker:
+    if a.iterative_worker:
+        iterative_worker(a.iterative_worker, a.n, a.repeats, a.out)
+    elif a.iterative_only:
+        cases = run_iterative()
+        print(update_stored_summary(cases))
+    elif a.worker:
         extra = dict(kv.split("=", 1) for kv in a.petsc)
         worker(Case(a.n, a.length, a.repeats, a.solver, not a.no_periodic, extra), a.out)
     else:

@@ -72,11 +72,16 @@ DIRECT_OPTIONS: dict[str, object] = {
 #: coarse rows are zero and SOR's block inverse hits a zero pivot; Jacobi takes 1
 #: there); 4 Chebyshev sweeps and a drop threshold of 0.02 on the aggregation graph
 #: (aggregates then follow the tangent's strong couplings) cut the iterations and their
-#: growth with the mesh. The restart of 100 bounds the Krylov memory (2 x 100
-#: vectors for FGMRES) at 1e6 unknowns. Newton's relative tolerance is tighter than
-#: the direct solver's: from rest ‖F₀‖ ∝ 1/δ, and 1e-9 of it leaves velocity errors
-#: (~1e-8) that the fabric fixed point amplifies instead of damping (absolute
-#: tolerance 1e-10 decides). Measurements: docs/steady_3d_scaling.md.
+#: growth with the mesh. Aggregation on the squared graph on every level (square_graph
+#: 10): with six modes per aggregate the Galerkin coarse operators of the smoothed
+#: prolongator grow dense when the coarsening is slow, and their set-up (every Newton
+#: step) was 60 % of the solve at 1e5 unknowns and grew faster than the mesh; the
+#: aggressive coarsening cuts it 4x at about the same iteration count. The restart of
+#: 100 bounds the Krylov memory (2 x 100 vectors for FGMRES) at 1e6 unknowns. Newton's
+#: relative tolerance is tighter than the direct solver's: from rest ‖F₀‖ ∝ 1/δ, and
+#: 1e-9 of it leaves velocity errors (~1e-8) that the fabric fixed point amplifies
+#: instead of damping (absolute tolerance 1e-10 decides). Measurements:
+#: docs/steady_3d_scaling.md.
 ITERATIVE_OPTIONS: dict[str, object] = {
     "snes_type": "newtonls",
     "snes_linesearch_type": "bt",
@@ -97,6 +102,7 @@ ITERATIVE_OPTIONS: dict[str, object] = {
     "fieldsplit_u_pc_type": "gamg",
     "fieldsplit_u_pc_gamg_esteig_ksp_type": "cg",
     "fieldsplit_u_pc_gamg_threshold": 0.02,
+    "fieldsplit_u_pc_gamg_square_graph": 10,
     "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
     "fieldsplit_u_mg_levels_ksp_max_it": 4,
     "fieldsplit_u_mg_levels_pc_type": "jacobi",
