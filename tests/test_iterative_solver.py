@@ -182,3 +182,42 @@ def test_petsc_options_from_command_line_words():
     }
     with pytest.raises(ValueError, match="key=value"):
         parse_petsc_options(["=3"])
+
+
+def test_the_iterative_jacobian_applied_from_p_equals_the_assembled_jacobian():
+    """The iterative solver applies J as P minus P's pressure block; it must equal assembled J.
+
+    On the steady box (no constraint) and the periodic channel (the reduced
+    operator PᵀJP), at a flowing state, for a random vector: the relative
+    difference is at round-off.
+    """
+    from petsc4py import PETSc
+
+    from granular_fem import _compat as C
+    from granular_fem.fem import SolverOptions
+    from granular_fem.fem.transient import TimeStepping
+    from granular_fem.scenes.shear_channel import ShearChannel, build_shear_channel
+
+    box = _box("iterative")
+    channel = build_shear_channel(
+        ShearChannel(r_g=0.5, start="linear", ny=8, nx=2),
+        TimeStepping(dt=0.02, t_end=0.02, scheme="bdf1"),
+        SolverOptions(linear_solver="iterative"),
+    )
+    for solver in (box.solver, channel.solver):
+        assert (solver.A_red if solver.constraint else solver.A).getType() == "python"
+        J = C.create_matrix(solver._J)
+        C.assemble_matrix(J, solver._J, solver.bcs)
+        if solver.constraint is None:
+            solver._jacobian(None, solver.x, solver.A, solver.Pmat)
+            A, J_ref = solver.A, J
+        else:
+            solver._jacobian_reduced(None, solver.x_red, solver.A_red, solver.Pmat_red)
+            A, J_ref = solver.A_red, J.ptap(solver.constraint.P)
+        x = J_ref.createVecRight()
+        x.setRandom(PETSc.Random().create(x.comm))
+        y, y_ref = J_ref.createVecLeft(), J_ref.createVecLeft()
+        A.mult(x, y)
+        J_ref.mult(x, y_ref)
+        y.axpy(-1.0, y_ref)
+        assert y.norm() <= 1e-12 * y_ref.norm()

@@ -25,6 +25,7 @@ from petsc4py import PETSc
 
 from .. import _compat as C
 from . import forms
+from .krylov import JacobianFromP, near_nullspace
 from .linear_failure import (
     MUMPS_WORKSPACE_ERRORS,
     linear_failure,
@@ -252,19 +253,6 @@ def parse_petsc_options(words: Iterable[object]) -> dict[str, str]:
     return out
 
 
-def _near_nullspace(modes: np.ndarray, comm: MPI.Comm) -> PETSc.NullSpace:
-    """An orthonormal PETSc near null space from the columns of ``modes`` (owned rows)."""
-    vecs: list[PETSc.Vec] = []
-    for col in modes.T:
-        vec = PETSc.Vec().createMPI((len(col), PETSc.DECIDE), comm=comm)
-        vec.setArray(np.ascontiguousarray(col, dtype=PETSc.ScalarType))
-        for other in vecs:  # modified Gram-Schmidt
-            vec.axpy(-vec.dot(other), other)
-        vec.normalize()
-        vecs.append(vec)
-    return PETSc.NullSpace().create(vectors=vecs, comm=comm)
-
-
 _counter = itertools.count()
 
 #: The largest ICNTL(14) (%) the automatic workspace growth goes to (doubling from the option's value).
@@ -340,6 +328,9 @@ class NonlinearSolver:
         constraint: PeriodicConstraint | None = None,
         iterative: IterativeSetup | None = None,
     ) -> None:
+        # the iterative set-up's own P is J plus a pressure block: J is then applied from P
+        self._jacobian_from_p: JacobianFromP | None = None
+        shell = iterative is not None and P is None and J is None
         if iterative is not None:
             P = iterative.P if P is None else P
             fieldsplit = iterative.fieldsplit
@@ -354,19 +345,27 @@ class NonlinearSolver:
         self.options.update(options or {})
 
         self.b = C.petsc_vec(u).duplicate()
-        self.A = C.create_matrix(self._J)
         self.Pmat = C.create_matrix(self._P) if self._P is not None else None
+        self.A = None if shell else C.create_matrix(self._J)
         self.x = C.petsc_vec(u).duplicate()
         self.constraint = constraint
         self.Pmat_red = None
         if constraint is not None:
             self.b_red = constraint.reduced_vector()
             self.x_red = constraint.reduced_vector()
-            C.assemble_matrix(self.A, self._J, self.bcs)
-            self.A_red = self.A.ptap(constraint.P)
             if self.Pmat is not None:
                 C.assemble_matrix(self.Pmat, self._P, self.bcs)
                 self.Pmat_red = self.Pmat.ptap(constraint.P)
+            if self.A is not None:
+                C.assemble_matrix(self.A, self._J, self.bcs)
+                self.A_red = self.A.ptap(constraint.P)
+        if shell:
+            assert self.Pmat is not None  # the iterative set-up's P
+            self._jacobian_from_p = JacobianFromP(self.Pmat if constraint is None else self.Pmat_red)
+            if constraint is None:
+                self.A = self._jacobian_from_p.shell(comm)
+            else:
+                self.A_red = self._jacobian_from_p.shell(comm)
 
         snes = PETSc.SNES().create(comm)
         snes.setOptionsPrefix(self.prefix)
@@ -394,6 +393,8 @@ class NonlinearSolver:
             pc.setType("fieldsplit")
             self.split_is = dict(self._split_is(fieldsplit, iterative, comm))
             pc.setFieldSplitIS(*self.split_is.items())
+            if self._jacobian_from_p is not None:
+                self._jacobian_from_p.is_p = self.split_is["p"]
         snes.setFromOptions()
         self._clear_options()
         self.snes = snes
@@ -417,9 +418,12 @@ class NonlinearSolver:
         C.set_bc(b, self.bcs, x, -1.0)
 
     def _jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
-        C.assemble_matrix(A, self._J, self.bcs)
+        if self._jacobian_from_p is None:
+            C.assemble_matrix(self.A, self._J, self.bcs)
         if self.Pmat is not None:
             C.assemble_matrix(self.Pmat, self._P, self.bcs)
+        if self._jacobian_from_p is not None:
+            self._jacobian_from_p.update()
 
     def _residual_reduced(self, snes: PETSc.SNES, x_red: PETSc.Vec, b_red: PETSc.Vec) -> None:
         assert self.constraint is not None  # the reduced callbacks are set only with a constraint
@@ -429,11 +433,14 @@ class NonlinearSolver:
 
     def _jacobian_reduced(self, snes: PETSc.SNES, x_red: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
         assert self.constraint is not None  # the reduced callbacks are set only with a constraint
-        C.assemble_matrix(self.A, self._J, self.bcs)
-        self.A.ptap(self.constraint.P, result=self.A_red)
+        if self.A is not None and self._jacobian_from_p is None:
+            C.assemble_matrix(self.A, self._J, self.bcs)
+            self.A.ptap(self.constraint.P, result=self.A_red)
         if self.Pmat is not None:
             C.assemble_matrix(self.Pmat, self._P, self.bcs)
             self.Pmat.ptap(self.constraint.P, result=self.Pmat_red)
+        if self._jacobian_from_p is not None:
+            self._jacobian_from_p.update()
 
     def _split_is(
         self, fieldsplit: Mapping[str, np.ndarray], iterative: IterativeSetup | None, comm: MPI.Comm
@@ -465,7 +472,7 @@ class NonlinearSolver:
                 whole = bool(np.all(kept.all(axis=1) == kept.any(axis=1)))
                 if comm.allreduce(whole, op=MPI.LAND):
                     is_.setBlockSize(bs)
-                self.near_nullspace = _near_nullspace(iterative.near_nullspace[keep[name]], comm)
+                self.near_nullspace = near_nullspace(iterative.near_nullspace[keep[name]], comm)
                 is_.compose("nearnullspace", self.near_nullspace)
             out.append((name, is_))
         return out
@@ -585,3 +592,5 @@ class NonlinearSolver:
         for obj in (self.snes, self.A, self.Pmat, self.b, self.x, *extra):
             if obj is not None:
                 obj.destroy()
+        if self._jacobian_from_p is not None:
+            self._jacobian_from_p.destroy()
