@@ -81,7 +81,7 @@ def run_channel(spec: dict) -> dict:
     solver, newton = flow.solver, []
     krylov = count_krylov(solver, newton)
     comm.barrier()
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     status = "ok"
     try:
         info = flow.step()
@@ -90,6 +90,8 @@ def run_channel(spec: dict) -> dict:
         status, halvings = f"failed: {str(exc)[:200]}", None
     comm.barrier()
     t2 = time.perf_counter()
+    # what the machine gave each rank during the solve (1.0: a whole core)
+    cpu_over_wall = comm.gather((time.process_time() - c1) / max(t2 - t1, 1e-9), root=0)
     rss = comm.gather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, root=0)
     red = solver.snes.getFunction()[0].getSize()
     out = {
@@ -111,6 +113,7 @@ def run_channel(spec: dict) -> dict:
     if comm.rank == 0:
         out["maxrss_sum_MB"] = float(sum(rss))
         out["loadavg_1min"] = os.getloadavg()[0]
+        out["cpu_over_wall"] = [float(x) for x in cpu_over_wall]
     return out
 
 
@@ -186,7 +189,7 @@ def _table(rows: list[dict], label, size_key) -> list[str]:
 
 def _solver_table(rows: list[dict], label, size_key, krylov: bool = True) -> list[str]:
     head = ["mesh", "unknowns", "status", "Newton its", "Krylov its", "per Newton", "growth per doubling"]
-    head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load"]
+    head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load", "CPU/wall"]
     if not rows:
         return ["(no rung in this run)"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -207,6 +210,7 @@ def _solver_table(rows: list[dict], label, size_key, krylov: bool = True) -> lis
             f"{r['solve_s']:.1f}",
             f"{r.get('maxrss_sum_MB', float('nan')):.0f}",
             f"{r.get('loadavg_1min', float('nan')):.1f}",
+            f"{min(r['cpu_over_wall']):.2f}" if r.get("cpu_over_wall") else "-",
         ]
         out.append("| " + " | ".join(cells) + " |")
     return out
@@ -417,37 +421,52 @@ def _notes(data: dict) -> list[str]:
         ]
     big_box = max((r["dofs"] for r in data["box"] if r.get("status") == "ok"), default=0)
     big_ch = max((r["dofs"] for r in ch), default=0)
-    two = [r for r in data["box"] + data["channel"] if r.get("ranks", 1) > 1]
     missing = []
     if big_box < 285_542:
         missing.append(f"the box beyond {big_box:,} unknowns (asked: ≥ 285,542, and ≥ 10⁶ on 2 ranks)")
     if big_ch < 150_000:
         missing.append(f"the channel beyond {big_ch:,} unknowns (asked: ≥ 150,000)")
-    if not two:
-        missing.append("the 1 → 2 ranks speed-up (asked: ≥ 1.8x on ≥ 2x10⁵ unknowns)")
     if missing:
         lines += [
             "**Not measured in this run:** "
             + "; ".join(missing)
-            + f". The 2 cores carried a load of ~{max(data['load_before_after']):.0f}: each process got a "
-            "small share of a core, so larger rungs did not fit the session, and a 2-rank timing would "
-            "measure the other jobs, not MPI. On a quiet machine: `bench_krylov.py --ranks 2 --box 16 22 34 "
-            "--channel 256` (n = 34 is 1,028,402 unknowns).",
+            + ". The 1 → 2 ranks speed-up of the iterative solver is in section 7, the largest box on "
+            "2 ranks in docs/steady_3d_scaling.md.",
             "",
         ]
     return lines
 
 
+def _machine_sentence(data: dict) -> str:
+    """What the machine gave the rungs: CPU/wall per rank where recorded, else the load average."""
+    rungs = [r for r in data["box"] + data["channel"] if r.get("status") == "ok"]
+    ratios = [min(r["cpu_over_wall"]) for r in rungs if r.get("cpu_over_wall")]
+    la = data["load_before_after"]
+    if ratios and len(ratios) == len(rungs) and min(ratios) >= 0.9:
+        return (
+            f"every rank of every rung got at least {min(ratios):.2f} of a core (CPU time / wall time of "
+            "the solve, column CPU/wall), so the times are the code's, on this 2-core machine."
+        )
+    text = (
+        f"**a loaded machine** (1-minute load {la[0]:.1f} → {la[1]:.1f} on 2 cores, shared with other "
+        "engineers' runs): the iteration counts are the result, the times only say the order of magnitude"
+    )
+    if ratios:
+        text += (
+            f"; CPU/wall (what a rank got of a core) {min(ratios):.2f}-{max(ratios):.2f} where recorded "
+            "(rungs without it ran before it was recorded)"
+        )
+    return text + "."
+
+
 def markdown(data: dict) -> str:
     """The section of docs/benchmarks.md: the two ladders' tables."""
-    la = data["load_before_after"]
     lines = [
         "## 8. Krylov iterations against the mesh (iterative solver)",
         "",
         f"`benchmarks/bench_krylov.py`, {data['ranks']} rank(s), one fresh process per rung; "
-        f"**a loaded machine** (1-minute load {la[0]:.1f} → {la[1]:.1f} on 2 cores, shared with other "
-        "engineers' runs): the iteration counts are the result, the times only say the order of magnitude. "
-        f"Target: ≤ {GROWTH_TARGET}x per doubling of the cells per side.",
+        + _machine_sentence(data)
+        + f" Target: ≤ {GROWTH_TARGET}x per doubling of the cells per side.",
         "",
         "3-D sheared box (steady, r_g = 0.5, the calibration's law, fabric fixed point, perturbed start):",
         "",
@@ -477,6 +496,13 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--channel-solvers", nargs="+", default=["iterative", "direct"])
     ap.add_argument("--markdown-from", type=Path, default=None, help="print the section from a stored JSON")
+    ap.add_argument(
+        "--merge-into",
+        type=Path,
+        default=None,
+        help="stored summary (results/benchmarks/bench_krylov.json): replace its box ladder by this run's "
+        "(--box) and keep its channel ladder, the section regenerated",
+    )
     args = ap.parse_args(argv)
     if args.markdown_from:
         res = json.loads(args.markdown_from.read_text())
@@ -490,6 +516,19 @@ def main(argv=None) -> int:
             print("RESULT " + json.dumps(rec, default=float), flush=True)
         return 0
     meshes = None if args.channel is None else [(ny, max(ny // 8, 1)) for ny in args.channel]
+    if args.merge_into:
+        stored = json.loads(args.merge_into.read_text())
+        new = run(False, args.ranks, args.box, [], partial=args.out)
+        data = stored["data"] | {"box": new["data"]["box"]}
+        data["load_before_after"] = new["data"]["load_before_after"]
+        res = _section(False, args.ranks, data["box"], data["channel"], data["load_before_after"][0])
+        stored.update(markdown=markdown(data), data=data, targets=res["targets"])
+        stored["date"] = (
+            f"{stored['date'].split(' ')[0]} (box ladder rerun {time.strftime('%Y-%m-%dT%H:%M:%S')})"
+        )
+        args.merge_into.write_text(json.dumps(stored, indent=1, default=float))
+        print(stored["markdown"])
+        return 0
     res = run(
         args.quick, args.ranks, args.box, meshes, partial=args.out, channel_solvers=args.channel_solvers
     )

@@ -533,8 +533,8 @@ def _limit_sentence(r1: dict, r2: dict, g) -> str:
     return (
         f"The limit is the sparse direct solver: MUMPS's numeric factorisation is {share} % of the "
         f"Newton time on one rank and speeds up only {gain}× on two (a direct LU of a 2-D "
-        "Taylor-Hood system scales poorly at 1e5 unknowns per rank); the iterative option, which "
-        "would scale, was tried only on the small layer above."
+        "Taylor-Hood system scales poorly at 1e5 unknowns per rank); the iterative solver's 1 → 2 "
+        "ranks speed-up is measured below."
     )
 
 
@@ -797,7 +797,7 @@ def iterative_markdown(cases: dict, g, table) -> tuple[list[str], list[dict]]:
                         ratio[k],
                         str(r["newton"]),
                         str(r["krylov"]),
-                        r["maxrss_sum_MB"],
+                        f"{r['maxrss_sum_MB']:.0f}",
                         r["load_average_before"],
                     ]
                     for k, r in runs.items()
@@ -836,6 +836,8 @@ def iterative_markdown(cases: dict, g, table) -> tuple[list[str], list[dict]]:
             ),
             "",
         ]
+        if sw < SPEEDUP_TARGET_ITERATIVE:
+            md += [_iterative_limit(r1, r2, g), ""]
         targets.append(
             target_row(
                 f"MPI, iterative solver: 1 → 2 ranks ≥ {SPEEDUP_TARGET_ITERATIVE}× on ≥ 2e5 unknowns, {name}",
@@ -847,6 +849,28 @@ def iterative_markdown(cases: dict, g, table) -> tuple[list[str], list[dict]]:
             )
         )
     return md, targets
+
+
+def _iterative_limit(r1: dict, r2: dict, g) -> str:
+    """What limits an iterative case's speed-up: its largest pieces, their shares and gains."""
+    one, two = r1["profile_per_rank"][0], r2["profile_per_rank"]
+    total = one["whole solve"]
+
+    def gain(key: str) -> float:
+        return one[key] / max(p[key] for p in two)
+
+    keys = ("AMG / fieldsplit set-up", "  of which MatMult", "Jacobian + preconditioning matrix assembly")
+    parts = [
+        f"{k.strip().removeprefix('of which ')} {g(100 * one[k] / total)} % of the 1-rank time, {g(gain(k))}×"
+        for k in keys
+    ]
+    return (
+        "What limits it: "
+        + "; ".join(parts)
+        + ". The sparse matrix-vector products of the Krylov iterations (MatMult, and the smoother's "
+        "inside the preconditioner) are memory-bandwidth bound: the two ranks share one memory system, "
+        "which the other jobs on the machine also used, so they speed up less than the compute-bound pieces."
+    )
 
 
 def update_stored_summary(cases: dict, path: Path | None = None) -> Path:

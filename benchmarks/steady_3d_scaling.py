@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -209,7 +210,7 @@ def run_case(spec: dict) -> dict:
     solver = problem.solver
     krylov = count_krylov(solver)
     comm.barrier()
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     status, newton, path = "ok", [], []
     try:
         result = problem.solve()
@@ -220,6 +221,8 @@ def run_case(spec: dict) -> dict:
         status, stress = f"failed: {str(exc)[:300]}", {}
     comm.barrier()
     t2 = time.perf_counter()
+    # what the machine gave each rank during the solve (1.0: a whole core)
+    cpu_over_wall = comm.gather((time.process_time() - c1) / max(t2 - t1, 1e-9), root=0)
     rss = comm.gather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, root=0)  # MB (Linux: KB)
     dofs = problem.W.dofmap.index_map.size_global * problem.W.dofmap.index_map_bs
     out = {
@@ -245,6 +248,7 @@ def run_case(spec: dict) -> dict:
         out["maxrss_sum_MB"] = float(sum(rss))
         out["maxrss_max_MB"] = float(max(rss))
         out["loadavg_1min"] = os.getloadavg()[0]
+        out["cpu_over_wall"] = [float(x) for x in cpu_over_wall]
     return out
 
 
@@ -516,6 +520,137 @@ def _fmt_runs(rows: list[dict], extra: tuple[str, ...] = ()) -> list[str]:
     return out
 
 
+def _variant(r: dict) -> str:
+    opts = r.get("petsc_options") or {}
+    return ", ".join(f"{k.removeprefix('fieldsplit_u_')}={v}" for k, v in opts.items()) or "defaults"
+
+
+def _ph(r: dict, key: str) -> float:
+    return r.get("phases", {}).get(key, {}).get("time", float("nan"))
+
+
+def _setup_md(rows: list[dict]) -> list[str]:
+    """The AMG set-up study: one row per (variant, n), PETSc's phases on rank 0."""
+    if not rows:
+        return []
+    head = ["variant (PETSc options over the defaults)", "n", "unknowns", "Newton", "Krylov/Newton"]
+    head += ["AMG set-up [s]", "Jacobian assembly [s]", "Krylov incl. set-up [s]", "solve [s]"]
+    head += ["peak mem [MB]", "MatMult [Mflop/s]", "CPU/wall", "load"]
+    out = [
+        "## Cutting the AMG set-up: options tried",
+        "",
+        "One solve of the box per row, 1 rank, the worker of this script (`--worker`, launched by hand, "
+        "records added with `--add-records`), ITERATIVE_OPTIONS as they were before `square_graph` "
+        "(the 'defaults' rows) plus the options shown; the rows named 'current defaults' ran with "
+        "the options and the Jacobian applied from P as committed. The machine was shared: every rank "
+        "got the CPU time/wall time shown, but the memory bandwidth was shared with other jobs, so "
+        "the MatMult rate (same work in every row) shows how fast the machine was for that row; "
+        "compare times within a similar rate. Set-up = PETSc's PCSetUp (the fieldsplit and GAMG "
+        "hierarchy, rebuilt every Newton step).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for r in sorted(rows, key=lambda r: (r["n"], r.get("variant_order", 0))):
+        mm = r.get("phases", {}).get("mat_mult", {})
+        rate = mm.get("flops", 0.0) / mm["time"] / 1e6 if mm.get("time") else float("nan")
+        cw = r.get("cpu_over_wall") or []
+        cells = [
+            r.get("variant") or _variant(r),
+            str(r["n"]),
+            f"{r['dofs']:,}",
+            str(r["newton_total"]),
+            f"{r['krylov_per_newton']:.1f}",
+            f"{_ph(r, 'pc_setup'):.1f}",
+            f"{_ph(r, 'jacobian'):.1f}",
+            f"{_ph(r, 'ksp_solve'):.1f}",
+            f"{r['solve_s']:.1f}",
+            f"{r.get('maxrss_sum_MB', float('nan')):.0f}",
+            f"{rate:.0f}",
+            f"{min(cw):.2f}" if cw else "-",
+            f"{r.get('loadavg_1min', float('nan')):.1f}",
+        ]
+        out.append("| " + " | ".join(cells) + " |")
+    return out + [""]
+
+
+def _large_md(rows: list[dict], setup: list[dict]) -> list[str]:
+    """The largest boxes on several ranks with the current defaults (``--large``)."""
+    if not rows:
+        return []
+    head = ["n", "unknowns", "ranks", "status", "solve [s]", "build [s]", "peak mem sum/max [MB]"]
+    head += ["Newton its", "Krylov/Newton", "AMG set-up [s]", "Jacobian [s]", "CPU/wall", "load"]
+    out = [
+        "## The largest box on 2 ranks (current defaults)",
+        "",
+        "`--large N --ranks 2`: one solve per row with the current ITERATIVE_OPTIONS, in a fresh "
+        "`mpirun` process; times on rank 0 (PETSc's phases), memory the peak resident size summed over "
+        "the ranks; budget asked by issue 16: ≤ 600 s, ≤ 8 GB.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for r in sorted(rows, key=lambda r: r["n"]):
+        if r.get("status") != "ok":
+            cells = [
+                str(r["n"]),
+                f"{r.get('dofs', dofs_of(r['n'])):,}",
+                str(r.get("ranks", "")),
+                r["status"][:90],
+            ]
+            out.append("| " + " | ".join(cells + [""] * (len(head) - len(cells))) + " |")
+            continue
+        cw = r.get("cpu_over_wall") or []
+        cells = [
+            str(r["n"]),
+            f"{r['dofs']:,}",
+            str(r["ranks"]),
+            "ok",
+            f"{r['solve_s']:.1f}",
+            f"{r['build_s']:.1f}",
+            f"{r['maxrss_sum_MB']:.0f} / {r['maxrss_max_MB']:.0f}",
+            f"{r['newton_total']} {r['newton']}",
+            f"{r['krylov_per_newton']:.1f}",
+            f"{_ph(r, 'pc_setup'):.1f}",
+            f"{_ph(r, 'jacobian'):.1f}",
+            f"{min(cw):.2f}" if cw else "-",
+            f"{r.get('loadavg_1min', float('nan')):.1f}",
+        ]
+        out.append("| " + " | ".join(cells) + " |")
+    return out + [""] + _projection_1e6(rows, setup)
+
+
+def _projection_1e6(rows: list[dict], setup: list[dict], n_target: int = 34) -> list[str]:
+    """Time and memory of the n = 34 box (1,028,402 unknowns) from the largest measured row, if smaller.
+
+    Local work and memory scale with the unknowns; the Krylov iterations per Newton
+    step with the growth per doubling of n measured from the largest 1-rank row with
+    the current defaults (set-up study) to the largest row here.
+    """
+    ok = [r for r in rows if r.get("status") == "ok"]
+    if not ok or max(r["n"] for r in ok) >= n_target:
+        return []
+    r = max(ok, key=lambda r: r["n"])
+    cur = [s for s in setup if str(s.get("variant", "")).startswith("current defaults") and s["n"] < r["n"]]
+    if not cur:
+        return []
+    c = max(cur, key=lambda s: s["n"])
+    g = (r["krylov_per_newton"] / c["krylov_per_newton"]) ** (1.0 / math.log2(r["n"] / c["n"]))
+    ratio = dofs_of(n_target) / r["dofs"]
+    k_ratio = g ** math.log2(n_target / r["n"])
+    iterations = _ph(r, "ksp_solve") - _ph(r, "pc_setup")
+    t = (r["total_s"] - iterations) * ratio + iterations * ratio * k_ratio
+    mem = r["maxrss_sum_MB"] * ratio
+    return [
+        f"**n = {n_target} ({dofs_of(n_target):,} unknowns), projected, not run:** from the n = {r['n']} row "
+        f"(local work and memory ∝ unknowns, ×{ratio:.2f}; Krylov iterations per Newton step growing "
+        f"{g:.2f}x per doubling of n, as from n = {c['n']} on 1 rank ({c['krylov_per_newton']:.1f}) to "
+        f"n = {r['n']} ({r['krylov_per_newton']:.1f}), ×{k_ratio:.2f}): about {t:.0f} s and "
+        f"{mem / 1024:.1f} GB on 2 ranks, over both budgets (600 s, 8 GB), so it was not attempted.",
+        "",
+    ]
+
+
 def markdown(data: dict) -> str:
     L = [
         "# Steady 3-D solver: scaling and the iterative option",
@@ -547,6 +682,8 @@ def markdown(data: dict) -> str:
             *_fmt_runs(data["krylov"]),
             "",
         ]
+    L += _setup_md(data.get("setup", []))
+    L += _large_md(data.get("large", []), data.get("setup", []))
     if data.get("linear"):
         ns = sorted({r["n"] for r in data["linear"] if "n" in r})
         head = ["velocity block variant", *[f"n = {n} ({dofs_of(n):,})" for n in ns]]
@@ -694,6 +831,14 @@ def main(argv=None) -> int:
         action="store_true",
         help="with --merge: add ladder/options rows to the existing ones (same case replaced)",
     )
+    ap.add_argument("--large", type=int, nargs="+", default=None, help="boxes of n cells per side on --ranks")
+    ap.add_argument(
+        "--add-records",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="files with the worker's RESULT lines (runs launched by hand): the AMG set-up study",
+    )
     ap.add_argument("--out", type=Path, default=OUT_JSON)
     ap.add_argument("--md", type=Path, default=OUT_MD)
     args = ap.parse_args(argv)
@@ -740,6 +885,22 @@ def main(argv=None) -> int:
             rows += rec if isinstance(rec, list) else [rec]
             say(json.dumps(rows[-1]))
         data["linear"] = rows
+    if args.large:
+        rows = [r for r in data.get("large", []) if r["n"] not in args.large]
+        for n in args.large:
+            spec = {"study": "large", "solver": "iterative", "n": n, "delta": 1e-6, "start": "perturbed"}
+            rows.append(launch(spec, args.ranks, timeout=2.5 * args.budget))
+            say(_line(rows[-1]))
+        data["large"] = rows
+    if args.add_records:
+        rows = data.get("setup", [])
+        for path in args.add_records:
+            for line in path.read_text().splitlines():
+                if line.startswith("RESULT "):
+                    rec = json.loads(line[7:])
+                    key = (rec["n"], rec.get("variant") or _variant(rec))
+                    rows = [r for r in rows if (r["n"], r.get("variant") or _variant(r)) != key] + [rec]
+        data["setup"] = rows
     if args.krylov_json:
         data["krylov"] = json.loads(args.krylov_json.read_text())["data"]["box"]
     studies = ("ladder", "delta", "options", "krylov")
