@@ -889,7 +889,9 @@ def update_stored_summary(cases: dict, path: Path | None = None) -> Path:
     stored["markdown"] = head + "\n\n" + "\n".join(md)
     stored["targets"] = [t for t in stored["targets"] if "iterative" not in t["target"]] + targets
     stored["iterative_data"] = cases
-    path.write_text(json.dumps(stored, indent=1, default=float))
+    import results_io
+
+    path.write_text(results_io.dumps(results_io.jsonable(stored)))
     return path
 
 
