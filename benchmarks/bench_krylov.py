@@ -152,9 +152,11 @@ def box_rung(n: int, ranks: int, timeout: float) -> dict:
     return rec | {"case": "box"}
 
 
-def channel_rung(ny: int, nx: int, ranks: int, timeout: float, solver: str = "iterative") -> dict:
-    """One rung of the channel ladder in a fresh process."""
-    spec = {"ny": ny, "nx": nx, "solver": solver}
+def channel_rung(
+    ny: int, nx: int, ranks: int, timeout: float, solver: str = "iterative", extra: dict | None = None
+) -> dict:
+    """One rung of the channel ladder in a fresh process (``extra``: parameters, start of the scene)."""
+    spec = {"ny": ny, "nx": nx, "solver": solver, **(extra or {})}
     rec = _launch([str(Path(__file__).resolve()), "--worker", json.dumps(spec)], ranks, timeout)
     if isinstance(rec, str):
         return {**spec, "case": "channel", "ranks": ranks, "status": rec}
@@ -273,8 +275,11 @@ def run(
     return res
 
 
-def _section(quick, ranks, box, channel, load0, partial: Path | None = None) -> dict:
+def _section(quick, ranks, box, channel, load0, partial: Path | None = None, calibrated=None) -> dict:
+    calibrated = calibrated or []
     data = {"ranks": ranks, "box": box, "channel": channel, "load_before_after": [load0, load_average()]}
+    if calibrated:
+        data["channel_calibrated"] = calibrated
     res = {
         "name": "bench_krylov",
         "markdown": markdown(data),
@@ -282,7 +287,21 @@ def _section(quick, ranks, box, channel, load0, partial: Path | None = None) -> 
         "targets": [
             _target("3-D box", box, lambda r: r["n"], "2,312 → ≥ 285,542 unknowns", 285_542, quick),
             _target("2-D channel", channel, lambda r: r["ny"], "669 → ≥ 150,000 unknowns", 150_000, quick),
-        ],
+        ]
+        + (
+            [
+                _target(
+                    "2-D channel, calibrated μ(I)",
+                    calibrated,
+                    lambda r: r["ny"],
+                    "669 → ≥ 150,000 unknowns",
+                    150_000,
+                    quick,
+                )
+            ]
+            if calibrated
+            else []
+        ),
         "figures": [],
     }
     if partial is not None:
@@ -437,6 +456,39 @@ def _notes(data: dict) -> list[str]:
     return lines
 
 
+#: the calibrated channel rungs: the rate-dependent μ(I) of the 2-D DEM, from the linear profile
+CALIBRATED = {"parameters": "calibrated", "start": "linear"}
+
+
+def _calibrated_md(rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    return [
+        "The same channel with the calibrated, rate-dependent μ(I) (`ShearChannel(parameters='calibrated')`, "
+        "μ = μ_s + μ_1 I^0.4), one BDF1 step (Δt = 0.02) from the linear profile (`--calibrated-channel`):",
+        "",
+        *_solver_table(rows, lambda r: f"{r['ny']} x {r['nx']}", lambda r: r["ny"]),
+        "",
+        _calibrated_sentence(rows),
+        "",
+    ]
+
+
+def _calibrated_sentence(rows: list[dict]) -> str:
+    gr = [x for x in growth(rows, lambda r: r["ny"]) if x is not None]
+    if not gr:
+        return ""
+    worst = max(gr)
+    if worst <= GROWTH_TARGET:
+        return (
+            f"The count grows by at most {worst:.2f}x per doubling: with a rate-dependent law the tangent "
+            "keeps a stiffness along N (κ = I μ'/μ) and the count is bounded (target met on this ladder); "
+            "what defeats the preconditioner in the thesis channel is the law's rate independence, not the "
+            "channel or its periodic sides."
+        )
+    return f"The count grows by up to {worst:.2f}x per doubling (target {GROWTH_TARGET}x: not met)."
+
+
 def _machine_sentence(data: dict) -> str:
     """What the machine gave the rungs: CPU/wall per rank where recorded, else the load average."""
     rungs = [r for r in data["box"] + data["channel"] if r.get("status") == "ok"]
@@ -476,6 +528,7 @@ def markdown(data: dict) -> str:
         "",
         *_table(data["channel"], lambda r: f"{r['ny']} x {r['nx']}", lambda r: r["ny"]),
         "",
+        *_calibrated_md(data.get("channel_calibrated", [])),
         *_projection_md(projection(data["box"])),
         *_notes(data),
     ]
@@ -496,6 +549,13 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--channel-solvers", nargs="+", default=["iterative", "direct"])
     ap.add_argument("--markdown-from", type=Path, default=None, help="print the section from a stored JSON")
+    ap.add_argument(
+        "--calibrated-channel",
+        type=int,
+        nargs="*",
+        default=None,
+        help="with --merge-into: calibrated rungs (ny)",
+    )
     ap.add_argument(
         "--merge-into",
         type=Path,
@@ -518,10 +578,25 @@ def main(argv=None) -> int:
     meshes = None if args.channel is None else [(ny, max(ny // 8, 1)) for ny in args.channel]
     if args.merge_into:
         stored = json.loads(args.merge_into.read_text())
-        new = run(False, args.ranks, args.box, [], partial=args.out)
-        data = stored["data"] | {"box": new["data"]["box"]}
-        data["load_before_after"] = new["data"]["load_before_after"]
-        res = _section(False, args.ranks, data["box"], data["channel"], data["load_before_after"][0])
+        data = dict(stored["data"])
+        if args.box:
+            new = run(False, args.ranks, args.box, [], partial=args.out)
+            data["box"] = new["data"]["box"]
+            data["load_before_after"] = new["data"]["load_before_after"]
+        if args.calibrated_channel:
+            rows = []
+            for ny in args.calibrated_channel:
+                rows.append(channel_rung(ny, max(ny // 8, 1), args.ranks, 7200.0, extra=CALIBRATED))
+                _say("channel (calibrated)", rows[-1])
+            data["channel_calibrated"] = rows
+        res = _section(
+            False,
+            args.ranks,
+            data["box"],
+            data["channel"],
+            data["load_before_after"][0],
+            calibrated=data.get("channel_calibrated"),
+        )
         stored.update(markdown=markdown(data), data=data, targets=res["targets"])
         stored["date"] = (
             f"{stored['date'].split(' ')[0]} (box ladder rerun {time.strftime('%Y-%m-%dT%H:%M:%S')})"
