@@ -515,6 +515,12 @@ def run(quick: bool = False) -> dict:
             + ("" if r1["dofs"] >= 2e5 else "; quick run: below the 2e5-DOF size of the target"),
         )
     ]
+    if not quick:  # the iterative solver on 1 and 2 ranks (~15 min on this machine)
+        cases = run_iterative(say)
+        it_md, it_targets = iterative_markdown(cases, g, table)
+        md += ["", *it_md]
+        targets += it_targets
+        data["iterative"] = cases
     return {"name": NAME, "markdown": "\n".join(md), "data": data, "targets": targets, "figures": [fig]}
 
 
