@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/run_all.py            # full run: 13 min at load 3 on 2 cores, with stability
     .venv/bin/python benchmarks/run_all.py --quick    # CI smoke run (< 2 min here; .ci/run runs it)
     .venv/bin/python benchmarks/run_all.py --only fabric time   # some items; the document is rebuilt
-    .venv/bin/python benchmarks/run_all.py --only mpi # item 7 alone (~20 min with the iterative cases): quiet machine
+    .venv/bin/python benchmarks/run_all.py --only mpi # item 7 alone (~20 min): on a quiet machine
     .venv/bin/python benchmarks/run_all.py --from-results   # docs/benchmarks.md from the summaries
 
 Items (one module ``benchmarks/bench_<name>.py`` each, with ``run(quick) -> dict``):
