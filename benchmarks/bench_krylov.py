@@ -65,7 +65,13 @@ def run_channel(spec: dict) -> dict:
     comm = MPI.COMM_WORLD
     PETSc.Log.begin()
     t0 = time.perf_counter()
-    cfg = ShearChannel(r_g=0.5, start=spec.get("start", "rest"), ny=spec["ny"], nx=spec["nx"])
+    cfg = ShearChannel(
+        r_g=0.5,
+        start=spec.get("start", "rest"),
+        ny=spec["ny"],
+        nx=spec["nx"],
+        parameters=spec.get("parameters", "thesis"),
+    )
     flow = build_shear_channel(
         cfg,
         TimeStepping(dt=spec.get("dt", 0.02), t_end=spec.get("dt", 0.02), scheme="bdf1"),
@@ -75,7 +81,7 @@ def run_channel(spec: dict) -> dict:
     solver, newton = flow.solver, []
     krylov = count_krylov(solver, newton)
     comm.barrier()
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     status = "ok"
     try:
         info = flow.step()
@@ -84,6 +90,8 @@ def run_channel(spec: dict) -> dict:
         status, halvings = f"failed: {str(exc)[:200]}", None
     comm.barrier()
     t2 = time.perf_counter()
+    # what the machine gave each rank during the solve (1.0: a whole core)
+    cpu_over_wall = comm.gather((time.process_time() - c1) / max(t2 - t1, 1e-9), root=0)
     rss = comm.gather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, root=0)
     red = solver.snes.getFunction()[0].getSize()
     out = {
@@ -105,6 +113,7 @@ def run_channel(spec: dict) -> dict:
     if comm.rank == 0:
         out["maxrss_sum_MB"] = float(sum(rss))
         out["loadavg_1min"] = os.getloadavg()[0]
+        out["cpu_over_wall"] = [float(x) for x in cpu_over_wall]
     return out
 
 
@@ -143,9 +152,11 @@ def box_rung(n: int, ranks: int, timeout: float) -> dict:
     return rec | {"case": "box"}
 
 
-def channel_rung(ny: int, nx: int, ranks: int, timeout: float, solver: str = "iterative") -> dict:
-    """One rung of the channel ladder in a fresh process."""
-    spec = {"ny": ny, "nx": nx, "solver": solver}
+def channel_rung(
+    ny: int, nx: int, ranks: int, timeout: float, solver: str = "iterative", extra: dict | None = None
+) -> dict:
+    """One rung of the channel ladder in a fresh process (``extra``: parameters, start of the scene)."""
+    spec = {"ny": ny, "nx": nx, "solver": solver, **(extra or {})}
     rec = _launch([str(Path(__file__).resolve()), "--worker", json.dumps(spec)], ranks, timeout)
     if isinstance(rec, str):
         return {**spec, "case": "channel", "ranks": ranks, "status": rec}
@@ -180,7 +191,7 @@ def _table(rows: list[dict], label, size_key) -> list[str]:
 
 def _solver_table(rows: list[dict], label, size_key, krylov: bool = True) -> list[str]:
     head = ["mesh", "unknowns", "status", "Newton its", "Krylov its", "per Newton", "growth per doubling"]
-    head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load"]
+    head += ["build [s]", "solve [s]", "peak mem sum [MB]", "load", "CPU/wall"]
     if not rows:
         return ["(no rung in this run)"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -201,6 +212,7 @@ def _solver_table(rows: list[dict], label, size_key, krylov: bool = True) -> lis
             f"{r['solve_s']:.1f}",
             f"{r.get('maxrss_sum_MB', float('nan')):.0f}",
             f"{r.get('loadavg_1min', float('nan')):.1f}",
+            f"{min(r['cpu_over_wall']):.2f}" if r.get("cpu_over_wall") else "-",
         ]
         out.append("| " + " | ".join(cells) + " |")
     return out
@@ -263,8 +275,11 @@ def run(
     return res
 
 
-def _section(quick, ranks, box, channel, load0, partial: Path | None = None) -> dict:
+def _section(quick, ranks, box, channel, load0, partial: Path | None = None, calibrated=None) -> dict:
+    calibrated = calibrated or []
     data = {"ranks": ranks, "box": box, "channel": channel, "load_before_after": [load0, load_average()]}
+    if calibrated:
+        data["channel_calibrated"] = calibrated
     res = {
         "name": "bench_krylov",
         "markdown": markdown(data),
@@ -272,7 +287,21 @@ def _section(quick, ranks, box, channel, load0, partial: Path | None = None) -> 
         "targets": [
             _target("3-D box", box, lambda r: r["n"], "2,312 → ≥ 285,542 unknowns", 285_542, quick),
             _target("2-D channel", channel, lambda r: r["ny"], "669 → ≥ 150,000 unknowns", 150_000, quick),
-        ],
+        ]
+        + (
+            [
+                _target(
+                    "2-D channel, calibrated μ(I)",
+                    calibrated,
+                    lambda r: r["ny"],
+                    "669 → ≥ 150,000 unknowns",
+                    150_000,
+                    quick,
+                )
+            ]
+            if calibrated
+            else []
+        ),
         "figures": [],
     }
     if partial is not None:
@@ -411,37 +440,85 @@ def _notes(data: dict) -> list[str]:
         ]
     big_box = max((r["dofs"] for r in data["box"] if r.get("status") == "ok"), default=0)
     big_ch = max((r["dofs"] for r in ch), default=0)
-    two = [r for r in data["box"] + data["channel"] if r.get("ranks", 1) > 1]
     missing = []
     if big_box < 285_542:
         missing.append(f"the box beyond {big_box:,} unknowns (asked: ≥ 285,542, and ≥ 10⁶ on 2 ranks)")
     if big_ch < 150_000:
         missing.append(f"the channel beyond {big_ch:,} unknowns (asked: ≥ 150,000)")
-    if not two:
-        missing.append("the 1 → 2 ranks speed-up (asked: ≥ 1.8x on ≥ 2x10⁵ unknowns)")
     if missing:
         lines += [
             "**Not measured in this run:** "
             + "; ".join(missing)
-            + f". The 2 cores carried a load of ~{max(data['load_before_after']):.0f}: each process got a "
-            "small share of a core, so larger rungs did not fit the session, and a 2-rank timing would "
-            "measure the other jobs, not MPI. On a quiet machine: `bench_krylov.py --ranks 2 --box 16 22 34 "
-            "--channel 256` (n = 34 is 1,028,402 unknowns).",
+            + ". The 1 → 2 ranks speed-up of the iterative solver is in section 7, the largest box on "
+            "2 ranks in docs/steady_3d_scaling.md.",
             "",
         ]
     return lines
 
 
+#: the calibrated channel rungs: the rate-dependent μ(I) of the 2-D DEM, from the linear profile
+CALIBRATED = {"parameters": "calibrated", "start": "linear"}
+
+
+def _calibrated_md(rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    return [
+        "The same channel with the calibrated, rate-dependent μ(I) (`ShearChannel(parameters='calibrated')`, "
+        "μ = μ_s + μ_1 I^0.4), one BDF1 step (Δt = 0.02) from the linear profile (`--calibrated-channel`):",
+        "",
+        *_solver_table(rows, lambda r: f"{r['ny']} x {r['nx']}", lambda r: r["ny"]),
+        "",
+        _calibrated_sentence(rows),
+        "",
+    ]
+
+
+def _calibrated_sentence(rows: list[dict]) -> str:
+    gr = [x for x in growth(rows, lambda r: r["ny"]) if x is not None]
+    if not gr:
+        return ""
+    worst = max(gr)
+    if worst <= GROWTH_TARGET:
+        return (
+            f"The count grows by at most {worst:.2f}x per doubling: with a rate-dependent law the tangent "
+            "keeps a stiffness along N (κ = I μ'/μ) and the count is bounded (target met on this ladder); "
+            "what defeats the preconditioner in the thesis channel is the law's rate independence, not the "
+            "channel or its periodic sides."
+        )
+    return f"The count grows by up to {worst:.2f}x per doubling (target {GROWTH_TARGET}x: not met)."
+
+
+def _machine_sentence(data: dict) -> str:
+    """What the machine gave the rungs: CPU/wall per rank where recorded, else the load average."""
+    rungs = [r for r in data["box"] + data["channel"] if r.get("status") == "ok"]
+    ratios = [min(r["cpu_over_wall"]) for r in rungs if r.get("cpu_over_wall")]
+    la = data["load_before_after"]
+    if ratios and len(ratios) == len(rungs) and min(ratios) >= 0.9:
+        return (
+            f"every rank of every rung got at least {min(ratios):.2f} of a core (CPU time / wall time of "
+            "the solve, column CPU/wall), so the times are the code's, on this 2-core machine."
+        )
+    text = (
+        f"**a loaded machine** (1-minute load {la[0]:.1f} → {la[1]:.1f} on 2 cores, shared with other "
+        "engineers' runs): the iteration counts are the result, the times only say the order of magnitude"
+    )
+    if ratios:
+        text += (
+            f"; CPU/wall (what a rank got of a core) {min(ratios):.2f}-{max(ratios):.2f} where recorded "
+            "(rungs without it ran before it was recorded)"
+        )
+    return text + "."
+
+
 def markdown(data: dict) -> str:
     """The section of docs/benchmarks.md: the two ladders' tables."""
-    la = data["load_before_after"]
     lines = [
         "## 8. Krylov iterations against the mesh (iterative solver)",
         "",
         f"`benchmarks/bench_krylov.py`, {data['ranks']} rank(s), one fresh process per rung; "
-        f"**a loaded machine** (1-minute load {la[0]:.1f} → {la[1]:.1f} on 2 cores, shared with other "
-        "engineers' runs): the iteration counts are the result, the times only say the order of magnitude. "
-        f"Target: ≤ {GROWTH_TARGET}x per doubling of the cells per side.",
+        + _machine_sentence(data)
+        + f" Target: ≤ {GROWTH_TARGET}x per doubling of the cells per side.",
         "",
         "3-D sheared box (steady, r_g = 0.5, the calibration's law, fabric fixed point, perturbed start):",
         "",
@@ -451,6 +528,7 @@ def markdown(data: dict) -> str:
         "",
         *_table(data["channel"], lambda r: f"{r['ny']} x {r['nx']}", lambda r: r["ny"]),
         "",
+        *_calibrated_md(data.get("channel_calibrated", [])),
         *_projection_md(projection(data["box"])),
         *_notes(data),
     ]
@@ -471,6 +549,20 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--channel-solvers", nargs="+", default=["iterative", "direct"])
     ap.add_argument("--markdown-from", type=Path, default=None, help="print the section from a stored JSON")
+    ap.add_argument(
+        "--calibrated-channel",
+        type=int,
+        nargs="*",
+        default=None,
+        help="with --merge-into: calibrated rungs (ny)",
+    )
+    ap.add_argument(
+        "--merge-into",
+        type=Path,
+        default=None,
+        help="stored summary (results/benchmarks/bench_krylov.json): replace its box ladder by this run's "
+        "(--box) and keep its channel ladder, the section regenerated",
+    )
     args = ap.parse_args(argv)
     if args.markdown_from:
         res = json.loads(args.markdown_from.read_text())
@@ -484,6 +576,34 @@ def main(argv=None) -> int:
             print("RESULT " + json.dumps(rec, default=float), flush=True)
         return 0
     meshes = None if args.channel is None else [(ny, max(ny // 8, 1)) for ny in args.channel]
+    if args.merge_into:
+        stored = json.loads(args.merge_into.read_text())
+        data = dict(stored["data"])
+        if args.box:
+            new = run(False, args.ranks, args.box, [], partial=args.out)
+            data["box"] = new["data"]["box"]
+            data["load_before_after"] = new["data"]["load_before_after"]
+        if args.calibrated_channel:
+            rows = []
+            for ny in args.calibrated_channel:
+                rows.append(channel_rung(ny, max(ny // 8, 1), args.ranks, 7200.0, extra=CALIBRATED))
+                _say("channel (calibrated)", rows[-1])
+            data["channel_calibrated"] = rows
+        res = _section(
+            False,
+            args.ranks,
+            data["box"],
+            data["channel"],
+            data["load_before_after"][0],
+            calibrated=data.get("channel_calibrated"),
+        )
+        stored.update(markdown=markdown(data), data=data, targets=res["targets"])
+        stored["date"] = (
+            f"{stored['date'].split(' ')[0]} (box ladder rerun {time.strftime('%Y-%m-%dT%H:%M:%S')})"
+        )
+        args.merge_into.write_text(json.dumps(stored, indent=1, default=float))
+        print(stored["markdown"])
+        return 0
     res = run(
         args.quick, args.ranks, args.box, meshes, partial=args.out, channel_solvers=args.channel_solvers
     )

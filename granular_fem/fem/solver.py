@@ -25,6 +25,7 @@ from petsc4py import PETSc
 
 from .. import _compat as C
 from . import forms
+from .krylov import JacobianFromP, near_nullspace
 from .linear_failure import (
     MUMPS_WORKSPACE_ERRORS,
     linear_failure,
@@ -72,11 +73,16 @@ DIRECT_OPTIONS: dict[str, object] = {
 #: coarse rows are zero and SOR's block inverse hits a zero pivot; Jacobi takes 1
 #: there); 4 Chebyshev sweeps and a drop threshold of 0.02 on the aggregation graph
 #: (aggregates then follow the tangent's strong couplings) cut the iterations and their
-#: growth with the mesh. The restart of 100 bounds the Krylov memory (2 x 100
-#: vectors for FGMRES) at 1e6 unknowns. Newton's relative tolerance is tighter than
-#: the direct solver's: from rest ‖F₀‖ ∝ 1/δ, and 1e-9 of it leaves velocity errors
-#: (~1e-8) that the fabric fixed point amplifies instead of damping (absolute
-#: tolerance 1e-10 decides). Measurements: docs/steady_3d_scaling.md.
+#: growth with the mesh. Aggregation on the squared graph on every level (square_graph
+#: 10): with six modes per aggregate the Galerkin coarse operators of the smoothed
+#: prolongator grow dense when the coarsening is slow, and their set-up (every Newton
+#: step) was 60 % of the solve at 1e5 unknowns and grew faster than the mesh; the
+#: aggressive coarsening cuts it 4x at about the same iteration count. The restart of
+#: 100 bounds the Krylov memory (2 x 100 vectors for FGMRES) at 1e6 unknowns. Newton's
+#: relative tolerance is tighter than the direct solver's: from rest ‖F₀‖ ∝ 1/δ, and
+#: 1e-9 of it leaves velocity errors (~1e-8) that the fabric fixed point amplifies
+#: instead of damping (absolute tolerance 1e-10 decides). Measurements:
+#: docs/steady_3d_scaling.md.
 ITERATIVE_OPTIONS: dict[str, object] = {
     "snes_type": "newtonls",
     "snes_linesearch_type": "bt",
@@ -97,6 +103,7 @@ ITERATIVE_OPTIONS: dict[str, object] = {
     "fieldsplit_u_pc_type": "gamg",
     "fieldsplit_u_pc_gamg_esteig_ksp_type": "cg",
     "fieldsplit_u_pc_gamg_threshold": 0.02,
+    "fieldsplit_u_pc_gamg_square_graph": 10,
     "fieldsplit_u_mg_levels_ksp_type": "chebyshev",
     "fieldsplit_u_mg_levels_ksp_max_it": 4,
     "fieldsplit_u_mg_levels_pc_type": "jacobi",
@@ -246,19 +253,6 @@ def parse_petsc_options(words: Iterable[object]) -> dict[str, str]:
     return out
 
 
-def _near_nullspace(modes: np.ndarray, comm: MPI.Comm) -> PETSc.NullSpace:
-    """An orthonormal PETSc near null space from the columns of ``modes`` (owned rows)."""
-    vecs: list[PETSc.Vec] = []
-    for col in modes.T:
-        vec = PETSc.Vec().createMPI((len(col), PETSc.DECIDE), comm=comm)
-        vec.setArray(np.ascontiguousarray(col, dtype=PETSc.ScalarType))
-        for other in vecs:  # modified Gram-Schmidt
-            vec.axpy(-vec.dot(other), other)
-        vec.normalize()
-        vecs.append(vec)
-    return PETSc.NullSpace().create(vectors=vecs, comm=comm)
-
-
 _counter = itertools.count()
 
 #: The largest ICNTL(14) (%) the automatic workspace growth goes to (doubling from the option's value).
@@ -334,6 +328,9 @@ class NonlinearSolver:
         constraint: PeriodicConstraint | None = None,
         iterative: IterativeSetup | None = None,
     ) -> None:
+        # the iterative set-up's own P is J plus a pressure block: J is then applied from P
+        self._jacobian_from_p: JacobianFromP | None = None
+        shell = iterative is not None and P is None and J is None
         if iterative is not None:
             P = iterative.P if P is None else P
             fieldsplit = iterative.fieldsplit
@@ -348,19 +345,27 @@ class NonlinearSolver:
         self.options.update(options or {})
 
         self.b = C.petsc_vec(u).duplicate()
-        self.A = C.create_matrix(self._J)
         self.Pmat = C.create_matrix(self._P) if self._P is not None else None
+        self.A = None if shell else C.create_matrix(self._J)
         self.x = C.petsc_vec(u).duplicate()
         self.constraint = constraint
         self.Pmat_red = None
         if constraint is not None:
             self.b_red = constraint.reduced_vector()
             self.x_red = constraint.reduced_vector()
-            C.assemble_matrix(self.A, self._J, self.bcs)
-            self.A_red = self.A.ptap(constraint.P)
             if self.Pmat is not None:
                 C.assemble_matrix(self.Pmat, self._P, self.bcs)
                 self.Pmat_red = self.Pmat.ptap(constraint.P)
+            if self.A is not None:
+                C.assemble_matrix(self.A, self._J, self.bcs)
+                self.A_red = self.A.ptap(constraint.P)
+        if shell:
+            assert self.Pmat is not None  # the iterative set-up's P
+            self._jacobian_from_p = JacobianFromP(self.Pmat if constraint is None else self.Pmat_red)
+            if constraint is None:
+                self.A = self._jacobian_from_p.shell(comm)
+            else:
+                self.A_red = self._jacobian_from_p.shell(comm)
 
         snes = PETSc.SNES().create(comm)
         snes.setOptionsPrefix(self.prefix)
@@ -388,6 +393,8 @@ class NonlinearSolver:
             pc.setType("fieldsplit")
             self.split_is = dict(self._split_is(fieldsplit, iterative, comm))
             pc.setFieldSplitIS(*self.split_is.items())
+            if self._jacobian_from_p is not None:
+                self._jacobian_from_p.is_p = self.split_is["p"]
         snes.setFromOptions()
         self._clear_options()
         self.snes = snes
@@ -411,9 +418,12 @@ class NonlinearSolver:
         C.set_bc(b, self.bcs, x, -1.0)
 
     def _jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
-        C.assemble_matrix(A, self._J, self.bcs)
+        if self._jacobian_from_p is None:
+            C.assemble_matrix(self.A, self._J, self.bcs)
         if self.Pmat is not None:
             C.assemble_matrix(self.Pmat, self._P, self.bcs)
+        if self._jacobian_from_p is not None:
+            self._jacobian_from_p.update()
 
     def _residual_reduced(self, snes: PETSc.SNES, x_red: PETSc.Vec, b_red: PETSc.Vec) -> None:
         assert self.constraint is not None  # the reduced callbacks are set only with a constraint
@@ -423,11 +433,14 @@ class NonlinearSolver:
 
     def _jacobian_reduced(self, snes: PETSc.SNES, x_red: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
         assert self.constraint is not None  # the reduced callbacks are set only with a constraint
-        C.assemble_matrix(self.A, self._J, self.bcs)
-        self.A.ptap(self.constraint.P, result=self.A_red)
+        if self.A is not None and self._jacobian_from_p is None:
+            C.assemble_matrix(self.A, self._J, self.bcs)
+            self.A.ptap(self.constraint.P, result=self.A_red)
         if self.Pmat is not None:
             C.assemble_matrix(self.Pmat, self._P, self.bcs)
             self.Pmat.ptap(self.constraint.P, result=self.Pmat_red)
+        if self._jacobian_from_p is not None:
+            self._jacobian_from_p.update()
 
     def _split_is(
         self, fieldsplit: Mapping[str, np.ndarray], iterative: IterativeSetup | None, comm: MPI.Comm
@@ -459,7 +472,7 @@ class NonlinearSolver:
                 whole = bool(np.all(kept.all(axis=1) == kept.any(axis=1)))
                 if comm.allreduce(whole, op=MPI.LAND):
                     is_.setBlockSize(bs)
-                self.near_nullspace = _near_nullspace(iterative.near_nullspace[keep[name]], comm)
+                self.near_nullspace = near_nullspace(iterative.near_nullspace[keep[name]], comm)
                 is_.compose("nearnullspace", self.near_nullspace)
             out.append((name, is_))
         return out
@@ -579,3 +592,5 @@ class NonlinearSolver:
         for obj in (self.snes, self.A, self.Pmat, self.b, self.x, *extra):
             if obj is not None:
                 obj.destroy()
+        if self._jacobian_from_p is not None:
+            self._jacobian_from_p.destroy()
