@@ -12,14 +12,21 @@
 #     C = 3 (T12_m - T12_e)² + (T11_m - T11_e)² + (T33_m - T33_e)²,
 #
 # inside the exact dissipation region η ≥ -3/4 (docs/calibration.md; the
-# unconstrained fit is reported beside it), then solve the steady sheared 3-D
+# unconstrained fit is reported beside it). Beside it the laws with N1 ≠ 0 of
+# docs/calibration.md section 7 are fitted, and the FE box runs the default law:
+# the admissible law of least AIC well-posed at every calibration state, for the
+# Yade data at μ_p = 0 the potential law (granular_fem.n1_stress)
+#
+#     τ = c p μ(I) φ 𝒞[D]/sqrt(D:𝒞[D] + δ²),  𝒞[X] = 𝒜[X] + ν (A^dev:X) A^dev,
+#
+# (`--law thesis` runs the thesis law). Then solve the steady sheared 3-D
 # box (periodic x-faces, confining stress e2·T e2 = -P_wall on the moving top
-# wall) with the fitted law at each DEM state's inertial number, from the 0-D
+# wall) with that law at each DEM state's inertial number, from the 0-D
 # fabric (the local fixed point A ← A_ss(L), or the pseudo-time march where that
 # does not settle), check that its stress equals the 0-D calibration's, and probe
 # the steady fabric fixed point there (perturbed by 1e-6: does it come back?) and,
 # where pseudo-time gave the fabric, the coupled transient (its growth rate).
-# With ν = 0 the law has N1 = T11 - T22 = 0 for every fabric (MODEL.md section 7):
+# With ν = 0 the thesis law has N1 = T11 - T22 = 0 for every fabric (MODEL.md section 7):
 # T11 cannot be fitted, and its deficit is reported.
 # For spheres only φ(1 + 2η/3) is identifiable (isotropic fabric).
 #
@@ -46,7 +53,8 @@ abort_on_error()  # under mpirun: an exception on one rank ends every rank
 
 parser = demo_parser(
     description="The steady 3-D calibration (thesis 2.3): fits phi(r_g), eta(r_g) of the thesis's 3-D law "
-    "to the DEM data with the thesis's cost (2.34), then solves the steady FE sheared box at every DEM state "
+    "to the DEM data with the thesis's cost (2.34) and the laws with N1 beside it, then solves the "
+    "steady FE sheared box with the default law (the AIC choice) at every DEM state "
     "and checks its stresses against the 0-D model (a box that does not converge is reported FAILED, and "
     "that shape's other states are skipped). Writes results/calibrate_3d/: summary.json, the charts of "
     "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 100 s serially with the shipped data "
@@ -56,12 +64,18 @@ parser = demo_parser(
 )
 parser.add_argument("--data", default=None, help="DEM CSV (default: the Yade data if there, else synthetic)")
 parser.add_argument("--mu-p", type=float, default=0.0, help="interparticle friction of the rows to fit")
+parser.add_argument(
+    "--law",
+    default="aic",
+    choices=["aic", "thesis", "nu", "work_free", "potential"],
+    help="the law of the FE box: the AIC choice (default; docs/calibration.md 7) or a named one",
+)
 args = parse_demo_args(parser)
 quick, out, comm = args.quick, args.out, MPI.COMM_WORLD
 
 # %% parameters: a 4-cell box (2 312 unknowns, P2/P1) at every DEM state; --quick: 2 cells, median I only
 n, fe_states = (2, "one") if quick else (4, "all")
-config = CalibrationBox(data=args.data, mu_p=args.mu_p, n=n, fe_states=fe_states)
+config = CalibrationBox(data=args.data, mu_p=args.mu_p, n=n, fe_states=fe_states, law=args.law)
 
 # %% fit, FE box per state, comparison
 t0 = time.perf_counter()

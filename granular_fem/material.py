@@ -11,8 +11,10 @@ reaches every solver without an edit to it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Generic
 
 from .fabric import FabricModel, NadlerFabric
+from .n1_stress import LawT, N1StressLaw
 from .shape import GrainShape
 from .stress import StressLaw
 
@@ -20,21 +22,22 @@ __all__ = ["Material"]
 
 
 @dataclass(frozen=True)
-class Material:
+class Material(Generic[LawT]):
     """The constitutive description of a granular material.
 
     Attributes:
-        law: the stress law.
+        law: the stress law (a :class:`StressLaw` or an N1 form, :class:`N1StressLaw`;
+            ``Material[StressLaw]`` says which).
         fabric: how the fabric evolves; required when the law is anisotropic,
             None for an isotropic law (no fabric is carried).
     """
 
-    law: StressLaw
+    law: LawT
     fabric: FabricModel | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.law, StressLaw):
-            raise ValueError(f"Material: law = {self.law!r} must be a StressLaw")
+        if not isinstance(self.law, StressLaw | N1StressLaw):
+            raise ValueError(f"Material: law = {self.law!r} must be a StressLaw or an N1StressLaw")
         if self.fabric is not None and not isinstance(self.fabric, FabricModel):
             raise ValueError(f"Material: fabric = {self.fabric!r} must be a FabricModel (e.g. NadlerFabric)")
         if self.law.needs_fabric and self.fabric is None:
@@ -44,7 +47,7 @@ class Material:
             )
 
     @classmethod
-    def of_shape(cls, law: StressLaw, shape: GrainShape | None) -> Material:
+    def of_shape(cls, law: LawT, shape: GrainShape | None) -> Material[LawT]:
         """The material of grains of ``shape`` with Nadler's fabric equation (none for an isotropic law)."""
         if not law.needs_fabric:
             return cls(law, None)

@@ -41,21 +41,30 @@ Derivations and the calibration: docs/calibration.md, "Laws with N1".
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, replace
+from typing import Literal, TypeAlias, TypeVar, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import stress
 from .backend import NUMPY, ArrayNamespace, Scalar, Tensor
+from .friction import FrictionLaw
 from .kinematics import regularised_norm, strain_rate
-from .options import check_choice
+from .options import NuWeight, check_choice
 from .stress import StressLaw, _flow_norm, dissipation_margin, inertial_number_of
 
 __all__ = [
     "N1Form",
     "N1StressLaw",
+    "AnyStressLaw",
+    "law_deviatoric_stress",
+    "law_cauchy_stress",
+    "law_dissipation_density",
+    "law_with_delta",
+    "law_with_friction",
     "alignment_operator",
     "work_free_term",
     "potential_bracket",
@@ -178,6 +187,51 @@ class N1StressLaw:
         return self.base.delta
 
     @property
+    def friction(self) -> FrictionLaw:
+        """μ(I) of the base law."""
+        return self.base.friction
+
+    @property
+    def c(self) -> float:
+        """The normalisation c of the base law."""
+        return self.base.c
+
+    @property
+    def d_g(self) -> float:
+        """Grain diameter, m (the base law's)."""
+        return self.base.d_g
+
+    @property
+    def rho_s(self) -> float:
+        """Grain density, kg/m³ (the base law's)."""
+        return self.base.rho_s
+
+    @property
+    def dim(self) -> int:
+        """The N1 forms are 3-D laws."""
+        return 3
+
+    @property
+    def nu_weight(self) -> NuWeight:
+        """The N1 term is rate-independent while flowing: the "unit" weight w = |D|/|D|_δ."""
+        return "unit"
+
+    @property
+    def needs_fabric(self) -> bool:
+        """True: τ depends on A."""
+        return True
+
+    @property
+    def is_isotropic(self) -> bool:
+        """False: the law depends on the fabric."""
+        return False
+
+    def check_dimension(self, d: int) -> None:
+        """Raise unless d = 3 (the forms are 3-D)."""
+        if d != 3:
+            raise ValueError(f"N1StressLaw: the N1 forms are 3-D laws and the mesh is {d}-D; use a StressLaw")
+
+    @property
     def dissipation_margin(self) -> float:
         """:func:`n1_dissipation_margin` of (η, ν): ≥ 0 ⇔ T:D ≥ 0 for every fabric and flow."""
         return float(n1_dissipation_margin(self.form, self.base.eta, self.nu))
@@ -209,3 +263,81 @@ class N1StressLaw:
     def dissipation_density(self, L: Tensor, A: Tensor, p: Scalar, xp: ArrayNamespace = NUMPY) -> Scalar:
         """T:D = τ:D for isochoric flow (W/m³)."""
         return xp.inner(self.deviatoric_stress(L, A, p, xp), strain_rate(L, xp))
+
+
+AnyStressLaw: TypeAlias = StressLaw | N1StressLaw
+"""A stress law the FE problems and the 0-D model take: the thesis's family or an N1 form."""
+
+
+def law_deviatoric_stress(
+    law: AnyStressLaw, L: Tensor, A: Tensor | None, p: Scalar, xp: ArrayNamespace = NUMPY
+) -> Tensor:
+    """τ of either kind of law: :func:`~granular_fem.stress.deviatoric_stress` or the N1 form's own."""
+    if isinstance(law, N1StressLaw):
+        if A is None:
+            raise ValueError("N1StressLaw: the law depends on the fabric: A must be given")
+        return law.deviatoric_stress(L, A, p, xp)
+    return stress.deviatoric_stress(law, L, A, p, xp)
+
+
+def law_cauchy_stress(
+    law: AnyStressLaw, L: Tensor, A: Tensor | None, p: Scalar, xp: ArrayNamespace = NUMPY
+) -> Tensor:
+    """T = -p 1 + τ of either kind of law."""
+    if isinstance(law, N1StressLaw):
+        return law_deviatoric_stress(law, L, A, p, xp) - xp.smul(p, xp.identity(3))
+    return stress.cauchy_stress(law, L, A, p, xp)
+
+
+def law_dissipation_density(
+    law: AnyStressLaw, L: Tensor, A: Tensor | None, p: Scalar, xp: ArrayNamespace = NUMPY
+) -> Scalar:
+    """T:D (W/m³) of either kind of law (isochoric flow)."""
+    if isinstance(law, N1StressLaw):
+        if A is None:
+            raise ValueError("N1StressLaw: the law depends on the fabric: A must be given")
+        return law.dissipation_density(L, A, p, xp)
+    return stress.dissipation_density(law, L, A, p, xp)
+
+
+LawT = TypeVar("LawT", bound=AnyStressLaw)
+"""A stress law of either kind (the law of a :class:`~granular_fem.material.Material`)."""
+
+
+@overload
+def law_with_delta(law: StressLaw, delta: object) -> StressLaw: ...
+@overload
+def law_with_delta(law: N1StressLaw, delta: object) -> N1StressLaw: ...
+@overload
+def law_with_delta(law: AnyStressLaw, delta: object) -> AnyStressLaw: ...
+
+
+def law_with_delta(law: AnyStressLaw, delta: object) -> AnyStressLaw:
+    """The law with δ replaced by ``delta`` (e.g. a ``fem.Constant``) without re-validation.
+
+    A shallow copy (the frozen dataclass's validation has run on the original;
+    δ only enters the arithmetic). For an N1 law δ is its base law's.
+    """
+    if isinstance(law, N1StressLaw):
+        out = copy.copy(law)
+        object.__setattr__(out, "base", law_with_delta(law.base, delta))
+        return out
+    out_law = copy.copy(law)
+    object.__setattr__(out_law, "delta", delta)
+    return out_law
+
+
+@overload
+def law_with_friction(law: StressLaw, friction: FrictionLaw) -> StressLaw: ...
+@overload
+def law_with_friction(law: N1StressLaw, friction: FrictionLaw) -> N1StressLaw: ...
+@overload
+def law_with_friction(law: AnyStressLaw, friction: FrictionLaw) -> AnyStressLaw: ...
+
+
+def law_with_friction(law: AnyStressLaw, friction: FrictionLaw) -> AnyStressLaw:
+    """The law with another μ(I) (its admissibility does not depend on μ, so no new check is needed)."""
+    if isinstance(law, N1StressLaw):
+        base = replace(law.base, friction=friction)
+        return N1StressLaw(base, law.nu, law.form, allow_non_dissipative=True)
+    return replace(law, friction=friction)

@@ -150,7 +150,7 @@ def test_quick_scene_fe_box_equals_the_0d_calibration(mpi_tmp_path):
     pytest.importorskip("dolfinx")
     from mpi4py import MPI
 
-    config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=2, fe_states="one")
+    config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=2, fe_states="one", law="thesis")
     result = cb.run_calibration_box(config, MPI.COMM_WORLD, xdmf_path=mpi_tmp_path / "box.xdmf")
     assert [c.r_g for c in result.cases] == sorted(result.shapes)  # one FE box per r_g
     for c in result.cases:
@@ -179,7 +179,9 @@ def test_iterative_solver_on_the_box_equals_the_0d_calibration():
     pytest.importorskip("dolfinx")
     from mpi4py import MPI
 
-    config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=3, periodic=False, linear_solver="iterative")
+    config = cb.CalibrationBox(
+        data=cb.SYNTHETIC_DEM, n=3, periodic=False, linear_solver="iterative", law="thesis"
+    )
     _, _, shapes = cb.calibrate(config)
     s = shapes[0.5]
     case = cb.solve_box(s.law, s.states[1], config, MPI.COMM_WORLD)
@@ -264,7 +266,7 @@ def test_a_failed_fe_box_is_recorded_and_non_dissipative_fits_skip_their_shape(m
     monkeypatch.setattr(cb, "calibrate", _fake_calibrate(eta))
     monkeypatch.setattr(cb, "solve_box", failing_box)
     lines = []
-    config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=2, fe_states="all")
+    config = cb.CalibrationBox(data=cb.SYNTHETIC_DEM, n=2, fe_states="all", law="thesis")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = cb.run_calibration_box(config, MPI.COMM_WORLD, progress=lines.append)
@@ -290,7 +292,7 @@ def test_a_failed_fe_box_is_recorded_and_non_dissipative_fits_skip_their_shape(m
 
 def test_the_scene_fits_inside_the_exact_bound_and_reports_the_free_fit():
     """On the Yade data the free fits of the long grains have η < -3/4; the scene's default law does not."""
-    config = cb.CalibrationBox(data=cb.REAL_DEM)
+    config = cb.CalibrationBox(data=cb.REAL_DEM, law="thesis")
     _, _, shapes = cb.calibrate(config)
     below = [r for r, s in shapes.items() if s.identifiable and s.unconstrained.eta < -0.75]
     assert below  # the data want η below the bound for some shapes (regression on the data)
@@ -317,7 +319,7 @@ def test_box_starts_from_the_0d_fabric_and_the_probe_tells_stable_from_unstable(
     is unstable, which the core's default loop (isotropic start, absolute SNES tolerance)
     never sees.
     """
-    config = cb.CalibrationBox(data=cb.REAL_DEM, n=2, probe_iterations=8)
+    config = cb.CalibrationBox(data=cb.REAL_DEM, n=2, probe_iterations=8, law="thesis")
     _, _, shapes = cb.calibrate(config)
     s = shapes[max(r for r in shapes if r < 0.61)]
     state = sorted(s.states, key=lambda t: t.I)[len(s.states) // 2]
@@ -366,7 +368,7 @@ def test_pseudo_time_fallback_converges_and_the_transient_probe_measures_the_gro
     pytest.importorskip("dolfinx")
     from mpi4py import MPI
 
-    config = cb.CalibrationBox(data=cb.REAL_DEM, n=2)
+    config = cb.CalibrationBox(data=cb.REAL_DEM, n=2, law="thesis")
     problem, law, state, rate = _median_box(config, 0.6)
     fixed = cb.box_fixed_point(problem, max_it=0)
     assert fixed.method == "pseudo_time" and fixed.converged and fixed.pseudo_time_steps >= 1
@@ -390,3 +392,28 @@ def test_pseudo_time_fallback_converges_and_the_transient_probe_measures_the_gro
     weak_problem.solver.destroy()
     assert unstable.growth_rate == pytest.approx(TRANSIENT_GROWTH["unstable"], rel=1e-4)
     assert weak.growth_rate == pytest.approx(TRANSIENT_GROWTH["weak"], rel=1e-4)
+
+
+def test_the_scene_default_law_is_the_aic_choice_and_keeps_the_thesis_fit_beside_it():
+    """CalibrationBox() runs the law of least AIC among the admissible laws well-posed at the states.
+
+    On the Yade data at μ_p = 0 that is the potential law for every elongated shape
+    (docs/calibration.md section 7; a regression on the data); the thesis-law fit is the
+    same as with law="thesis", and spheres keep the isotropic law.
+    """
+    from granular_fem.calibration.n1_laws import fit_n1_law
+    from granular_fem.n1_stress import N1StressLaw
+
+    _, _, shapes = cb.calibrate(cb.CalibrationBox(data=cb.REAL_DEM))
+    friction, _, thesis = cb.calibrate(cb.CalibrationBox(data=cb.REAL_DEM, law="thesis"))
+    for r, s in shapes.items():
+        assert s.law == thesis[r].law and thesis[r].box_law is thesis[r].law
+        if not s.identifiable:
+            assert s.box_law is s.law and s.n1_fit is None
+            continue
+        assert s.variant == ("potential", "admissible")
+        assert isinstance(s.box_law, N1StressLaw) and s.box_law.form == "potential"
+        assert s.box_admissible and s.box_law.dissipation_margin >= 0.0 and s.n1_fit.well_posed_states
+        assert s.n1_fit.objective < thesis[r].fit.objective  # what ν buys, per shape
+        alone = fit_n1_law(s.states, friction, "potential", check_reachable=False)
+        assert (s.box_law.phi, s.box_law.eta, s.box_law.nu) == (alone.phi, alone.eta, alone.nu)

@@ -119,7 +119,7 @@ def test_calibration_scene_fits_the_dem_data_by_default():
     from granular_fem.scenes import calibration_box as cb
 
     assert cb.CalibrationBox().data_file == MAIN_CSV and cb.data_source(MAIN_CSV)["kind"] == "DEM"
-    friction, fitted, shapes = cb.calibrate(cb.CalibrationBox())
+    friction, fitted, shapes = cb.calibrate(cb.CalibrationBox(law="thesis"))
     assert fitted and set(shapes) == {s.r_g for s in load_dem_csv(MAIN_CSV) if s.mu_p == 0.0}
     for sf in shapes.values():
         assert sf.fit.success and sf.fit.se_weighted and all(math.isfinite(e) for e in sf.stderr)

@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import replace
-from typing import Any, Literal
+from typing import Any, Literal, overload
 
 import numpy as np
 
 from ..friction import ConstantFriction
+from ..n1_stress import AnyStressLaw, N1StressLaw, law_cauchy_stress, law_with_friction
 from ..shape import GrainShape
-from ..stress import NonDissipativeWarning, StressLaw, cauchy_stress
+from ..stress import NonDissipativeWarning, StressLaw
 from .dem import DemState
 
 __all__ = ["Normalisation", "model_stress"]
@@ -57,7 +58,7 @@ def _state_fabric(state: DemState, L: np.ndarray, shape: GrainShape | None) -> n
 
 
 def model_stress(
-    law: StressLaw,
+    law: AnyStressLaw,
     state: DemState,
     gamma_dot: float = 1.0,
     shape: GrainShape | None = None,
@@ -66,7 +67,8 @@ def model_stress(
     """The law's steady simple-shear stress for a DEM state, normalised like the data.
 
     Args:
-        law: the stress law (its friction is evaluated at ``state.I``, or I = 0).
+        law: the stress law, a StressLaw or an N1 form (:class:`~granular_fem.n1_stress.N1StressLaw`);
+            its friction is evaluated at ``state.I``, or I = 0.
         state: the DEM state (dimension, r_g, shear direction, optional fabric).
         gamma_dot: |∂v1/∂x2| of the model flow (1/s); matters only for the
             ``"rate"`` weight of the ν-term (w = |D|/γ̇_ref = γ̇/(sqrt(2) γ̇_ref)).
@@ -94,16 +96,26 @@ def _check_normalisation(normalisation: Normalisation) -> None:
         )
 
 
-def _law_at_state(law: StressLaw, state: DemState) -> StressLaw:
+@overload
+def _law_at_state(law: StressLaw, state: DemState) -> StressLaw: ...
+@overload
+def _law_at_state(law: N1StressLaw, state: DemState) -> N1StressLaw: ...
+@overload
+def _law_at_state(law: AnyStressLaw, state: DemState) -> AnyStressLaw: ...
+
+
+def _law_at_state(law: AnyStressLaw, state: DemState) -> AnyStressLaw:
     """The law with μ frozen at μ(I) of the state (I = 0 if not given)."""
     mu = float(law.friction.mu(0.0 if state.I is None else state.I))
-    return _quiet_replace(law, friction=ConstantFriction(mu))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NonDissipativeWarning)
+        return law_with_friction(law, ConstantFriction(mu))
 
 
 def _law_stress(
-    law: StressLaw, state: DemState, L: np.ndarray, A: np.ndarray, normalisation: Normalisation = "T22"
+    law: AnyStressLaw, state: DemState, L: np.ndarray, A: np.ndarray, normalisation: Normalisation = "T22"
 ) -> np.ndarray:
-    T = cauchy_stress(_law_at_state(law, state), L, A, 1.0)
+    T = law_cauchy_stress(_law_at_state(law, state), L, A, 1.0)
     if normalisation == "p":
         return T
     if not T[1, 1] < 0.0:

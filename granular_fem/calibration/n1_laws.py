@@ -407,14 +407,19 @@ Variant = tuple[LawName, Constraint]
 
 
 def compare_n1_laws(
-    states: list[DemState], friction: FrictionLaw, *, weights: tuple[float, float, float] = (3.0, 1.0, 1.0)
+    states: list[DemState],
+    friction: FrictionLaw,
+    *,
+    weights: tuple[float, float, float] = (3.0, 1.0, 1.0),
+    check_reachable: bool = True,
 ) -> dict[Variant, dict[float, N1Fit | None]]:
     """Every law fitted to every elongated shape (r_g > 0) of 3-D states: {(name, constraint): {r_g: fit}}.
 
     Each law is fitted admissible; an N1 law that is ill-posed at some calibration
     state is also fitted with the largest well-posed |ν| cap (:func:`fit_well_posed`;
     None where even ν = 0 is ill-posed). Spheres are left out: at their isotropic
-    fabric ν has no effect and η is not identifiable.
+    fabric ν has no effect and η is not identifiable. ``check_reachable=False``
+    skips the checks along the reachable fabrics (:func:`default_law` does not use them).
     """
     groups: dict[float, list[DemState]] = {}
     for s in states:
@@ -422,11 +427,16 @@ def compare_n1_laws(
             groups.setdefault(float(s.r_g), []).append(s)
     out: dict[Variant, dict[float, N1Fit | None]] = {}
     for name in LAW_NAMES:
-        fits = {rg: fit_n1_law(rows, friction, name, weights=weights) for rg, rows in sorted(groups.items())}
+        fits = {
+            rg: fit_n1_law(rows, friction, name, weights=weights, check_reachable=check_reachable)
+            for rg, rows in sorted(groups.items())
+        }
         out[(name, "admissible")] = dict(fits)
         if name != "thesis" and not all(f.well_posed_states for f in fits.values()):
             out[(name, "well-posed at the states")] = {
-                rg: fit_well_posed(groups[rg], friction, name, weights=weights, free=f)
+                rg: fit_well_posed(
+                    groups[rg], friction, name, weights=weights, free=f, check_reachable=check_reachable
+                )
                 for rg, f in fits.items()
             }
     return out

@@ -33,7 +33,7 @@ from ..validate import finite_vector, index
 from .boundary import FreeSlip, NormalStress, Traction, Velocity
 
 if TYPE_CHECKING:
-    from ..stress import StressLaw
+    from ..n1_stress import AnyStressLaw
     from .domain import Domain
 
 __all__ = ["check_problem", "has_pressure_datum"]
@@ -44,7 +44,7 @@ _NORMAL_TOL = 1e-10
 
 def check_problem(
     domain: Domain,
-    law: StressLaw,
+    law: AnyStressLaw,
     conditions: Sequence,
     periodic: tuple[str, str, Sequence[float]] | None = None,
     body_force: Sequence[float] | None = None,

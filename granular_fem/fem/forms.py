@@ -13,21 +13,22 @@ with (∫ over the domain Ω, or its boundary part Γ_t):
 * incompressibility  -∫ q div v dx
 * inertia            ∫ ρ (v - v_n)/Δt · w dx     (BDF1; see stepping for BDF2)
 
-The stress is the core's law (:func:`granular_fem.stress.deviatoric_stress`
-evaluated with the UFL namespace): the same function as the 0-D model uses,
-not a copy.
+The stress is the core's law evaluated with the UFL namespace
+(:func:`granular_fem.n1_stress.law_deviatoric_stress`: a
+:class:`~granular_fem.stress.StressLaw` or an
+:class:`~granular_fem.n1_stress.N1StressLaw`): the same function as the 0-D
+model uses, not a copy.
 """
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from typing import Any, TypeAlias
 
 import ufl
 
 from ..backend import UFL
-from ..stress import StressLaw, deviatoric_stress
+from ..n1_stress import AnyStressLaw, law_deviatoric_stress, law_with_delta
 
 # UFL is untyped: these name what a signature takes, and are Any to a type checker.
 Expr: TypeAlias = Any
@@ -61,26 +62,24 @@ def positive_pressure(p: Expr, p_min: Expr | float) -> Expr:
     return ufl.max_value(p, p_min)
 
 
-def law_with_constant_delta(law: StressLaw, delta: Expr | float) -> StressLaw:
+def law_with_constant_delta(law: AnyStressLaw, delta: Expr | float) -> AnyStressLaw:
     """The law with δ held by a ``fem.Constant``, so continuation in δ needs no recompilation.
 
-    A shallow copy (the frozen dataclass's validation has run on the original;
-    the Constant only enters UFL arithmetic).
+    A shallow copy (:func:`~granular_fem.n1_stress.law_with_delta`: the frozen
+    dataclass's validation has run on the original; the Constant only enters UFL arithmetic).
     """
-    ufl_law = copy.copy(law)
-    object.__setattr__(ufl_law, "delta", delta)
-    return ufl_law
+    return law_with_delta(law, delta)
 
 
 def cauchy_stress(
-    law: StressLaw, v: Expr, p: Expr, A: Expr | None, delta: Expr | float, p_min: Expr | float
+    law: AnyStressLaw, v: Expr, p: Expr, A: Expr | None, delta: Expr | float, p_min: Expr | float
 ) -> Expr:
-    """T = -p 1 + τ(law; grad v, A, p₊) (MODEL.md section 3; thesis 2.29 / 3.12).
+    """T = -p 1 + τ(law; grad v, A, p₊) (MODEL.md section 3; thesis 2.29 / 3.12; N1 forms: n1_stress).
 
-    τ is :func:`granular_fem.stress.deviatoric_stress` with the UFL namespace.
+    τ is :func:`granular_fem.n1_stress.law_deviatoric_stress` with the UFL namespace.
     """
     d = v.ufl_shape[0]
-    tau = deviatoric_stress(
+    tau = law_deviatoric_stress(
         law_with_constant_delta(law, delta), ufl.grad(v), A, positive_pressure(p, p_min), xp=UFL
     )
     return -p * ufl.Identity(d) + tau

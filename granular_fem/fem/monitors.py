@@ -22,7 +22,7 @@ from mpi4py import MPI
 
 from .. import _compat as C
 from ..backend import NUMPY, UFL
-from ..stress import StressLaw, deviatoric_stress, dissipation_density
+from ..n1_stress import AnyStressLaw, law_deviatoric_stress, law_dissipation_density
 from . import forms
 from .stepping import TransientError
 
@@ -144,7 +144,7 @@ class NodalDiagnostics:
         self.D = fem.Function(self.S)
         self.D.name = "dissipation_density"
         self._D_expr = C.expression(
-            dissipation_density(law, ufl.grad(v), A, p_plus, xp=UFL), C.interpolation_points(self.S), msh
+            law_dissipation_density(law, ufl.grad(v), A, p_plus, xp=UFL), C.interpolation_points(self.S), msh
         )
         self.L = fem.Function(self.T)
         self._L_expr = C.expression(ufl.grad(v), C.interpolation_points(self.T), msh)
@@ -206,8 +206,8 @@ class NodalDiagnostics:
             A = A[flowing] if A is not None else None
             N = D / nD[:, None, None]
             eps = 1e-4
-            tp = deviatoric_stress(flow.law, L * (1 + eps), A, p, xp=NUMPY)
-            tm = deviatoric_stress(flow.law, L * (1 - eps), A, p, xp=NUMPY)
+            tp = law_deviatoric_stress(flow.law, L * (1 + eps), A, p, xp=NUMPY)
+            tm = law_deviatoric_stress(flow.law, L * (1 - eps), A, p, xp=NUMPY)
             slope = np.einsum("nij,nij->n", tp - tm, N)  # ∝ N:∂τ/∂γ̇ (positive factor)
             scale = np.abs(np.einsum("nij,nij->n", tp + tm, N)) + 1e-300
             count, total = int(np.sum(slope < -1e-9 * scale)), int(len(slope))
@@ -232,7 +232,7 @@ class NodalDiagnostics:
         A = flow.fabric.values()[:n_own] if flow.fabric is not None else None
         local = (-np.inf, ())
         if len(p):
-            tau = deviatoric_stress(flow.law, L, A, p, xp=NUMPY)
+            tau = law_deviatoric_stress(flow.law, L, A, p, xp=NUMPY)
             ratio = np.linalg.eigvalsh(0.5 * (tau + np.swapaxes(tau, 1, 2)))[:, -1] / p
             i = int(np.argmax(ratio))
             local = (float(ratio[i]), tuple(self.X[i, :d]))
@@ -251,13 +251,13 @@ class NodalDiagnostics:
         )
 
 
-def rate_independent(law: StressLaw) -> bool:
+def rate_independent(law: AnyStressLaw) -> bool:
     """Whether the law's μ(I) is the same at every inertial number (dμ/dI = 0)."""
     I = np.array([1e-4, 1e-2, 1.0])
     return bool(np.all(np.asarray(law.friction.dmu_dI(I), dtype=float) == 0.0))
 
 
-def rate_independent_notice(law: StressLaw, dim: int) -> str:
+def rate_independent_notice(law: AnyStressLaw, dim: int) -> str:
     """The notice of a rate-independent μ in 2-D or 3-D (ill-posed for short oblique waves)."""
     return (
         f"TransientFlow: friction law {type(law.friction).__name__} is rate-independent: in "

@@ -51,7 +51,8 @@ from dolfinx import fem, io
 
 from .. import _compat as C
 from ..backend import UFL
-from ..stress import StressLaw, dissipation_density, inertial_number_of
+from ..n1_stress import AnyStressLaw, N1StressLaw, law_dissipation_density
+from ..stress import inertial_number_of
 from . import forms
 
 if TYPE_CHECKING:
@@ -389,7 +390,7 @@ def fabric_fields(A: Any) -> dict:
 
 
 def inertial_number_field(
-    law: StressLaw, v: Any, p: Any, delta: Any | None = None, p_min: Any = 1e-12
+    law: AnyStressLaw, v: Any, p: Any, delta: Any | None = None, p_min: Any = 1e-12
 ) -> Any:
     """The inertial number I = γ̇ d_g/sqrt(p/ρ_s), γ̇ = sqrt(2)|D|_δ, as a UFL expression for output.
 
@@ -402,7 +403,7 @@ def inertial_number_field(
     field (p > 0) to hide those cells.
 
     Args:
-        law: the StressLaw.
+        law: the StressLaw or N1StressLaw (its base law's δ, d_g, ρ_s).
         v: the velocity (Function or UFL).
         p: the pressure (Function or UFL).
         delta: δ of |D|_δ (a float or the problem's ``fem.Constant``); default law.delta.
@@ -410,17 +411,19 @@ def inertial_number_field(
     """
     if delta is not None:
         law = forms.law_with_constant_delta(law, delta)
+    if isinstance(law, N1StressLaw):
+        law = law.base
     I = inertial_number_of(law, ufl.grad(v), forms.positive_pressure(p, p_min), xp=UFL)
     return ufl.conditional(ufl.gt(p, p_min), I, 0.0)
 
 
 def dissipation_field(
-    law: StressLaw, v: Any, p: Any, A: Any | None, delta: Any | None = None, p_min: Any = 1e-12
+    law: AnyStressLaw, v: Any, p: Any, A: Any | None, delta: Any | None = None, p_min: Any = 1e-12
 ) -> Any:
-    """The dissipation density T:D (W/m³), the law's :func:`~granular_fem.stress.dissipation_density`, UFL."""
+    """The dissipation density T:D (W/m³), UFL: :func:`~granular_fem.n1_stress.law_dissipation_density`."""
     if delta is not None:
         law = forms.law_with_constant_delta(law, delta)
-    return dissipation_density(law, ufl.grad(v), A, forms.positive_pressure(p, p_min), xp=UFL)
+    return law_dissipation_density(law, ufl.grad(v), A, forms.positive_pressure(p, p_min), xp=UFL)
 
 
 def output_fields(flow: FlowProblem, include: tuple[str, ...] | None = None) -> dict:

@@ -33,8 +33,8 @@ from mpi4py import MPI
 from .. import _compat as C
 from ..fabric import FabricModel
 from ..material import Material
+from ..n1_stress import AnyStressLaw
 from ..shape import GrainShape
-from ..stress import StressLaw
 from ..validate import fabric as valid_fabric
 from . import forms
 from .boundary import build_boundary_data
@@ -143,7 +143,7 @@ class FlowProblem:
     def __init__(
         self,
         domain: Domain,
-        law: StressLaw | Material,
+        law: AnyStressLaw | Material,
         conditions: Sequence,
         *,
         shape: GrainShape | None = None,
@@ -384,8 +384,8 @@ class FlowProblem:
 
 
 def _material(
-    kind: str, law: StressLaw | Material, shape: GrainShape | None, fabric: FabricModel | None
-) -> Material:
+    kind: str, law: AnyStressLaw | Material, shape: GrainShape | None, fabric: FabricModel | None
+) -> Material[AnyStressLaw]:
     """The problem's material from a Material, or from a stress law with a shape or a fabric model."""
     if isinstance(law, Material):
         if shape is not None or fabric is not None:

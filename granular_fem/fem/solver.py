@@ -34,7 +34,7 @@ from .linear_failure import (
 )
 
 if TYPE_CHECKING:
-    from ..stress import StressLaw
+    from ..n1_stress import AnyStressLaw
     from .periodic import PeriodicConstraint
 
 __all__ = [
@@ -189,7 +189,7 @@ def iterative_setup(
     w: fem.Function,
     delta: fem.Constant,
     p_min: fem.Constant,
-    law: StressLaw,
+    law: AnyStressLaw,
     dx: ufl.Measure,
 ) -> IterativeSetup:
     """The block preconditioner of the iterative solver for a velocity-pressure problem.

@@ -5,7 +5,11 @@ For every shape ratio r_g of a 3-D DEM data set (steady simple shear):
 1. **fit** φ(r_g), η(r_g) of the thesis's 3-D law (2.29, ν = 0) to the data
    (:mod:`granular_fem.scenes.calibration_fit`), by default inside the exact
    dissipation bound η ≥ -3/4, with μ(I) fitted to the spheres;
-2. **solve** the steady sheared 3-D box with the fitted law
+2. **solve** the steady sheared 3-D box with the scene's default law
+   (``CalibrationBox.law``, :func:`~granular_fem.scenes.calibration_fit.box_law_choice`:
+   the law of least AIC among the admissible laws well-posed at the calibration
+   states, the potential N1 law of :mod:`granular_fem.n1_stress` for the Yade
+   data at μ_p = 0, the thesis law at μ_p = 0.5)
    (:func:`build_calibration_box` on
    :func:`~granular_fem.scenes.sheared_layer.build_sheared_layer`: v = γ̇ y e1,
    bottom at rest, top moving with the confining stress e2·T e2 = -P_wall,
@@ -19,13 +23,13 @@ For every shape ratio r_g of a 3-D DEM data set (steady simple shear):
    is unstable there), and march the coupled transient (the growth rate λ per
    unit strain: λ > 0, the homogeneous state is physically unstable, reported);
 4. **compare** the FE volume-averaged stress T/P_wall with the calibration's 0-D
-   stress (:func:`~granular_fem.calibration.model_stress`) and the FE fabric with
+   stress of the same law (:func:`~granular_fem.calibration.model_stress`) and the FE fabric with
    the 0-D steady fabric: the flow is homogeneous, so they must agree to solver
    tolerance.
 
 With ν = 0 the 3-D law gives N1 = T11 - T22 = 0 for every fabric (MODEL.md
-section 7), so the model's T11/|T22| is -1 whatever φ, η are; the data's N1/P is
-the "T11 deficit", reported per state. The data file defaults to the project's
+section 7), so the thesis law's T11/|T22| is -1 whatever φ, η are; the data's N1/P is
+its "T11 deficit", reported per state (the N1 laws give N1 ≠ 0). The data file defaults to the project's
 Yade data (``data/dem_yade_clumps3d.csv``) where it exists, else the SYNTHETIC set
 made by ``benchmarks/make_synthetic_dem.py``; every output names the file and
 says which. The charts are :func:`granular_fem.plots.plot_calibration`.
@@ -47,14 +51,16 @@ import numpy as np
 from ..calibration import DemState, model_stress
 from ..friction import FrictionLaw
 from ..material import Material
+from ..n1_stress import AnyStressLaw
 from ..options import check_choice
 from ..shape import GrainShape
-from ..stress import ETA_MIN, StressLaw, eta_min_at_fabric
+from ..stress import ETA_MIN, eta_min_at_fabric
 from ..validate import positive_fields, positive_int
 from .calibration_fit import (
     REAL_DEM,
     SYNTHETIC_DEM,
     ShapeFit,
+    box_law_summary,
     calibrate,
     data_source,
     default_data_file,
@@ -119,7 +125,10 @@ FeStates = Literal["all", "one"]
 """Which DEM states of each shape the scene solves in the FE box: all, or the median-I one."""
 
 Constraint = Literal["admissible", "none"]
-"""The fit the FE box runs: inside the exact dissipation region, or unconstrained."""
+"""The thesis-law fit: inside the exact dissipation region, or unconstrained."""
+
+BoxLaw = Literal["aic", "thesis", "nu", "work_free", "potential"]
+"""The law the FE box runs: the AIC choice of docs/calibration.md section 7, or a named one."""
 
 
 @dataclass(frozen=True)
@@ -143,9 +152,14 @@ class CalibrationBox:
         fe_states: ``"all"`` (an FE solve per DEM state) or ``"one"`` (per r_g,
             the state of the median I).
         linear_solver: "direct" or "iterative" (the latter needs periodic=False).
-        constraint: ``"admissible"`` (default): the law the FE box runs is fitted
+        constraint: ``"admissible"`` (default): the thesis law is fitted
             inside the exact dissipation region (η ≥ -3/4); ``"none"``: the
             unconstrained fit. Both fits are reported either way.
+        law: the law the FE box runs for the elongated shapes: ``"aic"`` (default),
+            the admissible law of least total AIC well-posed at every calibration
+            state (:func:`~granular_fem.scenes.calibration_fit.box_law_choice`);
+            ``"thesis"``: the thesis-law fit (as ``constraint`` says); ``"nu"``,
+            ``"work_free"``, ``"potential"``: that law's admissible fit.
         probe_fixed_point: run the fixed-point stability probe after each box.
         probe_iterations: the probe's iteration limit.
         probe_transient: where to run the transient stability probe
@@ -168,6 +182,7 @@ class CalibrationBox:
     fe_states: FeStates = "all"
     linear_solver: LinearSolver = "direct"
     constraint: Constraint = "admissible"
+    law: BoxLaw = "aic"
     probe_fixed_point: bool = True
     probe_iterations: int = 8
     probe_transient: TransientProbing = "fallback"
@@ -175,6 +190,7 @@ class CalibrationBox:
 
     def __post_init__(self) -> None:
         check_choice("CalibrationBox", "constraint", self.constraint, Constraint)
+        check_choice("CalibrationBox", "law", self.law, BoxLaw)
         check_choice("CalibrationBox", "fe_states", self.fe_states, FeStates)
         check_choice("CalibrationBox", "probe_transient", self.probe_transient, TransientProbing)
         # the words of fem.problem.LinearSolver (importing it here would load dolfinx)
@@ -348,6 +364,7 @@ class CalibrationBoxResult:
                 "dissipative": s.dissipative,
                 "eta_min_at_fabric": float(eta_min_at_fabric(s.fit.fabric[0])),
                 "unconstrained": fit_summary(s.unconstrained, s.identifiable),
+                "box_law": box_law_summary(s),
                 "states": rows,
                 "fe": [c.summary() for c in self.cases if c.r_g == r_g],
             }
@@ -381,7 +398,7 @@ def _median_state(states: list[DemState]) -> DemState:
     return order[(len(order) - 1) // 2]
 
 
-def box_rate(law: StressLaw, state: DemState, P_wall: float) -> tuple[float, float]:
+def box_rate(law: AnyStressLaw, state: DemState, P_wall: float) -> tuple[float, float]:
     """(p, γ̇_w): the 0-D pressure at T22 = -P_wall and the wall shear rate that give the state's I.
 
     sqrt(2)|D|_δ = sqrt(γ̇_w² + 2δ²) = I sqrt(p/ρ_s)/d_g, so the FE law sees μ(I)
@@ -460,13 +477,13 @@ def _write_xdmf(problem: SteadyFlow, path: str | Path) -> None:
 
 
 def solve_box(
-    law: StressLaw,
+    law: AnyStressLaw,
     state: DemState,
     config: CalibrationBox,
     comm: MPI.Comm | None = None,
     xdmf_path: str | Path | None = None,
 ) -> BoxCase:
-    """Solve the sheared box at the DEM state's I with ``law``; compare with the 0-D stress and fabric."""
+    """Solve the sheared box at the DEM state's I with ``law``; compare with its 0-D stress and fabric."""
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD if comm is None else comm
@@ -559,10 +576,10 @@ def run_calibration_box(
         for state in todo:
             out = xdmf_path if (r_g == xdmf_r_g and state is _median_state(s.states)) else None
             try:
-                case = solve_box(s.law, state, config, comm, out)
+                case = solve_box(s.box_law, state, config, comm, out)
             except SolveError as exc:
                 result.cases.append(BoxCase.failed(state, str(exc)))
-                if s.dissipative:
+                if s.box_admissible:
                     say(f"FE r_g = {r_g:<5g} I = {state.I:<6g} FAILED (dissipative law): {exc}")
                     continue
                 # outside the dissipation region the law is not monotone at fixed fabric and

@@ -14,6 +14,15 @@ For spheres (r_g = 0) the steady fabric is isotropic (λ = 0), where
 N A + A N - (2/3)(N:A) 1 = (2/3) N, so only φ(1 + 2η/3) is identifiable; it is
 reported as φ with η = 0 (the same stress in every flow).
 
+**The law the FE box runs** (``CalibrationBox.law``): by default (``"aic"``) the
+law of least total AIC among the admissible laws well-posed at every calibration
+state (:func:`~granular_fem.calibration.n1_laws.compare_n1_laws` and
+:func:`~granular_fem.calibration.n1_laws.default_law`, docs/calibration.md
+section 7): with the project's Yade data the potential law
+(:mod:`granular_fem.n1_stress`) for μ_p = 0, the thesis law for μ_p = 0.5.
+The thesis-law fit is kept beside it (:attr:`ShapeFit.law`, :attr:`ShapeFit.fit`).
+Spheres always run the isotropic law (ν has no effect at their isotropic fabric).
+
 No dolfinx here: the fit runs in milliseconds without a mesh.
 """
 
@@ -22,7 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,7 +44,18 @@ from ..calibration import (
     model_stress,
     reference_friction,
 )
+from ..calibration.n1_laws import (
+    LawName,
+    N1Fit,
+    Variant,
+    build_law,
+    compare_n1_laws,
+    default_law,
+    fit_n1_law,
+    law_totals,
+)
 from ..friction import FrictionLaw, PowerLawFriction
+from ..n1_stress import AnyStressLaw
 from ..shape import GrainShape
 from ..stress import StressLaw, is_dissipative
 
@@ -53,6 +73,8 @@ __all__ = [
     "calibrate",
     "fit_summary",
     "inertial_number",
+    "box_law_choice",
+    "box_law_summary",
 ]
 
 REAL_DEM = DATA_DIR / "dem_yade_clumps3d.csv"
@@ -99,6 +121,10 @@ class ShapeFit:
         identifiable: False for spheres (only φ(1 + 2η/3) is).
         unconstrained: the fit without the dissipation constraint (the same as
             ``fit`` when ``constraint="none"``).
+        variant: the (law, constraint) the FE box runs (:func:`box_law_choice`).
+        n1_fit: that law's fit when it is an N1 law (:class:`~granular_fem.calibration.n1_laws.N1Fit`),
+            else None (the box runs :attr:`law`).
+        n1_law: the law built from ``n1_fit`` (with the scene's d_g), else None.
     """
 
     r_g: float
@@ -108,6 +134,19 @@ class ShapeFit:
     model: np.ndarray
     identifiable: bool = True
     unconstrained: FitResult | None = None
+    variant: Variant = ("thesis", "admissible")
+    n1_fit: N1Fit | None = None
+    n1_law: AnyStressLaw | None = None
+
+    @property
+    def box_law(self) -> AnyStressLaw:
+        """The law the FE box runs: the N1 law chosen, else the thesis law :attr:`law`."""
+        return self.law if self.n1_law is None else self.n1_law
+
+    @property
+    def box_admissible(self) -> bool:
+        """T:D ≥ 0 for every fabric and flow for the box's law (an N1 fit is admissible by construction)."""
+        return self.dissipative if self.n1_fit is None else self.n1_fit.admissible
 
     @property
     def dissipative(self) -> bool:
@@ -149,6 +188,31 @@ def fit_summary(fit: FitResult | None, identifiable: bool) -> dict | None:
         "objective": fit.objective,
         "reduced_chi2": fit.reduced_chi2,
         "dissipative": bool(phi >= 0.0 and is_dissipative(eta, fit.nu, 3, fit.nu_weight)),
+    }
+
+
+def box_law_summary(s: ShapeFit) -> dict[str, Any]:
+    """The law the FE box ran for this shape: its name, parameters and, for an N1 law, its fit's criteria."""
+    f = s.n1_fit
+    if f is None:
+        return {"name": "thesis", "constraint": s.variant[1], "phi": s.law.phi, "eta": s.law.eta, "nu": 0.0}
+    return {
+        "name": f.name,
+        "constraint": s.variant[1],
+        "phi": f.phi,
+        "eta": f.eta,
+        "nu": f.nu,
+        "cost": f.cost,
+        "objective": f.objective,
+        "aic": f.aic,
+        "bic": f.bic,
+        "n1_within_2se": f.n1_within,
+        "admissible": f.admissible,
+        "well_posed_states": f.well_posed_states,
+        "model": [
+            {"I": st.I, "T11": T[0, 0], "T12": T[0, 1], "T33": T[2, 2]}
+            for st, T in zip(s.states, f.model, strict=True)
+        ],
     }
 
 
@@ -199,6 +263,7 @@ def calibrate(
         if config.constraint == "admissible"
         else free
     )
+    variant, n1_fits = box_law_choice(config, states, friction)
     shapes = {}
     for r_g, fit in fits.items():
         rows = [s for s in states if float(s.r_g) == r_g]
@@ -207,7 +272,51 @@ def calibrate(
             law = replace(law, phi=_sphere_product(fit), eta=0.0, allow_non_dissipative=False)
         model = np.array([model_stress(law, s) for s in rows])
         shapes[r_g] = ShapeFit(r_g, law, fit, rows, model, identifiable, unconstrained=free[r_g])
+        f = n1_fits.get(r_g)
+        if identifiable and f is not None:
+            shapes[r_g].variant, shapes[r_g].n1_fit = variant, f
+            shapes[r_g].n1_law = build_law(
+                variant[0],
+                friction,
+                f.phi,
+                f.eta,
+                f.nu,
+                d_g=config.d_g,
+                allow_non_dissipative=not f.admissible,
+            )
     return friction, fitted, shapes
+
+
+def box_law_choice(
+    config: CalibrationBox, states: list[DemState], friction: FrictionLaw
+) -> tuple[Variant, dict[float, N1Fit]]:
+    """The law the FE box runs (``config.law``) and, for an N1 law, its fit per elongated shape.
+
+    ``"aic"``: the :func:`~granular_fem.calibration.n1_laws.default_law` of
+    :func:`~granular_fem.calibration.n1_laws.compare_n1_laws` (the reachable-fabric
+    checks, which the choice does not use, are skipped); a law's name: its
+    admissible fit; ``"thesis"``: the thesis law (no N1 fit).
+    """
+    if config.law == "thesis":
+        return ("thesis", "admissible"), {}
+    elongated = [s for s in states if s.r_g > 0.0]
+    if not elongated:
+        return ("thesis", "admissible"), {}
+    if config.law == "aic":
+        results = compare_n1_laws(elongated, friction, weights=config.weights, check_reachable=False)
+        variant = default_law(law_totals(results))
+        if variant[0] == "thesis":
+            return variant, {}
+        return variant, {r: f for r, f in results[variant].items() if f is not None}
+    name: LawName = config.law
+    groups: dict[float, list[DemState]] = {}
+    for s in elongated:
+        groups.setdefault(float(s.r_g), []).append(s)
+    fits = {
+        r: fit_n1_law(rows, friction, name, weights=config.weights, check_reachable=False)
+        for r, rows in sorted(groups.items())
+    }
+    return (name, "admissible"), fits
 
 
 def inertial_number(state: DemState) -> float:

@@ -25,6 +25,12 @@ def fit_line(r_g: float, s: ShapeFit) -> str:
     free = s.unconstrained
     if s.identifiable and free is not None and free is not s.fit:
         line += f"  [unconstrained: η = {free.eta:+.4f}, cost = {free.cost:.2e}]"
+    f = s.n1_fit
+    if f is not None:
+        line += (
+            f"; FE box law: {f.name} ({s.variant[1]}) φ = {f.phi:.4f} η = {f.eta:+.4f} ν = {f.nu:+.4f} "
+            f"(AIC {f.aic:.1f}, N1 in 2σ at {f.n1_within}/{len(f.states)} states)"
+        )
     return line
 
 
