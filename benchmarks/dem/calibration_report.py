@@ -148,7 +148,8 @@ def fabric_fits(groups: dict) -> dict:
 
 def calibrations(states: list[DemState], mu_p: float, measured: bool):
     """(friction, {r_g: ShapeFit}) of the calibration scene for one friction."""
-    config = cb.CalibrationBox(mu_p=mu_p, use_measured_fabric=measured)
+    # the thesis-law fit (sections 3-6); section 7 compares the laws itself
+    config = cb.CalibrationBox(mu_p=mu_p, use_measured_fabric=measured, law="thesis")
     rows = [s for s in states if s.mu_p == mu_p]
     if not measured:
         rows = [replace(s, A=None) for s in rows]
