@@ -498,8 +498,8 @@ def markdown(res: dict, figs: list[Path]) -> str:
     out += [
         "## 3. φ(r_g), η(r_g) of the thesis's 3-D law (cost 2.34)",
         "",
-        "The calibration scene's fit (`granular_fem.scenes.calibration_box.calibrate`, what "
-        "`demos/calibrate_3d.py` runs by default on these data): "
+        "The calibration scene's thesis-law fit (`granular_fem.scenes.calibration_box.calibrate`; "
+        "`demos/calibrate_3d.py` reports it beside its default law, section 7): "
         "τ = c p μ(I) φ [N + η (N A + A N − (2/3)(N:A) 1)], "
         "ν = 0, c = √2 (library φ = φ_thesis/√2), cost C = 3 ΔT12² + ΔT11² + ΔT33² over the inertial numbers "
         "of a shape, each term divided by the datum's variance (the DEM standard errors; the reported "
