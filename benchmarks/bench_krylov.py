@@ -434,8 +434,22 @@ def _notes(data: dict) -> list[str]:
             "tangent has no stiffness along N = D/|D|_δ (δ²/|D|² only): the soft shear modes are held by "
             "the inertia ρ/Δt alone, which at fixed Δt falls against the viscous stiffness like h². That "
             "near-singular, flow-aligned operator is what GAMG with the rigid-body modes does not capture "
-            "(the likely cause, not isolated by a measurement here; the 3-D box's rate-dependent μ(I) keeps "
-            "κ = I μ'/μ ≈ 0.1 along N, and its count is bounded).",
+            "(the likely cause, not isolated by a measurement here; the calibrated channel's rate-dependent "
+            "μ(I) keeps a stiffness κ = I μ'/μ along N, and its count is bounded, below).",
+            "",
+        ]
+    box = [r for r in data["box"] if r.get("status") == "ok"]
+    gb = [x for x in growth(box, lambda r: r["n"]) if x is not None]
+    if gb and max(gb) > GROWTH_TARGET:
+        lines += [
+            f"The box's count grows by up to {max(gb):.2f}x per doubling on the last rung. GAMG aggregates "
+            "on the squared graph on every level (`pc_gamg_square_graph 10`, `ITERATIVE_OPTIONS`): that "
+            "cut its set-up 3.9x at n = 16 (docs/steady_3d_scaling.md) for slightly more iterations per "
+            "Newton step. With squaring on the first level only (PETSc's default) the same ladder gave 34.9, "
+            "40.9, 46.7, 52.7 (growth 1.17, 1.14, 1.30) but a slower solve (228 s against 118 s at "
+            "n = 16, one rank, docs/steady_3d_scaling.md): the iterations are not what limits the time. "
+            "A flatter count would need a stronger smoother along the shear gradient or another AMG "
+            "(hypre BoomerAMG is installed; not tried with these settings).",
             "",
         ]
     big_box = max((r["dofs"] for r in data["box"] if r.get("status") == "ok"), default=0)
@@ -444,7 +458,10 @@ def _notes(data: dict) -> list[str]:
     if big_box < 285_542:
         missing.append(f"the box beyond {big_box:,} unknowns (asked: ≥ 285,542, and ≥ 10⁶ on 2 ranks)")
     if big_ch < 150_000:
-        missing.append(f"the channel beyond {big_ch:,} unknowns (asked: ≥ 150,000)")
+        missing.append(
+            f"the thesis (constant-μ) channel beyond {big_ch:,} unknowns (asked: ≥ 150,000; its count is "
+            "not bounded, above; the calibrated channel's ladder reaches it)"
+        )
     if missing:
         lines += [
             "**Not measured in this run:** "
