@@ -57,7 +57,7 @@ parser = demo_parser(
     "steady FE sheared box with the default law (the AIC choice) at every DEM state "
     "and checks its stresses against the 0-D model (a box that does not converge is reported FAILED, and "
     "that shape's other states are skipped). Writes results/calibrate_3d/: summary.json, the charts of "
-    "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 100 s serially with the shipped data "
+    "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 170 s serially with the shipped data "
     "(21 boxes of 2312 unknowns; --quick: one coarse box per shape).",
     out_default="results/calibrate_3d",
     solver=False,  # the box's solver is the scene's own (CalibrationBox.linear_solver, BOX_PETSC_OPTIONS)
@@ -92,6 +92,11 @@ if comm.rank == 0:
     pairs = [(c, c.transient) for c in result.cases if c.transient is not None]
     probes = [t for _, t in pairs]
     deficit = max(abs(r["T11_deficit"]) for s in summary["shapes"].values() for r in s["states"])
+    box_deficit = max(  # the box's law: the N1 law's own model stresses, else the thesis fit's
+        abs(r["data"]["T11"] - m["T11"]) if m else abs(r["T11_deficit"])
+        for s in summary["shapes"].values()
+        for r, m in zip(s["states"], s["box_law"].get("model") or [None] * len(s["states"]), strict=True)
+    )
     print(
         f"{result.source['kind']} data: max |FE - 0-D| = {result.max_stress_difference:.1e} P_wall over "
         f"{sum(c.failure is None for c in result.cases)} FE cases"
@@ -105,12 +110,19 @@ if comm.rank == 0:
         f"{sum(c.fixed_point_stable is False for c in result.cases)} of "
         f"{sum(c.fixed_point_stable is not None for c in result.cases)} probed states; steady state "
         f"unstable under the coupled transient at {sum(t.stable is False for t in probes)} of {len(probes)} "
-        "probed states"
+        f"probed states, not decided at {sum(t.stable is None for t in probes)}"
         + "".join(
-            f" (r_g = {c.r_g:g}, I = {c.I:.3g}: λ = {t.growth_rate:+.3g} ± {t.uncertainty:.1g})"
+            f" (r_g = {c.r_g:g}, I = {c.I:.3g}: "
+            + (
+                f"probe failed: {t.failure}"
+                if t.failure
+                else f"λ = {t.growth_rate:+.3g} ± {t.uncertainty:.1g} at strain step {t.strain_step:g}"
+            )
+            + ")"
             for c, t in pairs
         )
-        + f"; largest T11 deficit (N1/P the law cannot give) {deficit:.3f}; "
+        + f"; largest T11 deficit (N1/P the law cannot give): thesis-law fit {deficit:.3f}, "
+        f"the box's law {box_deficit:.3f}; "
         f"fit {result.fit_time:.2f} s, FE {result.fe_time:.1f} s, total {wall:.1f} s"
     )
     print(f"wrote {out}/summary.json, the charts fig2_*.png and box_fe.xdmf")

@@ -55,9 +55,13 @@ def case_line(case: BoxCase) -> str:
         )
     if case.transient is not None:
         tp = case.transient
-        verdict = {True: "stable", False: "UNSTABLE", None: "undecided"}[tp.stable]
-        fp += f"; homogeneous state {verdict} under the coupled transient (growth rate "
-        fp += f"{tp.growth_rate:+.3g} ± {tp.uncertainty:.1g} per unit strain)"
+        if tp.failure is not None:
+            fp += f"; transient probe FAILED, stability not decided ({tp.failure})"
+        else:
+            verdict = {True: "stable", False: "UNSTABLE", None: "undecided"}[tp.stable]
+            fp += f"; homogeneous state {verdict} under the coupled transient (growth rate "
+            fp += f"{tp.growth_rate:+.3g} ± {tp.uncertainty:.1g} per unit strain, "
+            fp += f"strain step {tp.strain_step:g})"
     return (
         f"FE r_g = {case.r_g:<5g} I = {case.I:<6g} max|T_fe - T_0d| = {case.stress_difference:.1e}{fab} "
         f"(Newton {case.newton_iterations}, {case.dofs} dofs, {case.wall_time:.1f} s){fp}"

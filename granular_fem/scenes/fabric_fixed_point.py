@@ -72,6 +72,10 @@ PROBE_RTOL = 1e-4
 PROBE_STRAIN_STEP = 0.5
 """The strain step Δσ = Δt |γ̇_w| of the transient probe (:func:`probe_transient`)."""
 
+PROBE_STEP_HALVINGS = 2
+"""Where a probe step fails (the twin's staggered momentum-fabric passes diverge at Δσ), the probe
+is run again with Δσ/2, up to this many times (Δσ = 0.5, 0.25, 0.125)."""
+
 FabricMethod = Literal["local", "pseudo_time"]
 """How the box's steady fabric was found: the local fixed point, or the pseudo-time march."""
 
@@ -276,13 +280,15 @@ class TransientProbe:
         uncertainty: |λ|'s error estimate, residual/(|μ|² Δσ) (dλ = dμ/(μ² Δσ),
             |dμ| ≤ residual for a normal map).
         stable: True if growth_rate + uncertainty < 0, False if growth_rate -
-            uncertainty > 0 or a step failed, None if the probe cannot tell.
+            uncertainty > 0, None if the probe cannot tell (its steps failed at every
+            strain step tried, or the rate is within its uncertainty of 0).
         rates: the Ritz growth rates λ = (1 - 1/μ)/Δσ, rightmost first, as
             (real, imaginary) pairs (μ: the Ritz values of the step map).
         residual: ‖(Φ' - μ) y‖ of the rightmost Ritz pair (unit y; the Arnoldi
             estimate |h_{m+1,m} e_m·y|): how well its μ is converged.
         steps: transient steps taken (the Krylov dimension, plus the base step).
         failure: why the probe stopped (a step failed or was halved), or None.
+        strain_step: the strain step Δσ of the probe's transient steps.
     """
 
     growth_rate: float
@@ -292,12 +298,13 @@ class TransientProbe:
     residual: float
     steps: int
     failure: str | None = None
+    strain_step: float = PROBE_STRAIN_STEP
 
 
 def _step_map(
-    problem: SteadyFlow, rate: float
+    problem: SteadyFlow, rate: float, strain_step: float
 ) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray, Callable[[], None]]:
-    """Φ(x): one BDF1 step of strain :data:`PROBE_STRAIN_STEP` of the transient twin, on scaled state vectors.
+    """Φ(x): one BDF1 step of strain ``strain_step`` of the transient twin, on scaled state vectors.
 
     x = (w/s, A) over the owned dofs of the mixed (v, p) space and the owned fabric
     nodes, s = max |w| at the steady state (v scaled to O(1), like A). Returns
@@ -314,7 +321,7 @@ def _step_map(
     n_A, d = fabric.num_owned, fabric.dim
     speed = float(np.abs(twin.w.x.array[:n_w]).max(initial=0.0))  # the largest of |v|, p: the wall speed
     speed = problem.domain.comm.allreduce(speed, op=MPI.MAX) or 1.0
-    dt = PROBE_STRAIN_STEP / rate
+    dt = strain_step / rate
 
     def pack() -> np.ndarray:
         return np.concatenate([twin.w.x.array[:n_w] / speed, fabric.values()[:n_A].ravel()])
@@ -328,7 +335,7 @@ def _step_map(
         fabric.set(A)
         info = twin.step(dt)
         if info.halvings:
-            raise _ProbeStepError(f"the probe's step of strain {PROBE_STRAIN_STEP} was halved")
+            raise _ProbeStepError(f"the probe's step of strain {strain_step:g} was halved")
         return pack()
 
     return phi, pack(), twin.solver.destroy
@@ -358,7 +365,23 @@ def probe_transient(problem: SteadyFlow, rate: float, krylov: int = 10) -> Trans
     sees growth rates up to 3/Δσ = 6 per unit strain. Unlike a power iteration,
     Arnoldi separates a weakly growing mode from the slow decaying ones of the
     momentum diffusion. The problem is not changed.
+
+    Where a step of the probe fails (the twin's staggered passes do not converge at
+    that Δσ), the probe is repeated with Δσ/2, up to :data:`PROBE_STEP_HALVINGS`
+    times; if every step size fails, ``stable`` is None (not decided) and
+    ``failure`` says why.
     """
+    strain_step = PROBE_STRAIN_STEP
+    for _ in range(PROBE_STEP_HALVINGS):
+        probe = _probe_transient_at(problem, rate, krylov, strain_step)
+        if probe.failure is None:
+            return probe
+        strain_step /= 2
+    return _probe_transient_at(problem, rate, krylov, strain_step)
+
+
+def _probe_transient_at(problem: SteadyFlow, rate: float, krylov: int, strain_step: float) -> TransientProbe:
+    """:func:`probe_transient` with the strain step Δσ = ``strain_step``."""
     from mpi4py import MPI
 
     from ..fem.stepping import TransientError
@@ -369,7 +392,7 @@ def probe_transient(problem: SteadyFlow, rate: float, krylov: int = 10) -> Trans
     def dot(a: np.ndarray, b: np.ndarray) -> float:
         return comm.allreduce(float(a @ b), op=MPI.SUM)
 
-    phi, x_h, destroy = _step_map(problem, rate)
+    phi, x_h, destroy = _step_map(problem, rate, strain_step)
     n_w = x_h.size - problem.fabric.num_owned * problem.fabric.dim**2
     start = np.zeros_like(x_h)
     start[n_w:] = _perturbation(problem)[: problem.fabric.num_owned].ravel()
@@ -395,18 +418,19 @@ def probe_transient(problem: SteadyFlow, rate: float, krylov: int = 10) -> Trans
     m = steps - 1
     mu, Y = np.linalg.eig(H[:m, :m]) if m >= 1 else (np.zeros(0), np.zeros((0, 0)))
     keep = np.flatnonzero(np.abs(mu) >= 0.5)
-    if keep.size == 0:
-        return TransientProbe(float("nan"), float("nan"), False, [], float("nan"), steps, failure)
-    lam = (1.0 - 1.0 / mu[keep]) / PROBE_STRAIN_STEP
+    if failure is not None or keep.size == 0:  # failed: no rate to report, the verdict is open
+        nan, why = float("nan"), failure or "no Ritz value |μ| ≥ 1/2"
+        return TransientProbe(nan, nan, None, [], nan, steps, why, strain_step)
+    lam = (1.0 - 1.0 / mu[keep]) / strain_step
     order = np.argsort(-lam.real)
     k = int(keep[order[0]])
     residual = float(abs(H[m, m - 1] * Y[m - 1, k]) / np.linalg.norm(Y[:, k]))
     growth = float(lam[order[0]].real)
-    uncertainty = residual / (abs(mu[k]) ** 2 * PROBE_STRAIN_STEP)
+    uncertainty = residual / (abs(mu[k]) ** 2 * strain_step)
     stable: bool | None = None
-    if failure is not None or growth - uncertainty > 0.0:
+    if growth - uncertainty > 0.0:
         stable = False
     elif growth + uncertainty < 0.0:
         stable = True
     rates = [(float(lam[i].real), float(lam[i].imag)) for i in order[:4]]
-    return TransientProbe(growth, uncertainty, stable, rates, residual, steps, failure)
+    return TransientProbe(growth, uncertainty, stable, rates, residual, steps, None, strain_step)
