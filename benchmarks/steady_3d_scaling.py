@@ -617,7 +617,32 @@ def _large_md(rows: list[dict], setup: list[dict]) -> list[str]:
             f"{r.get('loadavg_1min', float('nan')):.1f}",
         ]
         out.append("| " + " | ".join(cells) + " |")
-    return out + [""] + _projection_1e6(rows, setup)
+    return out + [""] + _large_verdict(rows) + _projection_1e6(rows, setup)
+
+
+def _large_verdict(rows: list[dict], seconds: float = 600.0, gigabytes: float = 8.0) -> list[str]:
+    """Which measured rows meet the budget (wall = build + solve, summed peak memory), and the limits."""
+    ok = sorted((r for r in rows if r.get("status") == "ok"), key=lambda r: r["n"])
+    if not ok:
+        return []
+    parts = []
+    for r in ok:
+        wall, mem = r["build_s"] + r["solve_s"], r["maxrss_sum_MB"] / 1024
+        met = wall <= seconds and mem <= gigabytes
+        over = f"{wall / seconds:.2f}x the time, {mem / gigabytes:.2f}x the memory"
+        verdict = "within the budget" if met else over
+        parts.append(f"n = {r['n']} ({r['dofs']:,} unknowns): {wall:.0f} s and {mem:.1f} GB, {verdict}")
+    return [
+        "**Measured against the budget (≤ 600 s wall, ≤ 8 GB summed):** " + "; ".join(parts) + ". "
+        "What bounds it on this machine: memory grows like the unknowns (about 11 kB per unknown summed "
+        "over the ranks: the Jacobian's preconditioning matrix, the fieldsplit's copy of its velocity "
+        "block, the AMG hierarchy, FGMRES(100)'s 200 vectors), and the time like the unknowns times the "
+        "Krylov count, which grows about 1.6x per doubling of n beyond 10⁵ unknowns with GAMG here. "
+        "What would remove it: more ranks or nodes for the memory (8 GB holds about 7e5 unknowns), a "
+        "smaller FGMRES restart (-ksp_gmres_restart 30 saves about 1.1 GB at 10⁶), and a preconditioner "
+        "whose count stays flat for the time.",
+        "",
+    ]
 
 
 def _projection_1e6(rows: list[dict], setup: list[dict], n_target: int = 34) -> list[str]:
