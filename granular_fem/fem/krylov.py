@@ -69,8 +69,12 @@ class JacobianFromP:
         A.setUp()
         return A
 
-    def destroy(self) -> None:
-        """Free the pressure block and the work vector."""
+    def release(self) -> None:
+        """Free the pressure block and the work vector.
+
+        Not named ``destroy``: petsc4py calls a Python context's ``destroy(mat)`` when
+        the shell matrix itself is destroyed, which may happen before or after this.
+        """
         for obj in (self.P_pp, self._t):
             if obj is not None:
                 obj.destroy()

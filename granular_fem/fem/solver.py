@@ -593,4 +593,4 @@ class NonlinearSolver:
             if obj is not None:
                 obj.destroy()
         if self._jacobian_from_p is not None:
-            self._jacobian_from_p.destroy()
+            self._jacobian_from_p.release()
