@@ -227,9 +227,8 @@ def worker(case: Case, out: str) -> None:
         )
 
 
-def _launch(ranks: int, case: Case, tmp: Path) -> dict:
-    tag = "_".join(f"{k}-{v}" for k, v in (case.petsc or {}).items())
-    out = tmp / f"mpi_{case.solver}_{'periodic' if case.periodic else 'walls'}_{tag}_{ranks}.json"
+def _mpi_env() -> dict:
+    """The environment of an ``mpirun`` child: root allowed (OpenMPI), one thread per process."""
     env = dict(os.environ)
     env.update(
         OMPI_ALLOW_RUN_AS_ROOT="1",
@@ -237,6 +236,13 @@ def _launch(ranks: int, case: Case, tmp: Path) -> dict:
         OMP_NUM_THREADS="1",
         OPENBLAS_NUM_THREADS="1",
     )
+    return env
+
+
+def _launch(ranks: int, case: Case, tmp: Path) -> dict:
+    tag = "_".join(f"{k}-{v}" for k, v in (case.petsc or {}).items())
+    out = tmp / f"mpi_{case.solver}_{'periodic' if case.periodic else 'walls'}_{tag}_{ranks}.json"
+    env = _mpi_env()
     cmd = [
         os.environ.get("GRANULAR_FEM_MPIEXEC", "mpirun"),
         "-n",
@@ -730,13 +736,7 @@ def _maxrss_mb() -> float:
 
 def _launch_iterative(ranks: int, kind: str, size: int, repeats: int, tmp: Path) -> dict:
     out = tmp / f"mpi_iterative_{kind}_{size}_{ranks}.json"
-    env = dict(os.environ)
-    env.update(
-        OMPI_ALLOW_RUN_AS_ROOT="1",
-        OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-        OMP_NUM_THREADS="1",
-        OPENBLAS_NUM_THREADS="1",
-    )
+    env = _mpi_env()
     cmd = [os.environ.get("GRANULAR_FEM_MPIEXEC", "mpirun"), "-n", str(ranks), sys.executable, str(HERE)]
     cmd += ["--iterative-worker", kind, "--n", str(size), "--repeats", str(repeats), "--out", str(out)]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=3600)
