@@ -30,7 +30,7 @@ its growth rate per unit strain says whether the homogeneous state is stable
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -315,6 +315,8 @@ def _step_map(
     from ..fem.pseudo_time import transient_twin
 
     twin = transient_twin(problem, advect=False)
+    # a halved step ends the probe at this Δσ anyway: fail at once instead of retrying smaller steps
+    twin.stepping = replace(twin.stepping, max_halvings=0)
     fabric = twin.fabric
     assert fabric is not None
     n_w = twin.W.dofmap.index_map.size_local * twin.W.dofmap.index_map_bs
