@@ -72,6 +72,11 @@ PROBE_RTOL = 1e-4
 PROBE_STRAIN_STEP = 0.5
 """The strain step Δσ = Δt |γ̇_w| of the transient probe (:func:`probe_transient`)."""
 
+PROBE_COUPLING_PASSES = 12
+"""Staggered momentum-fabric passes a probe step may take (the twin's default is 30): a step
+whose passes have not converged by then is diverging (fixed-point gains of 7-19 at the failing
+states), and the probe moves on to half the strain step."""
+
 PROBE_STEP_HALVINGS = 2
 """Where a probe step fails (the twin's staggered momentum-fabric passes diverge at Δσ), the probe
 is run again with Δσ/2, up to this many times (Δσ = 0.5, 0.25, 0.125)."""
@@ -315,8 +320,9 @@ def _step_map(
     from ..fem.pseudo_time import transient_twin
 
     twin = transient_twin(problem, advect=False)
-    # a halved step ends the probe at this Δσ anyway: fail at once instead of retrying smaller steps
-    twin.stepping = replace(twin.stepping, max_halvings=0)
+    # a halved step ends the probe at this Δσ anyway: fail at once instead of retrying smaller
+    # steps; PROBE_COUPLING_PASSES bounds the staggered passes of a step that diverges
+    twin.stepping = replace(twin.stepping, max_halvings=0, coupling_max_it=PROBE_COUPLING_PASSES)
     fabric = twin.fabric
     assert fabric is not None
     n_w = twin.W.dofmap.index_map.size_local * twin.W.dofmap.index_map_bs
