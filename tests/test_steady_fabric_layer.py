@@ -52,12 +52,20 @@ def test_reference_balances_the_law():
     assert MU_S < MU < MU_2  # the layer flows
 
 
-def assert_orders(runs: list[dict[str, float]], ny: tuple[int, ...]) -> None:
-    """Observed orders between successive meshes: >= 1.4 for v, T11/T22, A and u_s."""
-    for key, bound in (("velocity", 1.4), ("stress", 1.4), ("fabric", 1.4), ("surface", 1.4)):
+def assert_orders(runs: list[dict[str, float]], ny: tuple[int, ...], surface_pairwise: float = 1.4) -> None:
+    """Observed orders between successive meshes: >= 1.4 for v, T11/T22, A and u_s.
+
+    ``surface_pairwise`` < 1.4 (gmsh's unstructured meshes, which are not nested) bounds
+    u_s's order between successive meshes, and u_s's least-squares order over the whole
+    ladder must then be >= 1.4.
+    """
+    for key, bound in (("velocity", 1.4), ("stress", 1.4), ("fabric", 1.4), ("surface", surface_pairwise)):
         e = np.array([r[key] for r in runs])
         rates = np.diff(-np.log(e)) / np.diff(np.log(ny))
         assert np.all(rates > bound), (key, e, rates)
+    e = np.array([r["surface"] for r in runs])
+    fitted = -np.polyfit(np.log(ny), np.log(e), 1)[0]
+    assert fitted > 1.4, ("surface, least-squares order", e, fitted)
 
 
 def test_local_fixed_point_refuses_from_the_exact_state():
@@ -97,6 +105,11 @@ def test_pseudo_time_converges_on_an_unstructured_mesh():
     Not H/32: there the march meets a growing mode (docs/validation.md: a mode of the
     semi-discrete transient, growing at about 100/s there and 50/s on H/24, as the
     law is ill-posed at fixed fabric in this state) and stops with a SolveError.
+
+    The meshes are not nested and differ between gmsh versions, so the surface
+    velocity's error carries mesh noise: its order between successive meshes was
+    1.57, 1.48, 1.66 with Debian 12's gmsh and 1.65, 1.35, 1.68 with the PyPI lane's.
+    Bounded by 1.25 pairwise and >= 1.4 by least squares over the ladder (1.57 on both).
     """
     runs = []
     for ny in LADDER_UNSTRUCTURED:
@@ -104,7 +117,7 @@ def test_pseudo_time_converges_on_an_unstructured_mesh():
         res = problem.solve()
         assert res.pseudo_time.velocity_change < 1e-6 and res.pseudo_time.fabric_change < 1e-6
         runs.append(errors(problem, res))
-    assert_orders(runs, LADDER_UNSTRUCTURED)
+    assert_orders(runs, LADDER_UNSTRUCTURED, surface_pairwise=1.25)
 
 
 @pytest.mark.mpi
