@@ -57,7 +57,7 @@ parser = demo_parser(
     "steady FE sheared box with the default law (the AIC choice) at every DEM state "
     "and checks its stresses against the 0-D model (a box that does not converge is reported FAILED, and "
     "that shape's other states are skipped). Writes results/calibrate_3d/: summary.json, the charts of "
-    "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 170 s serially with the shipped data "
+    "thesis Figs. 2.1-2.4, the XDMF of one FE case. About 110 s serially with the shipped data "
     "(21 boxes of 2312 unknowns; --quick: one coarse box per shape).",
     out_default="results/calibrate_3d",
     solver=False,  # the box's solver is the scene's own (CalibrationBox.linear_solver, BOX_PETSC_OPTIONS)
