@@ -18,6 +18,7 @@ pytestmark = pytest.mark.fem
 
 pytest.importorskip("dolfinx")
 
+from granular_fem.fem.stepping import TransientError  # noqa: E402
 from granular_fem.scenes import fabric_fixed_point as ffp  # noqa: E402
 
 N_W, NODES, DIM = 3, 2, 3
@@ -46,7 +47,7 @@ def _install(monkeypatch: pytest.MonkeyPatch, largest_working_step: float | None
 
         def phi(x: np.ndarray) -> np.ndarray:
             if largest_working_step is None or strain_step > largest_working_step + 1e-12:
-                raise ffp._ProbeStepError(f"the probe's step of strain {strain_step:g} was halved")
+                raise TransientError(f"the probe's step of strain {strain_step:g} failed")
             return M @ x
 
         return phi, x_h, lambda: None
@@ -79,4 +80,4 @@ def test_a_probe_that_fails_at_every_step_decides_nothing(monkeypatch: pytest.Mo
     probe = ffp.probe_transient(_fake_problem(), rate=2.0, krylov=4)
     assert len(tried) == ffp.PROBE_STEP_HALVINGS + 1
     assert probe.stable is None and np.isnan(probe.growth_rate)
-    assert probe.failure is not None and "was halved" in probe.failure
+    assert probe.failure is not None and "failed" in probe.failure

@@ -292,7 +292,7 @@ class TransientProbe:
         residual: ‖(Φ' - μ) y‖ of the rightmost Ritz pair (unit y; the Arnoldi
             estimate |h_{m+1,m} e_m·y|): how well its μ is converged.
         steps: transient steps taken (the Krylov dimension, plus the base step).
-        failure: why the probe stopped (a step failed or was halved), or None.
+        failure: why the probe stopped (a step failed), or None.
         strain_step: the strain step Δσ of the probe's transient steps.
     """
 
@@ -320,7 +320,7 @@ def _step_map(
     from ..fem.pseudo_time import transient_twin
 
     twin = transient_twin(problem, advect=False)
-    # a halved step ends the probe at this Δσ anyway: fail at once instead of retrying smaller
+    # a failed step ends the probe at this Δσ: fail at once instead of retrying smaller
     # steps; PROBE_COUPLING_PASSES bounds the staggered passes of a step that diverges
     twin.stepping = replace(twin.stepping, max_halvings=0, coupling_max_it=PROBE_COUPLING_PASSES)
     fabric = twin.fabric
@@ -341,16 +341,10 @@ def _step_map(
         A = fabric.values()
         A[:n_A] = x[n_w:].reshape(n_A, d, d)
         fabric.set(A)
-        info = twin.step(dt)
-        if info.halvings:
-            raise _ProbeStepError(f"the probe's step of strain {strain_step:g} was halved")
+        twin.step(dt)  # raises TransientError where the step fails (no halvings)
         return pack()
 
     return phi, pack(), twin.solver.destroy
-
-
-class _ProbeStepError(RuntimeError):
-    """A step of the transient probe failed or was not of the probe's size."""
 
 
 def probe_transient(problem: SteadyFlow, rate: float, krylov: int = 10) -> TransientProbe:
@@ -419,7 +413,7 @@ def _probe_transient_at(problem: SteadyFlow, rate: float, krylov: int, strain_st
             if H[j + 1, j] < 1e-12:
                 break
             V.append(w / H[j + 1, j])
-    except (TransientError, _ProbeStepError) as exc:
+    except TransientError as exc:
         failure = f"transient step failed in the probe: {exc}"
     finally:
         destroy()
